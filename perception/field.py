@@ -1,0 +1,280 @@
+"""Field, ball and robot geometry: the one source of truth for physics, rendering and perception.
+
+Field frame: origin at the centre mark, x along the field towards the *positive* goal (the goal at
+x = +length/2), y to the left, z up; metres. Values follow the SSL rules; a team's own lab field is a
+``FieldGeometry(...)`` with its own numbers.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+
+def _require_positive(owner: str, **values: float) -> None:
+    for name, value in values.items():
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            raise ValueError(f"{owner}.{name} must be a positive finite number, got {value!r}")
+
+
+@dataclass(frozen=True)
+class BallSpec:
+    """The SSL ball (an orange golf ball)."""
+
+    diameter: float = 0.043
+    mass: float = 0.046
+
+    def __post_init__(self) -> None:
+        _require_positive("BallSpec", diameter=self.diameter, mass=self.mass)
+
+    @property
+    def radius(self) -> float:
+        return self.diameter / 2
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """An SSL robot: a cylinder with a flat front (the dribbler) cut off the circle."""
+
+    diameter: float = 0.18
+    height: float = 0.15
+    dribbler_chord: float = 0.07
+    mass: float = 2.5
+
+    def __post_init__(self) -> None:
+        _require_positive(
+            "RobotSpec",
+            diameter=self.diameter,
+            height=self.height,
+            dribbler_chord=self.dribbler_chord,
+            mass=self.mass,
+        )
+        if self.dribbler_chord >= self.diameter:
+            raise ValueError("RobotSpec.dribbler_chord must be shorter than the diameter")
+
+    @property
+    def radius(self) -> float:
+        return self.diameter / 2
+
+    @property
+    def front_distance(self) -> float:
+        """Distance from the robot centre to its flat front face."""
+        half = self.dribbler_chord / 2
+        return math.sqrt(self.radius**2 - half**2)
+
+    def outline(self, n_arc: int = 24) -> np.ndarray:
+        """Polygon of the robot's footprint in the robot frame (x forward, y left), shape (n, 2).
+
+        The flat front spans angles (-a, a) with a = asin(chord / diameter); the rest is the circle.
+        """
+        a = math.asin(self.dribbler_chord / self.diameter)
+        angles = np.linspace(a, 2 * math.pi - a, n_arc)
+        return np.stack([self.radius * np.cos(angles), self.radius * np.sin(angles)], axis=1)
+
+
+@dataclass(frozen=True)
+class FieldGeometry:
+    """A Small Size League field.
+
+    ``length`` and ``width`` are the playing area inside the field lines. The defense area is a
+    rectangle ``defense_width`` wide (along y) and ``defense_depth`` deep (along x) against each goal
+    line. The boundary wall stands ``boundary_width`` outside the field lines.
+    """
+
+    name: str = "division_b"
+    length: float = 9.0
+    width: float = 6.0
+    goal_width: float = 1.0
+    goal_depth: float = 0.18
+    defense_width: float = 2.0
+    defense_depth: float = 1.0
+    boundary_width: float = 0.3
+    wall_height: float = 0.16
+    wall_thickness: float = 0.02
+    line_width: float = 0.01
+    center_circle_radius: float = 0.5
+
+    def __post_init__(self) -> None:
+        _require_positive(
+            "FieldGeometry",
+            length=self.length,
+            width=self.width,
+            goal_width=self.goal_width,
+            goal_depth=self.goal_depth,
+            defense_width=self.defense_width,
+            defense_depth=self.defense_depth,
+            boundary_width=self.boundary_width,
+            wall_height=self.wall_height,
+            wall_thickness=self.wall_thickness,
+            line_width=self.line_width,
+            center_circle_radius=self.center_circle_radius,
+        )
+        if self.goal_width >= self.width:
+            raise ValueError("FieldGeometry.goal_width must be smaller than the field width")
+        if self.defense_width >= self.width or self.defense_depth >= self.length / 2:
+            raise ValueError("FieldGeometry defense area must fit inside one half of the field")
+        if self.goal_width > self.defense_width:
+            raise ValueError("FieldGeometry.goal_width must not exceed defense_width")
+        if self.goal_depth + self.wall_thickness > self.boundary_width:
+            raise ValueError("FieldGeometry goal (depth + wall) must fit inside the boundary margin")
+
+    @property
+    def half_length(self) -> float:
+        return self.length / 2
+
+    @property
+    def half_width(self) -> float:
+        return self.width / 2
+
+    def goal_center(self, side: int) -> np.ndarray:
+        """Centre of the goal line of the goal at ``x = side * length / 2`` (``side`` is +1 or -1)."""
+        _check_side(side)
+        return np.array([side * self.half_length, 0.0])
+
+    def goal_posts(self, side: int) -> np.ndarray:
+        """Inner front corners of the goal, shape (2, 2): the post on the left, then on the right,
+        as seen by a robot facing that goal from the field."""
+        _check_side(side)
+        x = side * self.half_length
+        g = self.goal_width / 2
+        # Facing +x the left post has +y; facing -x it has -y.
+        return np.array([[x, side * g], [x, -side * g]])
+
+    def in_defense_area(self, xy: np.ndarray, side: int, margin: float = 0.0) -> np.ndarray:
+        """Whether points ``xy`` (..., 2) lie in the defense area of goal ``side`` grown by ``margin``."""
+        _check_side(side)
+        xy = np.asarray(xy, dtype=float)
+        x = xy[..., 0] * side
+        inside_x = (x >= self.half_length - self.defense_depth - margin) & (x <= self.half_length + margin)
+        inside_y = np.abs(xy[..., 1]) <= self.defense_width / 2 + margin
+        return inside_x & inside_y
+
+    def in_field(self, xy: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        """Whether points ``xy`` (..., 2) lie inside the field lines grown by ``margin``."""
+        xy = np.asarray(xy, dtype=float)
+        return (np.abs(xy[..., 0]) <= self.half_length + margin) & (np.abs(xy[..., 1]) <= self.half_width + margin)
+
+    def in_goal(self, xy: np.ndarray, side: int) -> np.ndarray:
+        """Whether points ``xy`` (..., 2) lie inside goal ``side`` (behind the goal line, between the walls)."""
+        _check_side(side)
+        xy = np.asarray(xy, dtype=float)
+        x = xy[..., 0] * side
+        return (x > self.half_length) & (x <= self.half_length + self.goal_depth) & (
+            np.abs(xy[..., 1]) < self.goal_width / 2
+        )
+
+    def landmarks(self) -> dict[str, np.ndarray]:
+        """Named floor points (x, y, z=0) usable for extrinsic calibration, in the field frame.
+
+        Names: ``centre_mark``; ``goal_{pos,neg}_centre``; ``goal_{pos,neg}_post_{left,right}``
+        (left/right as seen facing that goal); ``defense_{pos,neg}_{front,back}_{left,right}``
+        (front = the corner on the field side, back = on the goal line);
+        ``field_corner_{pos,neg}_{left,right}``.
+        """
+        points: dict[str, tuple[float, float]] = {"centre_mark": (0.0, 0.0)}
+        for side, tag in ((1, "pos"), (-1, "neg")):
+            points[f"goal_{tag}_centre"] = tuple(self.goal_center(side))
+            left, right = self.goal_posts(side)
+            points[f"goal_{tag}_post_left"] = tuple(left)
+            points[f"goal_{tag}_post_right"] = tuple(right)
+            x_back = side * self.half_length
+            x_front = side * (self.half_length - self.defense_depth)
+            d = self.defense_width / 2
+            for lr, sign in (("left", side), ("right", -side)):
+                points[f"defense_{tag}_front_{lr}"] = (x_front, sign * d)
+                points[f"defense_{tag}_back_{lr}"] = (x_back, sign * d)
+                points[f"field_corner_{tag}_{lr}"] = (x_back, sign * self.half_width)
+        return {k: np.array([v[0], v[1], 0.0]) for k, v in points.items()}
+
+    def field_lines(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Straight field-line centre segments as (start, end) pairs of (x, y) points.
+
+        The centre circle is given separately by ``center_circle_radius``.
+        """
+        hl, hw = self.half_length, self.half_width
+        segs = [
+            ((-hl, -hw), (hl, -hw)),
+            ((-hl, hw), (hl, hw)),
+            ((-hl, -hw), (-hl, hw)),
+            ((hl, -hw), (hl, hw)),
+            ((0.0, -hw), (0.0, hw)),
+            ((-hl, 0.0), (hl, 0.0)),
+        ]
+        for side in (1, -1):
+            xb = side * hl
+            xf = side * (hl - self.defense_depth)
+            d = self.defense_width / 2
+            segs += [((xb, d), (xf, d)), ((xf, d), (xf, -d)), ((xf, -d), (xb, -d))]
+        return [(np.array(a, dtype=float), np.array(b, dtype=float)) for a, b in segs]
+
+    def goal_walls(self, side: int) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Centre lines of the three goal walls of goal ``side`` as (start, end) (x, y) pairs:
+        left side wall, back wall, right side wall. Walls are ``wall_thickness`` thick and stand
+        just outside the goal's inner volume."""
+        _check_side(side)
+        x0 = side * self.half_length
+        x1 = side * (self.half_length + self.goal_depth + self.wall_thickness / 2)
+        y = self.goal_width / 2 + self.wall_thickness / 2
+        return [
+            (np.array([x0, y]), np.array([x1, y])),
+            (np.array([x1, y]), np.array([x1, -y])),
+            (np.array([x1, -y]), np.array([x0, -y])),
+        ]
+
+    def boundary(self) -> np.ndarray:
+        """Corners of the boundary wall's inner face, shape (4, 2), counter-clockwise."""
+        hx = self.half_length + self.boundary_width
+        hy = self.half_width + self.boundary_width
+        return np.array([[hx, hy], [-hx, hy], [-hx, -hy], [hx, -hy]])
+
+    def with_values(self, **changes: float) -> "FieldGeometry":
+        """A copy with some values changed (validated again)."""
+        return replace(self, **changes)
+
+
+def _check_side(side: int) -> None:
+    if side not in (1, -1):
+        raise ValueError(f"goal side must be +1 or -1, got {side!r}")
+
+
+DIVISION_B = FieldGeometry()
+DIVISION_A = FieldGeometry(
+    name="division_a", length=12.0, width=9.0, goal_width=1.8, defense_width=3.6, defense_depth=1.8,
+    center_circle_radius=0.5,
+)
+# The 2021 hardware-challenge field; the defense area is 2 m wide and 0.8 m deep.
+CHALLENGE_2021 = FieldGeometry(
+    name="challenge_2021", length=4.0, width=3.0, goal_width=0.7, defense_width=2.0, defense_depth=0.8,
+    center_circle_radius=0.5,
+)
+
+FIELDS: dict[str, FieldGeometry] = {f.name: f for f in (DIVISION_B, DIVISION_A, CHALLENGE_2021)}
+
+
+def get_field(name_or_field: "str | FieldGeometry") -> FieldGeometry:
+    """Look up a named field (``division_b``, ``division_a``, ``challenge_2021``) or pass one through."""
+    if isinstance(name_or_field, FieldGeometry):
+        return name_or_field
+    try:
+        return FIELDS[name_or_field]
+    except KeyError:
+        raise ValueError(f"unknown field {name_or_field!r}; choose one of {sorted(FIELDS)}") from None
+
+
+BALL = BallSpec()
+ROBOT = RobotSpec()
+
+__all__ = [
+    "BallSpec",
+    "RobotSpec",
+    "FieldGeometry",
+    "DIVISION_A",
+    "DIVISION_B",
+    "CHALLENGE_2021",
+    "FIELDS",
+    "get_field",
+    "BALL",
+    "ROBOT",
+]
