@@ -1,0 +1,80 @@
+import math
+
+import numpy as np
+import pytest
+
+from perception import observation as ob
+from perception.memory import MemoryConfig, OdometryDelta, OdometryMemory
+from perception.percept import Percept
+
+
+def test_layout_indices_are_unique_and_complete():
+    rows = ob.describe()
+    assert [r[0] for r in rows] == list(range(ob.OBS_SIZE))
+    assert len({r[1] for r in rows}) == ob.OBS_SIZE
+    low, high = ob.bounds()
+    assert low.shape == high.shape == (ob.OBS_SIZE,) and np.all(low < high)
+    assert ob.index("ball", "visible") == 0
+    assert ob.index("proprio", "time_left") == ob.OBS_SIZE - 1
+    with pytest.raises(KeyError):
+        ob.index("ball", "colour")
+    with pytest.raises(KeyError):
+        ob.index("referee", "x")
+
+
+def test_encode_decode_round_trip_and_bounds():
+    percepts = {
+        "ball": Percept(1.2, -0.3, np.eye(2) * 0.01),
+        "goal_centre": Percept(3.0, 0.5, np.eye(2) * 0.04, visible=False, age=2.5),
+    }
+    proprio = ob.Proprioception(0.5, -0.1, 1.0, True, 42.0)
+    obs = ob.encode(percepts, proprio)
+    assert obs.dtype == np.float32 and obs.shape == (ob.OBS_SIZE,)
+    slots, p = ob.decode(obs)
+    assert slots["ball"].visible and slots["ball"].known
+    assert math.isclose(slots["ball"].x, 1.2, rel_tol=1e-6) and math.isclose(slots["ball"].sigma, 0.1, rel_tol=1e-5)
+    assert not slots["goal_centre"].visible and slots["goal_centre"].known and slots["goal_centre"].age == 2.5
+    assert not slots["robot"].known and slots["robot"].age == ob.MAX_AGE
+    assert p.ball_sensor and math.isclose(p.time_left, 42.0)
+    low, high = ob.bounds()
+    far = ob.encode({"ball": Percept(100.0, -100.0)}, ob.Proprioception(time_left=1e9))
+    assert np.all(far >= low) and np.all(far <= high)
+
+
+def test_encode_and_decode_refuse_bad_input():
+    with pytest.raises(KeyError, match="slot"):
+        ob.encode({"referee": Percept(0, 0)}, ob.Proprioception())
+    with pytest.raises(ValueError, match="shape"):
+        ob.decode(np.zeros(3))
+    bad = np.zeros(ob.OBS_SIZE)
+    bad[2] = np.nan
+    with pytest.raises(ValueError, match="non-finite"):
+        ob.decode(bad)
+    with pytest.raises(ValueError, match="finite"):
+        Percept(float("nan"), 0.0)
+
+
+def test_odometry_delta_matches_poses():
+    d = OdometryDelta.between((1.0, 2.0, math.pi / 2), (1.0, 3.0, math.pi))
+    assert math.isclose(d.dx, 1.0, abs_tol=1e-12) and math.isclose(d.dy, 0.0, abs_tol=1e-12)
+    assert math.isclose(d.dtheta, math.pi / 2)
+    # A fixed field point seen from both poses transforms consistently.
+    field_pt = np.array([3.0, 3.0])
+    def rel(pose):
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        dx, dy = field_pt - pose[:2]
+        return np.array([c * dx + s * dy, -s * dx + c * dy])
+    p0, p1 = np.array([1.0, 2.0, math.pi / 2]), np.array([1.5, 2.4, 2.0])
+    assert np.allclose(OdometryDelta.between(p0, p1).transform(rel(p0)), rel(p1))
+
+
+def test_memory_carries_unseen_objects_and_grows_uncertainty():
+    mem = OdometryMemory(MemoryConfig(drift_per_metre=0.1))
+    out = mem.update({"ball": Percept(2.0, 0.0, np.eye(2) * 1e-4)}, OdometryDelta(), 1 / 30)
+    assert out["ball"].visible and out["ball"].age == 0.0
+    out = mem.update({}, OdometryDelta(dx=0.5), 0.5)
+    assert not out["ball"].visible and math.isclose(out["ball"].x, 1.5) and out["ball"].age == 0.5
+    assert out["ball"].sigma > 0.01
+    assert "goal_centre" not in out
+    mem.reset()
+    assert mem.update({}, OdometryDelta(), 0.1) == {}
