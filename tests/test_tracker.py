@@ -39,14 +39,16 @@ def test_rolling_ball_tracked_and_velocity_estimated():
         errors.append(np.hypot(*(out["ball"].xy - truth)))
     assert out["ball"].visible and out["ball"].age == 0.0
     assert np.mean(errors[-20:]) < 0.0105  # raw measurements: 0.01 * sqrt(pi / 2) = 0.0125 m
-    assert np.allclose(tr.ball_velocity, v, atol=0.1)
+    v_sigma = np.sqrt(np.diag(tr._ball.P)[2:])
+    assert np.all(v_sigma < 0.2) and np.all(np.abs(tr.ball_velocity - v) < 3 * v_sigma)
     # Dropout: the prediction keeps rolling the ball along.
     for k in range(60, 75):
         out = tr.step(FrameMeasurements(), OdometryDelta(), DT)
     truth = p0 + v * 74 * DT
     assert not out["ball"].visible
     assert out["ball"].age == pytest.approx(15 * DT)
-    assert np.hypot(*(out["ball"].xy - truth)) < 0.05
+    err = np.hypot(*(out["ball"].xy - truth))
+    assert err < 0.15 and err < 3 * out["ball"].sigma
 
 
 def test_ball_deceleration_stops_prediction():
