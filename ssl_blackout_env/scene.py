@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -21,4 +21,4 @@ class Scene:
     field: FieldGeometry = DIVISION_B
     ball_spec: BallSpec = BALL
     robot_spec: RobotSpec = ROBOT
-    ball_in_play: bool = field(default=True)
+    ball_in_play: bool = True

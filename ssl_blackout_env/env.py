@@ -1,0 +1,393 @@
+"""The Vision Blackout Gymnasium environment: one robot with an onboard camera, the ball, a task."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from perception import observation as layout
+from perception.camera import DEFAULT_CAMERA, CameraModel
+from perception.field import BALL, ROBOT, BallSpec, FieldGeometry, RobotSpec, get_field
+from perception.memory import OdometryDelta
+from perception.observation import Proprioception
+from perception.percept import Percept
+from ssl_blackout_env.action import ACTION_SIZE, CommandLimits, RobotCommand, validate_action
+from ssl_blackout_env.obs_modes import load_obs_mode
+from ssl_blackout_env.physics import PhysicsConfig, World
+from ssl_blackout_env.scene import Scene
+from ssl_blackout_env.sensor import DETECTION_RANGE, IdealSensor, NoiseModel, NormalStream
+from ssl_blackout_env.tasks import StartState, Task, make_task
+
+RENDER_MODES = ("rgb_array", "rgb_array_onboard")
+
+
+def _positive(name: str, value: float, low: float = 0.0) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= low:
+        raise ValueError(f"{name} must be a finite number > {low}, got {value!r}")
+    return float(value)
+
+
+class SSLBlackoutEnv(gym.Env):
+    # The docstring is assembled below from ``_DOC`` and the observation layout.
+    metadata = {"render_modes": list(RENDER_MODES), "render_fps": 30}
+
+    def __init__(
+        self,
+        task: "str | Task" = "grab_ball",
+        field: "str | FieldGeometry" = "division_b",
+        obs_mode: str = "state",
+        obs_options: dict | None = None,
+        render_mode: str | None = None,
+        control_hz: float = 30.0,
+        physics_hz: float | None = None,
+        camera: CameraModel | None = None,
+        limits: CommandLimits | None = None,
+        noise: "NoiseModel | bool" = True,
+        physics: PhysicsConfig | None = None,
+        max_acceleration: float | None = None,
+        ball_deceleration: float | None = None,
+        trial_time: float = 60.0,
+        sensor_range: float = DETECTION_RANGE,
+        robot_spec: RobotSpec = ROBOT,
+        ball_spec: BallSpec = BALL,
+    ) -> None:
+        super().__init__()
+        self.task: Task = make_task(task)
+        self.field: FieldGeometry = get_field(field)
+        self.control_hz = _positive("control_hz", control_hz)
+        self.dt = 1.0 / self.control_hz
+        self.trial_time = _positive("trial_time", trial_time)
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise ValueError(f"render_mode must be None or one of {RENDER_MODES}, got {render_mode!r}")
+        self.render_mode = render_mode
+        if camera is not None and not isinstance(camera, CameraModel):
+            raise ValueError(f"camera must be a CameraModel, got {type(camera).__name__}")
+        self.camera: CameraModel = camera if camera is not None else DEFAULT_CAMERA
+        if limits is not None and not isinstance(limits, CommandLimits):
+            raise ValueError(f"limits must be a CommandLimits, got {type(limits).__name__}")
+        self.limits = limits or CommandLimits()
+        if isinstance(noise, bool):
+            noise = NoiseModel(enabled=noise)
+        if not isinstance(noise, NoiseModel):
+            raise ValueError(f"noise must be a NoiseModel or a bool, got {type(noise).__name__}")
+        self.noise = noise
+        if physics is not None and not isinstance(physics, PhysicsConfig):
+            raise ValueError(f"physics must be a PhysicsConfig, got {type(physics).__name__}")
+        physics = physics or PhysicsConfig()
+        changes = {}
+        if physics_hz is not None:
+            changes["physics_hz"] = _positive("physics_hz", physics_hz)
+        if max_acceleration is not None:
+            changes["max_acceleration"] = _positive("max_acceleration", max_acceleration)
+        if ball_deceleration is not None:
+            changes["ball_deceleration"] = _positive("ball_deceleration", ball_deceleration)
+        self.physics = replace(physics, **changes) if changes else physics
+        if self.physics.physics_hz < self.control_hz:
+            raise ValueError(f"physics_hz ({self.physics.physics_hz}) must be at least control_hz ({self.control_hz})")
+        if not isinstance(robot_spec, RobotSpec) or not isinstance(ball_spec, BallSpec):
+            raise ValueError("robot_spec and ball_spec must be RobotSpec and BallSpec")
+        self.robot_spec, self.ball_spec = robot_spec, ball_spec
+        self.metadata = {**type(self).metadata, "render_fps": self.control_hz}
+
+        self.task.bind(self.field, robot_spec, ball_spec)
+        self.world = World(self.field, self.physics, robot_spec, ball_spec)
+        self.sensor = IdealSensor(self.camera, noise, sensor_range, robot_spec, ball_spec)
+        self._normals = NormalStream(np.random.default_rng(0))
+
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(ACTION_SIZE,), dtype=np.float32)
+        if obs_options is not None and not isinstance(obs_options, dict):
+            raise ValueError(f"obs_options must be a dict or None, got {type(obs_options).__name__}")
+        self.obs_mode = obs_mode
+        self.observation_type = load_obs_mode(obs_mode)(self, **(obs_options or {}))
+        self.observation_space = self.observation_type.space()
+
+        self.elapsed = 0.0
+        self.step_count = 0
+        self.start: StartState | None = None
+        self.odometry_floats = (0.0, 0.0, 0.0)
+        self.proprio_floats = (0.0, 0.0, 0.0, False, self.trial_time)
+        self._goal_points = ((0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
+        self._reward_keys = {name: f"reward_{name}" for name in self.task.reward_terms}
+        self._renderer = None
+        self._onboard = None
+
+    # --- Gymnasium API --------------------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start a trial. ``options={"start": StartState(...)}`` places everything as given instead of
+        sampling it from the task."""
+        super().reset(seed=seed)
+        self._normals.reset(self.np_random)
+        start = (options or {}).get("start")
+        if start is None:
+            start = self.task.sample_start(self.np_random)
+        elif not isinstance(start, StartState):
+            raise ValueError(f"options['start'] must be a StartState, got {type(start).__name__}")
+        self.start = start
+        self.world.reset(start.robot, start.ball, start.defenders)
+        self.task.reset(self.world, start)
+        side = start.target_side
+        goal = self.field.goal_center(side)
+        left, right = self.field.goal_posts(side)
+        self._goal_points = (
+            (float(goal[0]), float(goal[1])),
+            (float(left[0]), float(left[1])),
+            (float(right[0]), float(right[1])),
+        )
+        self.elapsed = 0.0
+        self.step_count = 0
+        self.odometry_floats = (0.0, 0.0, 0.0)
+        self._measure()
+        self.observation_type.reset()
+        obs = self.observation_type.observe()
+        return obs, self._info(False, None, {})
+
+    def step(self, action):
+        command = self._command(action)
+        w = self.world
+        x0, y0, t0 = w.robot_x, w.robot_y, w.robot_theta
+        w.step(command, self.dt)
+        self.elapsed += self.dt
+        self.step_count += 1
+        # Odometry: true motion in the previous robot frame, with noise proportional to it.
+        c, s = math.cos(t0), math.sin(t0)
+        ddx, ddy = w.robot_x - x0, w.robot_y - y0
+        dx, dy = c * ddx + s * ddy, -s * ddx + c * ddy
+        dth = w.robot_theta - t0
+        dth = math.atan2(math.sin(dth), math.cos(dth))
+        if self.noise.enabled:
+            n = self._normals
+            travel = math.hypot(dx, dy)
+            st = self.noise.odom_translation * travel
+            sr = self.noise.odom_rotation * abs(dth) + self.noise.odom_rotation_per_m * travel
+            dx += st * n.next()
+            dy += st * n.next()
+            dth += sr * n.next()
+        self.odometry_floats = (dx, dy, dth)
+        self._measure()
+        result = self.task.step(w, self.dt)
+        obs = self.observation_type.observe()
+        terms = result.terms
+        reward = 0.0
+        for v in terms.values():
+            reward += v
+        return obs, reward, result.terminated, False, self._info(result.success, result.failure, terms)
+
+    def _command(self, action) -> RobotCommand:
+        """``action_to_command`` without numpy in the hot path (same values; a test checks it)."""
+        if type(action) is np.ndarray and action.shape == (ACTION_SIZE,):
+            a = action.tolist()
+        else:
+            a = validate_action(action).tolist()
+        for v in a:
+            if not math.isfinite(v):
+                validate_action(action)  # raises the ValueError naming the bad components
+        lim = self.limits
+        a0, a1, a2 = (min(max(v, -1.0), 1.0) for v in a[:3])
+        vx, vy = a0 * lim.max_speed, a1 * lim.max_speed
+        speed = math.hypot(vx, vy)
+        if speed > lim.max_speed:
+            k = lim.max_speed / speed
+            vx, vy = vx * k, vy * k
+        kick = min(max(a[4], 0.0), 1.0) * lim.max_kick_speed
+        return RobotCommand(vx, vy, a2 * lim.max_angular_speed, a[3] > 0, min(kick, lim.max_kick_speed))
+
+    def _measure(self) -> None:
+        w = self.world
+        self.sensor.measure(w.robot_pose, (w.ball_x, w.ball_y), self._goal_points, w.obstacles, self._normals)
+        c, s = math.cos(w.robot_theta), math.sin(w.robot_theta)
+        vx = c * w.robot_vx + s * w.robot_vy
+        vy = -s * w.robot_vx + c * w.robot_vy
+        om = w.robot_omega
+        if self.noise.enabled:
+            n, nm = self._normals, self.noise
+            vx += nm.odom_velocity * n.next()
+            vy += nm.odom_velocity * n.next()
+            om += nm.odom_omega * n.next()
+        self.proprio_floats = (vx, vy, om, w.ball_in_dribbler_zone(), max(self.trial_time - self.elapsed, 0.0))
+
+    def _info(self, success: bool, failure: str | None, terms: dict) -> dict:
+        t = self.task
+        info = {
+            "points": t.points,
+            "success": success,
+            "failure": failure,
+            "elapsed": self.elapsed,
+            "ball_on_dribbler": self.world.ball_held,
+            "touched": t.touched,
+            "touched_with_dribbler": t.touched_with_dribbler,
+            "kicked": self.world.kicked_step,
+        }
+        keys = self._reward_keys
+        for name in t.reward_terms:
+            info[keys[name]] = terms.get(name, 0.0)
+        return info
+
+    # --- what other components read ------------------------------------------------------------------------
+    def scene(self) -> Scene:
+        """True poses now (field frame)."""
+        w = self.world
+        return Scene(
+            ego=np.array([w.robot_x, w.robot_y, w.robot_theta]),
+            ball=np.array([w.ball_x, w.ball_y, self.ball_spec.radius]),
+            robots=tuple(np.array(o) for o in w.obstacles),
+            target_side=self.task.target_side,
+            field=self.field,
+            ball_spec=self.ball_spec,
+            robot_spec=self.robot_spec,
+        )
+
+    def proprioception(self) -> Proprioception:
+        """Odometry velocity (robot frame, noisy), break-beam, time left."""
+        vx, vy, om, sensor, left = self.proprio_floats
+        return Proprioception(vx=vx, vy=vy, omega=om, ball_sensor=bool(sensor), time_left=left)
+
+    @property
+    def last_odometry(self) -> OdometryDelta:
+        """Noisy odometry motion over the last control step (previous robot frame); zero after reset."""
+        dx, dy, dth = self.odometry_floats
+        return OdometryDelta(dx, dy, dth)
+
+    def ideal_percepts(self) -> dict[str, Percept]:
+        """The ideal sensor's measurements of this step (visible slots only)."""
+        return self.sensor.percepts()
+
+    # --- rendering -------------------------------------------------------------------------------------------
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' to the env")
+            return None
+        from ssl_blackout_env.render_topdown import TopDownRenderer
+
+        if self._renderer is None:
+            self._renderer = TopDownRenderer(self.field, self.camera, self.sensor.fov.max_range)
+        top = self._renderer.render(self.scene(), ball_held=self.world.ball_held)
+        if self.render_mode == "rgb_array":
+            return top
+        if self._onboard is None:
+            try:
+                from ssl_blackout_env.onboard import OnboardRenderer
+            except ModuleNotFoundError as exc:
+                if exc.name == "ssl_blackout_env.onboard":
+                    raise RuntimeError(
+                        "render_mode 'rgb_array_onboard' needs ssl_blackout_env.onboard (the onboard camera renderer), "
+                        "which is not installed in this checkout"
+                    ) from None
+                raise
+            self._onboard = OnboardRenderer(self.camera)
+        frame_bgr, _ = self._onboard.render(self.scene())
+        return _side_by_side(top, frame_bgr[..., ::-1])
+
+    def close(self) -> None:
+        self._renderer = None
+        self._onboard = None
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state["_renderer"] = None
+        state["_onboard"] = None
+        return state
+
+
+def _side_by_side(left: np.ndarray, right: np.ndarray) -> np.ndarray:
+    """Both images at the same height (the right one resized), left then right; RGB uint8."""
+    import cv2
+
+    h = left.shape[0]
+    scale = h / right.shape[0]
+    right = cv2.resize(np.ascontiguousarray(right), (max(1, round(right.shape[1] * scale)), h), interpolation=cv2.INTER_AREA)
+    return np.ascontiguousarray(np.concatenate([left, right], axis=1))
+
+
+def _observation_table() -> str:
+    rows = [f"    | {'index':>5} | {'element':<24} | {'unit':<5} | {'low':>7} | {'high':>7} |",
+            f"    |{'-' * 7}|{'-' * 26}|{'-' * 7}|{'-' * 9}|{'-' * 9}|"]
+    meanings = {
+        "visible": "visible now (flag)",
+        "known": "ever seen (flag)",
+        "x": "x forward (robot frame)",
+        "y": "y left (robot frame)",
+        "age": "time since seen",
+        "sigma": "largest position std",
+    }
+    for idx, name, unit, lo, hi in layout.describe():
+        slot, _, field = name.partition(".")
+        text = f"{slot} {meanings[field]}" if field else name
+        rows.append(f"    | {idx:>5} | {text:<24} | {unit:<5} | {lo:>7g} | {hi:>7g} |")
+    return "\n".join(rows)
+
+
+_DOC = """
+    ## Description
+    The RoboCup SSL Vision Blackout challenge (2020/2021 technical challenges): one robot without the
+    global vision system sees the world only through its onboard camera and must grab the ball, score into
+    an empty goal, or score past a static defender with a flat kick. The world is a 2-D pymunk simulation
+    (``ssl_blackout_env.physics``) of the SSL field (Division B by default), the ball and the robots; the
+    task (``ssl_blackout_env.tasks``) samples the start, scores the trial by the rules and shapes the reward.
+
+    ## Action Space
+    ``Box(-1, 1, (5,), float32)``: vx, vy (robot frame, x ``limits.max_speed`` m/s, norm clipped),
+    angular velocity (x ``limits.max_angular_speed`` rad/s), dribbler (> 0: on), kick (> 0: flat kick at that
+    fraction of ``limits.max_kick_speed``, only with the ball on the dribbler). Values outside [-1, 1] are
+    clipped; non-finite values raise ``ValueError``. The commanded velocity is reached with at most
+    ``max_acceleration`` (3 m/s^2 by default).
+
+    ## Observation Space
+    Mode ``"state"`` (default): ``Box((35,), float32)``, egocentric, only what the onboard camera could
+    know (``perception.observation``; the robot builds the same vector from real percepts). Each slot is
+    visible when its point is inside the camera image, within 3.5 m and not hidden behind a robot; out of
+    view it keeps the last estimate carried along by the (noisy) odometry, with its age and uncertainty.
+    Slots: the ball, the target goal's centre and posts (left/right as seen facing the goal), the nearest
+    other robot. Positions are relative to the robot: x forward, y left. Unknown slots read x = y = 0,
+    age = 60, sigma = 5. Modes ``"camera"`` and ``"perception"`` come from their own modules.
+
+{table}
+
+    ## Rewards
+    The sum of the terms in ``info["reward_<name>"]`` (weights in ``tasks.RewardConfig``):
+    ``approach`` +1 per metre the dribbler centre gets closer to the ball; ``face`` +0.2 per unit increase
+    of the cosine of the ball's bearing; ``ball_progress`` (scoring tasks) +2 per metre the ball gets
+    closer to the target goal centre; ``points`` +1 per rule point gained (-1 per point lost);
+    ``time`` -0.1 per second; ``success`` +10 on success; ``failure`` -5 on a failure.
+
+    ## Starting State
+    Sampled by the task from ``np_random``: a robot pose and a stationary ball anywhere on the field (at
+    least 0.3 m inside the lines, ball at least 0.5 m from the robot, outside the defense areas in the
+    scoring tasks), the target goal side at random. ScoreDefendedGoal puts the robot on the target goal's
+    half and a static defender inside the target defense area. ``reset(options={"start": StartState(...)})``
+    places everything as given.
+
+    ## Episode End
+    Terminated on success (GrabBall: the ball on the dribbler and the robot stopped; ScoreEmptyGoal: the
+    ball in the target goal; ScoreDefendedGoal: the ball in the goal by a flat kick) or on a failure
+    (``info["failure"]``: ``ball_left_field``, ``robot_left_field``, ``robot_in_defense_area`` in the
+    scoring tasks, ``goal_not_kicked`` in ScoreDefendedGoal). Truncated by the registration's
+    ``max_episode_steps`` = 60 s x control rate (1800 at 30 Hz).
+
+    ## Info
+    ``points`` (the rules' points so far), ``success``, ``failure`` (None or a reason), ``elapsed`` (s),
+    ``reward_<term>`` for each reward term, ``ball_on_dribbler``, ``touched`` and ``touched_with_dribbler``
+    (since reset), ``kicked`` (a kick this step).
+
+    ## Arguments
+    ``task`` (name or ``Task``), ``field`` (``division_b``, ``division_a``, ``challenge_2021`` or a
+    ``FieldGeometry``), ``obs_mode`` (``state``, ``camera``, ``perception``), ``obs_options`` (passed to the
+    observation class), ``render_mode`` (None, ``rgb_array``: top-down view, ``rgb_array_onboard``:
+    top-down beside the onboard camera view), ``control_hz`` (30), ``physics_hz`` (base substep rate,
+    default ``PhysicsConfig.physics_hz``), ``camera`` (``CameraModel``, default the paper's camera),
+    ``limits`` (``CommandLimits``), ``noise`` (``NoiseModel`` or bool; False: exact measurements and
+    odometry), ``physics`` (``PhysicsConfig``), ``max_acceleration``, ``ball_deceleration`` (override the
+    physics config), ``trial_time`` (60 s), ``sensor_range`` (3.5 m).
+
+    ## Version History
+    * v0: initial version.
+"""
+
+SSLBlackoutEnv.__doc__ = "Gymnasium environment of the SSL Vision Blackout challenge.\n" + _DOC.replace(
+    "{table}", _observation_table()
+)
+
+__all__ = ["SSLBlackoutEnv", "RENDER_MODES"]

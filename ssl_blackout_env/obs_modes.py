@@ -1,0 +1,163 @@
+"""Observation modes (HighwayEnv style): small classes that own their space and build observations.
+
+``OBS_MODES`` maps a mode name to ``"module:Class"``; the class is imported only when the mode is used.
+Each class has ``__init__(env, **options)``, ``space() -> gym.Space``, ``reset()`` (called at the end of
+``env.reset``, after the task placed everything) and ``observe()`` (a fresh array each call).
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+
+import numpy as np
+from gymnasium import spaces
+
+from perception import observation as layout
+from perception.memory import MemoryConfig, OdometryMemory
+
+OBS_MODES: dict[str, str] = {
+    "state": "ssl_blackout_env.obs_modes:StateObservation",
+    "camera": "ssl_blackout_env.camera_obs:CameraObservation",
+    "perception": "ssl_blackout_env.perception_obs:PerceptionObservation",
+}
+
+
+def load_obs_mode(name: str) -> type:
+    """The observation class registered as ``name``; a clear ``ValueError`` when unknown or not installed."""
+    if not isinstance(name, str) or name not in OBS_MODES:
+        raise ValueError(f"unknown obs_mode {name!r}; choose one of {sorted(OBS_MODES)}")
+    module_name, _, class_name = OBS_MODES[name].partition(":")
+    try:
+        module = importlib.import_module(module_name)
+    except ModuleNotFoundError as exc:
+        if exc.name == module_name:
+            raise ValueError(f"obs_mode {name!r} needs the module {module_name}, which is not available") from None
+        raise
+    try:
+        return getattr(module, class_name)
+    except AttributeError:
+        raise ValueError(f"obs_mode {name!r}: module {module_name} has no class {class_name}") from None
+
+
+def observation_box() -> spaces.Box:
+    """The Box of the shared observation layout (``perception.observation``)."""
+    low, high = layout.bounds()
+    return spaces.Box(low=low, high=high, shape=(layout.OBS_SIZE,), dtype=np.float32)
+
+
+_N_FIELDS = len(layout.SLOT_FIELDS)
+_UNKNOWN = [0.0, 0.0, 0.0, 0.0, layout.MAX_AGE, layout.MAX_SIGMA]
+
+
+class StateObservation:
+    """Ideal sensor -> odometry memory -> observation vector (``perception.observation.encode``).
+
+    The ideal sensor's visible slots replace the memory; the others are carried by the env's noisy
+    odometry (``env.last_odometry``) with growing uncertainty, exactly as ``perception.memory.OdometryMemory``
+    does. The default implementation is a float-only copy of ``OdometryMemory.update`` + ``encode`` for
+    speed; ``reference=True`` runs those functions themselves (a test checks both agree).
+
+    Options: ``memory`` (a ``MemoryConfig``), ``reference`` (bool).
+    """
+
+    def __init__(self, env, memory: MemoryConfig | None = None, reference: bool = False) -> None:
+        if memory is not None and not isinstance(memory, MemoryConfig):
+            raise ValueError(f"StateObservation memory must be a MemoryConfig, got {type(memory).__name__}")
+        self.env = env
+        self.config = memory or MemoryConfig()
+        self.reference = bool(reference)
+        self._space = observation_box()
+        self._ref = OdometryMemory(self.config)
+        self._mem: dict[str, tuple[float, float, float, float, float, float, bool]] = {}
+        self._updated_at = -1
+
+    def space(self) -> spaces.Box:
+        return self._space
+
+    def reset(self) -> None:
+        self._ref.reset()
+        self._mem = {}
+        self._updated_at = -1
+        self._update(first=True)
+
+    def _update(self, first: bool = False) -> None:
+        env = self.env.unwrapped
+        if env.step_count == self._updated_at:
+            return
+        self._updated_at = env.step_count
+        if self.reference:
+            from perception.memory import OdometryDelta
+
+            odom = OdometryDelta() if first else env.last_odometry
+            self._items = self._ref.update(env.ideal_percepts(), odom, 0.0 if first else env.dt)
+            return
+        dx, dy, dth = (0.0, 0.0, 0.0) if first else env.odometry_floats
+        dt = 0.0 if first else env.dt
+        measured = env.sensor.slots
+        travel = math.hypot(dx, dy)
+        c, s = math.cos(dth), math.sin(dth)
+        drift = self.config.drift_per_metre
+        walk2 = self.config.random_walk ** 2 * dt
+        old_mem = self._mem
+        mem = {}
+        for slot in layout.SLOTS:
+            m = measured.get(slot)
+            if m is not None:
+                mem[slot] = (m[0], m[1], m[2], m[3], m[4], 0.0, True)
+                continue
+            old = old_mem.get(slot)
+            if old is None:
+                continue
+            x, y, a, b, d, age, _ = old
+            grow = (drift * (travel + abs(dth) * math.hypot(x, y))) ** 2 + walk2
+            px, py = x - dx, y - dy
+            cc, ss, cs = c * c, s * s, c * s
+            mem[slot] = (
+                c * px + s * py,
+                -s * px + c * py,
+                cc * a + 2 * cs * b + ss * d + grow,
+                cs * (d - a) + (cc - ss) * b,
+                ss * a - 2 * cs * b + cc * d + grow,
+                age + dt,
+                False,
+            )
+        self._mem = mem
+
+    def observe(self) -> np.ndarray:
+        self._update()
+        env = self.env.unwrapped
+        if self.reference:
+            return layout.encode(self._items, env.proprioception())
+        r, amax, smax = layout.MAX_RANGE, layout.MAX_AGE, layout.MAX_SIGMA
+        values: list[float] = []
+        for slot in layout.SLOTS:
+            item = self._mem.get(slot)
+            if item is None:
+                values += _UNKNOWN
+                continue
+            x, y, a, b, d, age, visible = item
+            half = 0.5 * (a - d)
+            lam = 0.5 * (a + d) + math.sqrt(half * half + b * b)
+            sigma = math.sqrt(lam) if lam > 0.0 else 0.0
+            values += (
+                1.0 if visible else 0.0,
+                1.0,
+                min(max(x, -r), r),
+                min(max(y, -r), r),
+                min(max(age, 0.0), amax),
+                min(sigma, smax),
+            )
+        vx, vy, om, sensor, left = env.proprio_floats
+        sp, w, tm = layout.MAX_SPEED, layout.MAX_OMEGA, layout.MAX_TIME
+        values += (
+            min(max(vx, -sp), sp),
+            min(max(vy, -sp), sp),
+            min(max(om, -w), w),
+            1.0 if sensor else 0.0,
+            min(max(left, 0.0), tm),
+        )
+        return np.array(values, dtype=np.float32)
+
+
+__all__ = ["OBS_MODES", "load_obs_mode", "observation_box", "StateObservation"]

@@ -1,0 +1,478 @@
+"""The 2-D physics world (pymunk 7): one driven robot, the ball, static robots and the walls.
+
+Field frame (see ``perception.field``): x towards the positive goal, y left, metres, radians.
+
+* The robot is a dynamic body pulled by a kinematic *control body* through a pivot joint and a gear
+  joint with ``max_bias = 0`` (pymunk's "tank" example): the control body carries the commanded
+  velocity, the joints transmit it with bounded force, so walls, the ball and other robots push back.
+  The commanded velocity is ramped in the field frame at ``max_acceleration`` (and the angular velocity at
+  ``max_angular_acceleration``) once per substep.
+* The ball is a circle with a constant rolling deceleration opposite its velocity
+  (it stops at zero and never reverses), applied half before and half after the substeps of each control
+  step (kick-drift-kick), which is exact for a freely rolling ball.
+* The dribbler: when it is on and the ball touches the flat front face (contact within the chord), the
+  ball is pinned to the front by a pivot joint; it is released when the dribbler goes off, when the robot
+  turns faster than ``dribbler_release_omega``, or by a kick.
+* The flat kick: only with the ball on the dribbler; sets the ball velocity along the robot heading to
+  ``min(command, max_kick_speed)``.
+* Substeps: ``physics_hz / control_hz`` per control step, refined so that the ball never moves more than
+  ``max_ball_travel`` in one substep (no tunnelling through the 0.02 m goal walls even at 6.5 m/s).
+
+Deterministic: fixed solver settings, no randomness at all (the env places things with its own rng),
+and the pymunk space is rebuilt at every ``reset`` so nothing carries over between episodes.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import pymunk
+
+from perception.field import BALL, ROBOT, BallSpec, FieldGeometry, RobotSpec
+from ssl_blackout_env.action import RULE_MAX_KICK_SPEED, RobotCommand
+
+ROBOT_TYPE = 1
+BALL_TYPE = 2
+WALL_TYPE = 3
+OBSTACLE_TYPE = 4
+
+_HELD_GROUP = 1  # shape-filter group of the robot and of the ball while it is held (no self-collision)
+
+
+@dataclass(frozen=True)
+class PhysicsConfig:
+    """Physical parameters (SI units). All values are validated."""
+
+    physics_hz: float = 120.0
+    """Base substep rate (Hz); rounded to a whole number of substeps per control step."""
+    max_acceleration: float = 3.0
+    """Ramp limit of the commanded linear velocity (m/s^2), field frame."""
+    max_angular_acceleration: float = 40.0
+    """Ramp limit of the commanded angular velocity (rad/s^2)."""
+    ball_deceleration: float = 0.5
+    """Rolling deceleration of the free ball (m/s^2)."""
+    drive_force: float = 60.0
+    """Largest force (N) the drive applies to follow the control body (pivot joint ``max_force``)."""
+    drive_torque: float = 5.0
+    """Largest torque (N m) of the drive (gear joint ``max_force``)."""
+    dribbler_release_omega: float = 5.0
+    """The held ball is lost when the robot turns faster than this (rad/s)."""
+    dribbler_capture_margin: float = 0.004
+    """How far (m) the ball centre may lie beyond the touching distance and still count as on the face."""
+    max_kick_speed: float = RULE_MAX_KICK_SPEED
+    """Cap of the kick speed (m/s); the rules allow 6.5."""
+    kick_recapture_delay: float = 0.1
+    """After a kick the dribbler cannot capture the ball for this long (s)."""
+    max_ball_travel: float = 0.02
+    """Largest ball travel (m) in one substep; faster balls get extra substeps."""
+    ball_elasticity: float = 0.6
+    """Restitution of ball-wall and ball-robot contacts."""
+    robot_elasticity: float = 0.1
+    ball_friction: float = 0.2
+    robot_friction: float = 0.3
+    iterations: int = 10
+    """Constraint-solver iterations per substep."""
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name == "iterations":
+                if not (isinstance(v, int) and v >= 1):
+                    raise ValueError(f"PhysicsConfig.iterations must be a positive integer, got {v!r}")
+                continue
+            if not (isinstance(v, (int, float)) and math.isfinite(v)):
+                raise ValueError(f"PhysicsConfig.{f.name} must be a finite number, got {v!r}")
+            positive = f.name not in ("ball_elasticity", "robot_elasticity", "ball_friction", "robot_friction",
+                                      "kick_recapture_delay", "dribbler_capture_margin")
+            if positive and v <= 0:
+                raise ValueError(f"PhysicsConfig.{f.name} must be positive, got {v!r}")
+            if v < 0:
+                raise ValueError(f"PhysicsConfig.{f.name} must not be negative, got {v!r}")
+        if self.max_kick_speed > RULE_MAX_KICK_SPEED:
+            raise ValueError(f"PhysicsConfig.max_kick_speed {self.max_kick_speed} exceeds the rule limit of 6.5 m/s")
+        if not 30.0 <= self.physics_hz <= 5000.0:
+            raise ValueError(f"PhysicsConfig.physics_hz must be within [30, 5000], got {self.physics_hz}")
+        if self.ball_elasticity > 1 or self.robot_elasticity > 1:
+            raise ValueError("PhysicsConfig elasticities must lie in [0, 1]")
+
+
+class World:
+    """The pymunk world of one trial. Call ``reset`` before ``step``.
+
+    State is exposed as plain floats (field frame) after every ``step``/``reset``: ``robot_x``,
+    ``robot_y``, ``robot_theta``, ``robot_vx``, ``robot_vy``, ``robot_omega``, ``ball_x``, ``ball_y``,
+    ``ball_vx``, ``ball_vy``, ``ball_held``; events of the last control step: ``touched_step`` (any
+    robot-ball contact), ``captured_step`` (the dribbler took the ball), ``kicked_step``.
+    """
+
+    def __init__(
+        self,
+        field: FieldGeometry,
+        config: PhysicsConfig | None = None,
+        robot_spec: RobotSpec = ROBOT,
+        ball_spec: BallSpec = BALL,
+    ) -> None:
+        self.field = field
+        self.config = config or PhysicsConfig()
+        self.robot_spec = robot_spec
+        self.ball_spec = ball_spec
+        self._outline = [tuple(map(float, p)) for p in robot_spec.outline()]
+        fd = robot_spec.front_distance
+        self._front = fd
+        self._half_chord = robot_spec.dribbler_chord / 2
+        self._hold_dist = fd + ball_spec.radius
+        self._touch_dist = fd + ball_spec.radius + self.config.dribbler_capture_margin
+        self.obstacles: tuple[tuple[float, float, float], ...] = ()
+        self.space: pymunk.Space | None = None
+        self._init_state()
+
+    # --- construction --------------------------------------------------------------------------------
+    def _init_state(self) -> None:
+        self.robot_x = self.robot_y = self.robot_theta = 0.0
+        self.robot_vx = self.robot_vy = self.robot_omega = 0.0
+        self.ball_x = self.ball_y = self.ball_vx = self.ball_vy = 0.0
+        self.ball_held = False
+        self.dribbler_on = False
+        self.touched_step = False
+        self.captured_step = False
+        self.kicked_step = False
+        self.time = 0.0
+        self._cmd_vx = self._cmd_vy = self._cmd_omega = 0.0  # ramped field-frame control velocity
+        self._no_capture_until = -1.0
+        self._touch_flag = False
+
+    def _build(self) -> None:
+        cfg = self.config
+        space = pymunk.Space()
+        if hasattr(space, "solver_mode"):  # pymunk >= 7: pin the solver instead of AUTO
+            space.solver_mode = type(space.solver_mode)["BASELINE"]
+        space.iterations = cfg.iterations
+        space.gravity = (0.0, 0.0)
+        space.damping = 1.0
+        space.sleep_time_threshold = float("inf")
+        space.collision_slop = 0.0005
+        space.collision_bias = pow(1.0 - 0.3, 120.0)
+        space.collision_persistence = 3
+        static = space.static_body
+        self._add_walls(space, static)
+
+        rs = self.robot_spec
+        moment = pymunk.moment_for_poly(rs.mass, self._outline)
+        robot = pymunk.Body(rs.mass, moment)
+        robot_shape = pymunk.Poly(robot, self._outline)
+        robot_shape.collision_type = ROBOT_TYPE
+        robot_shape.elasticity = cfg.robot_elasticity
+        robot_shape.friction = cfg.robot_friction
+        robot_shape.filter = pymunk.ShapeFilter(group=_HELD_GROUP)
+        control = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+        pivot = pymunk.PivotJoint(control, robot, (0.0, 0.0), (0.0, 0.0))
+        pivot.max_bias = 0.0
+        pivot.max_force = cfg.drive_force
+        gear = pymunk.GearJoint(control, robot, 0.0, 1.0)
+        gear.max_bias = 0.0
+        gear.max_force = cfg.drive_torque
+        space.add(robot, robot_shape, control, pivot, gear)
+
+        bs = self.ball_spec
+        ball = pymunk.Body(bs.mass, pymunk.moment_for_circle(bs.mass, 0.0, bs.radius))
+        ball_shape = pymunk.Circle(ball, bs.radius)
+        ball_shape.collision_type = BALL_TYPE
+        ball_shape.elasticity = cfg.ball_elasticity
+        ball_shape.friction = cfg.ball_friction
+        space.add(ball, ball_shape)
+
+        for ox, oy, oth in self.obstacles:
+            body = pymunk.Body(body_type=pymunk.Body.STATIC)
+            body.position = (ox, oy)
+            body.angle = oth
+            shape = pymunk.Poly(body, self._outline)
+            shape.collision_type = OBSTACLE_TYPE
+            shape.elasticity = cfg.robot_elasticity
+            shape.friction = cfg.robot_friction
+            space.add(body, shape)
+
+        space.on_collision(ROBOT_TYPE, BALL_TYPE, pre_solve=self._on_robot_ball)
+        self.space = space
+        self._robot, self._robot_shape, self._control = robot, robot_shape, control
+        self._ball, self._ball_shape = ball, ball_shape
+        self._hold_joint: pymunk.PivotJoint | None = None
+        self._free_filter = ball_shape.filter
+        self._held_filter = pymunk.ShapeFilter(group=_HELD_GROUP)
+
+    def _add_walls(self, space: pymunk.Space, static: pymunk.Body) -> None:
+        f, cfg = self.field, self.config
+        # Boundary: four thick boxes whose inner faces are the boundary wall's inner face.
+        hx, hy = f.half_length + f.boundary_width, f.half_width + f.boundary_width
+        t = 0.5
+        boxes = [
+            ((hx, -hy - t), (hx + t, -hy - t), (hx + t, hy + t), (hx, hy + t)),
+            ((-hx - t, -hy - t), (-hx, -hy - t), (-hx, hy + t), (-hx - t, hy + t)),
+            ((-hx, hy), (hx, hy), (hx, hy + t), (-hx, hy + t)),
+            ((-hx, -hy - t), (hx, -hy - t), (hx, -hy), (-hx, -hy)),
+        ]
+        r = f.wall_thickness / 2
+        for side in (1, -1):
+            for a, b in f.goal_walls(side):
+                ax, ay, bx, by = float(a[0]), float(a[1]), float(b[0]), float(b[1])
+                seg = pymunk.Segment(static, (ax, ay), (bx, by), r)
+                seg.collision_type = WALL_TYPE
+                seg.elasticity = cfg.ball_elasticity
+                seg.friction = cfg.ball_friction
+                space.add(seg)
+        for verts in boxes:
+            shape = pymunk.Poly(static, verts)
+            shape.collision_type = WALL_TYPE
+            shape.elasticity = cfg.ball_elasticity
+            shape.friction = cfg.ball_friction
+            space.add(shape)
+
+    def _on_robot_ball(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data) -> None:
+        self._touch_flag = True
+
+    # --- episode ---------------------------------------------------------------------------------------
+    def reset(
+        self,
+        robot_pose: tuple[float, float, float],
+        ball_xy: tuple[float, float],
+        obstacles: tuple[tuple[float, float, float], ...] = (),
+        ball_velocity: tuple[float, float] = (0.0, 0.0),
+        robot_velocity: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    ) -> None:
+        """Rebuild the space with the robot at ``robot_pose`` (x, y, theta), the ball at ``ball_xy``,
+        static robots at ``obstacles`` (x, y, theta each); velocities in the field frame."""
+        values = [*robot_pose, *ball_xy, *ball_velocity, *robot_velocity]
+        if len(robot_pose) != 3 or len(ball_xy) != 2 or not all(math.isfinite(float(v)) for v in values):
+            raise ValueError(f"World.reset needs finite robot_pose (x, y, theta) and ball_xy (x, y), got {robot_pose}, {ball_xy}")
+        self.obstacles = tuple((float(o[0]), float(o[1]), float(o[2])) for o in obstacles)
+        self._init_state()
+        self._build()
+        self._robot.position = (float(robot_pose[0]), float(robot_pose[1]))
+        self._robot.angle = float(robot_pose[2])
+        self._robot.velocity = (float(robot_velocity[0]), float(robot_velocity[1]))
+        self._robot.angular_velocity = float(robot_velocity[2])
+        self._cmd_vx, self._cmd_vy, self._cmd_omega = (float(v) for v in robot_velocity)
+        self._control.velocity = (self._cmd_vx, self._cmd_vy)
+        self._control.angular_velocity = self._cmd_omega
+        self._ball.position = (float(ball_xy[0]), float(ball_xy[1]))
+        self._ball.velocity = (float(ball_velocity[0]), float(ball_velocity[1]))
+        self.space.reindex_shapes_for_body(self._robot)
+        self.space.reindex_shapes_for_body(self._ball)
+        self._read_state()
+
+    def substeps(self, dt: float) -> int:
+        """Base number of substeps for a control period ``dt``."""
+        return max(1, round(dt * self.config.physics_hz))
+
+    def step(self, command: RobotCommand, dt: float) -> None:
+        """Advance by one control period ``dt`` (s) under ``command`` (robot frame, already clamped)."""
+        cfg = self.config
+        space = self.space
+        robot, ball, control = self._robot, self._ball, self._control
+        self.touched_step = self.captured_step = self.kicked_step = False
+        self.dribbler_on = bool(command.dribbler)
+        if self.ball_held and (not self.dribbler_on or command.kick_speed > 0.0):
+            self._release()
+            if command.kick_speed > 0.0:
+                speed = min(command.kick_speed, cfg.max_kick_speed)
+                th = robot.angle
+                ball.velocity = (speed * math.cos(th), speed * math.sin(th))
+                self.kicked_step = True
+                self._no_capture_until = self.time + cfg.kick_recapture_delay
+
+        if not self.ball_held:
+            self._decelerate_ball(0.5 * dt)
+        n = self.substeps(dt)
+        h = dt / n
+        # Refine the substeps so that the ball travels at most max_ball_travel per substep; near the robot
+        # bound its speed by what a hit from the robot could add.
+        bvx, bvy = ball.velocity
+        vb = math.hypot(bvx, bvy)
+        if not self.ball_held:
+            rx, ry = robot.position
+            bx, by = ball.position
+            rvx, rvy = robot.velocity
+            reach = self.robot_spec.radius * max(abs(robot.angular_velocity), abs(command.omega))
+            vr = max(math.hypot(rvx, rvy), math.hypot(command.vx, command.vy)) + reach
+            gap = math.hypot(bx - rx, by - ry) - self.robot_spec.radius - self.ball_spec.radius
+            if gap < (vr + vb) * dt + 0.01:
+                vb += (1.0 + cfg.ball_elasticity) * vr
+        if vb * h > cfg.max_ball_travel:
+            k = math.ceil(vb * h / cfg.max_ball_travel)
+            n *= k
+            h = dt / n
+        cvx, cvy, com = command.vx, command.vy, command.omega
+        dv_max = cfg.max_acceleration * h
+        dw_max = cfg.max_angular_acceleration * h
+        release_omega = cfg.dribbler_release_omega
+        vx, vy, om = self._cmd_vx, self._cmd_vy, self._cmd_omega
+        t = self.time
+        for _ in range(n):
+            th = robot.angle
+            c, s = math.cos(th), math.sin(th)
+            ex = c * cvx - s * cvy - vx
+            ey = s * cvx + c * cvy - vy
+            ew = com - om
+            if ex != 0.0 or ey != 0.0 or ew != 0.0:
+                e = math.hypot(ex, ey)
+                if e > dv_max:
+                    k = dv_max / e
+                    vx += ex * k
+                    vy += ey * k
+                else:
+                    vx += ex
+                    vy += ey
+                om += max(-dw_max, min(dw_max, ew))
+                control.velocity = (vx, vy)
+                control.angular_velocity = om
+            space.step(h)
+            t += h
+            if self._touch_flag:
+                self._touch_flag = False
+                self.touched_step = True
+                if self.dribbler_on and not self.ball_held and t >= self._no_capture_until:
+                    self._try_capture()
+            if self.ball_held and abs(robot.angular_velocity) > release_omega:
+                self._release()
+        self._cmd_vx, self._cmd_vy, self._cmd_omega = vx, vy, om
+        self.time = t
+        if not self.ball_held:
+            self._decelerate_ball(0.5 * dt)
+        self._read_state()
+
+    def _decelerate_ball(self, duration: float) -> None:
+        """Rolling deceleration over ``duration`` s, applied as one velocity change (half a control
+        period before and half after the substeps: a kick-drift-kick split, exact for free rolling)."""
+        ball = self._ball
+        bvx, bvy = ball.velocity
+        speed = math.hypot(bvx, bvy)
+        if speed > 0.0:
+            dv = self.config.ball_deceleration * duration
+            if speed <= dv:
+                ball.velocity = (0.0, 0.0)
+            else:
+                k = 1.0 - dv / speed
+                ball.velocity = (bvx * k, bvy * k)
+
+    # --- dribbler ----------------------------------------------------------------------------------------
+    def _ball_in_robot_frame(self) -> tuple[float, float]:
+        rx, ry = self._robot.position
+        bx, by = self._ball.position
+        th = self._robot.angle
+        c, s = math.cos(th), math.sin(th)
+        dx, dy = bx - rx, by - ry
+        return c * dx + s * dy, -s * dx + c * dy
+
+    def _try_capture(self) -> None:
+        if abs(self._robot.angular_velocity) > self.config.dribbler_release_omega:
+            return
+        xr, yr = self._ball_in_robot_frame()
+        if xr < self._front or xr > self._touch_dist or abs(yr) > self._half_chord:
+            return
+        robot, ball = self._robot, self._ball
+        th = robot.angle
+        c, s = math.cos(th), math.sin(th)
+        rx, ry = robot.position
+        d = self._hold_dist
+        ball.position = (rx + c * d, ry + s * d)
+        rvx, rvy = robot.velocity
+        w = robot.angular_velocity
+        ball.velocity = (rvx - w * s * d, rvy + w * c * d)
+        self.space.reindex_shapes_for_body(ball)
+        joint = pymunk.PivotJoint(robot, ball, (d, 0.0), (0.0, 0.0))
+        self.space.add(joint)
+        self._hold_joint = joint
+        self._ball_shape.filter = self._held_filter
+        self.ball_held = True
+        self.captured_step = True
+
+    def _release(self) -> None:
+        if self._hold_joint is not None:
+            self.space.remove(self._hold_joint)
+            self._hold_joint = None
+        self._ball_shape.filter = self._free_filter
+        self.ball_held = False
+
+    # --- state -------------------------------------------------------------------------------------------
+    def _read_state(self) -> None:
+        r, b = self._robot, self._ball
+        self.robot_x, self.robot_y = r.position
+        self.robot_theta = r.angle
+        self.robot_vx, self.robot_vy = r.velocity
+        self.robot_omega = r.angular_velocity
+        self.ball_x, self.ball_y = b.position
+        self.ball_vx, self.ball_vy = b.velocity
+
+    def ball_in_dribbler_zone(self) -> bool:
+        """Break-beam: the ball is held, or its centre lies in the box in front of the flat face."""
+        if self.ball_held:
+            return True
+        c, s = math.cos(self.robot_theta), math.sin(self.robot_theta)
+        dx, dy = self.ball_x - self.robot_x, self.ball_y - self.robot_y
+        xr = c * dx + s * dy
+        yr = -s * dx + c * dy
+        return self._front <= xr <= self._front + 2 * self.ball_spec.diameter and abs(yr) <= self._half_chord
+
+    @property
+    def robot_pose(self) -> tuple[float, float, float]:
+        return (self.robot_x, self.robot_y, self.robot_theta)
+
+    @property
+    def robot_speed(self) -> float:
+        return math.hypot(self.robot_vx, self.robot_vy)
+
+    @property
+    def ball_speed(self) -> float:
+        return math.hypot(self.ball_vx, self.ball_vy)
+
+    def set_ball(self, xy: tuple[float, float], velocity: tuple[float, float] = (0.0, 0.0)) -> None:
+        """Place the free ball (releases it from the dribbler); for tests and scripted setups."""
+        self._release()
+        self._ball.position = (float(xy[0]), float(xy[1]))
+        self._ball.velocity = (float(velocity[0]), float(velocity[1]))
+        self.space.reindex_shapes_for_body(self._ball)
+        self._read_state()
+
+    # --- pickling: rebuild the space from a snapshot of the state ---------------------------------------
+    def __getstate__(self) -> dict:
+        state = {k: v for k, v in self.__dict__.items() if not k.startswith("_") or k in _PLAIN_PRIVATE}
+        state.pop("space", None)
+        state["_built"] = self.space is not None
+        if self.space is not None:
+            r, b = self._robot, self._ball
+            state["_snapshot"] = (
+                tuple(r.position), r.angle, tuple(r.velocity), r.angular_velocity,
+                tuple(b.position), tuple(b.velocity), b.angle, b.angular_velocity,
+                tuple(self._control.position), self._control.angle,
+            )
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        built = state.pop("_built")
+        snap = state.pop("_snapshot", None)
+        held = state.get("ball_held", False)
+        self.__dict__.update(state)
+        self.space = None
+        if built:
+            self._build()
+            r, b = self._robot, self._ball
+            r.position, r.angle, r.velocity, r.angular_velocity = snap[0], snap[1], snap[2], snap[3]
+            b.position, b.velocity, b.angle, b.angular_velocity = snap[4], snap[5], snap[6], snap[7]
+            self._control.position, self._control.angle = snap[8], snap[9]
+            self._control.velocity = (self._cmd_vx, self._cmd_vy)
+            self._control.angular_velocity = self._cmd_omega
+            self.space.reindex_shapes_for_body(r)
+            self.space.reindex_shapes_for_body(b)
+            if held:
+                joint = pymunk.PivotJoint(r, b, (self._hold_dist, 0.0), (0.0, 0.0))
+                self.space.add(joint)
+                self._hold_joint = joint
+                self._ball_shape.filter = self._held_filter
+
+
+_PLAIN_PRIVATE = (
+    "_outline", "_front", "_half_chord", "_hold_dist", "_touch_dist", "_cmd_vx", "_cmd_vy", "_cmd_omega",
+    "_no_capture_until", "_touch_flag",
+)
+
+__all__ = ["PhysicsConfig", "World"]
