@@ -1,0 +1,131 @@
+"""The robot config: the example file parses, every refused configuration names its problem."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from hardware.config import ConfigError, load_config
+
+EXAMPLE = Path(__file__).resolve().parents[1] / "hardware" / "robot.example.toml"
+
+
+def write(tmp_path: Path, body: str, files: bool = True) -> Path:
+    if files:
+        (tmp_path / "camera.yaml").write_text("%YAML:1.0\n")
+        (tmp_path / "det.onnx").write_bytes(b"onnx")
+        (tmp_path / "reg.json").write_text("{}")
+        (tmp_path / "policy.onnx").write_bytes(b"onnx")
+    p = tmp_path / "robot.toml"
+    p.write_text(body)
+    return p
+
+
+BASE = """
+[camera]
+calibration = "camera.yaml"
+[perception]
+detector = "det.onnx"
+[policy]
+model = "scripted:grab_ball"
+"""
+
+
+def test_example_config_parses_without_files():
+    cfg = load_config(EXAMPLE, check_files=False)
+    assert cfg.camera.kind == "v4l2" and (cfg.camera.width, cfg.camera.height, cfg.camera.fps) == (640, 480, 30.0)
+    assert cfg.link.kind == "udp" and cfg.link.port == 20011
+    assert cfg.limits.max_speed == 1.5 and cfg.safety.watchdog_timeout == pytest.approx(0.1)
+    assert cfg.policy.scripted_task == "grab_ball"
+    assert cfg.camera.calibration == (EXAMPLE.parent / "../calibration/camera.yaml").resolve()
+
+
+def test_minimal_config_defaults(tmp_path):
+    cfg = load_config(write(tmp_path, BASE))
+    assert cfg.camera.calibration == tmp_path / "camera.yaml"
+    assert cfg.link.kind == "dry-run" and cfg.start.kind == "keyboard"
+    assert cfg.safety.watchdog_timeout == 0.1 and cfg.trial.time_limit == 30.0
+    assert cfg.recording.dir is None and cfg.source == (tmp_path / "robot.toml")
+
+
+def test_onnx_policy_and_regression_paths(tmp_path):
+    body = BASE.replace('model = "scripted:grab_ball"', 'model = "policy.onnx"').replace(
+        'detector = "det.onnx"', 'detector = "det.onnx"\nregression = "reg.json"')
+    cfg = load_config(write(tmp_path, body))
+    assert cfg.policy.onnx_path == tmp_path / "policy.onnx" and cfg.policy.scripted_task is None
+    assert cfg.perception.regression == tmp_path / "reg.json"
+
+
+REFUSED = [
+    # (replace this, with that, error type, message fragment)
+    ("[camera]", "[camera]\ncolour = 1", ConfigError, "unknown key(s) 'colour' in [camera]"),
+    ("[camera]", "[cameras]\n[camera]", ConfigError, "unknown section(s) 'cameras'"),
+    ('calibration = "camera.yaml"', 'calibration = "nope.yaml"', FileNotFoundError, "[camera] calibration: no such file"),
+    ('calibration = "camera.yaml"', "", ConfigError, "[camera] calibration: is required"),
+    ('detector = "det.onnx"', 'detector = "missing.onnx"', FileNotFoundError, "[perception] detector: no such file"),
+    ('detector = "det.onnx"', 'detector = "det.onnx"\nregression = "r.json"', FileNotFoundError, "regression"),
+    ('model = "scripted:grab_ball"', 'model = "scripted:dance"', ConfigError, "unknown scripted task 'dance'"),
+    ('model = "scripted:grab_ball"', 'model = "scripted:empty_goal"', ConfigError, "[trial] task is 'grab_ball'"),
+    ('model = "scripted:grab_ball"', 'model = "policy.pt"', ConfigError, "scripted:<task>"),
+    ('model = "scripted:grab_ball"', 'model = "gone.onnx"', FileNotFoundError, "[policy] model"),
+    ("[camera]", "[camera]\nkind = \"webcam\"", ConfigError, "[camera] kind: must be one of"),
+    ("[camera]", "[camera]\nfps = 0", ConfigError, "[camera] fps: must be in (0.0"),
+    ("[camera]", "[camera]\nwidth = 640.5", ConfigError, "[camera] width: must be an integer"),
+    ("[camera]", "[camera]\nfourcc = \"MJPEG\"", ConfigError, "fourcc"),
+    ("[camera]", "[camera]\nkind = \"gstreamer\"\npipeline = \"v4l2src ! videoconvert\"", ConfigError, "appsink"),
+    ("[camera]", "[camera]\nkind = \"images\"", ConfigError, "[camera] path: is required"),
+    ("[camera]", "[camera]\nkind = \"images\"\npath = \"nodir\"", FileNotFoundError, "no such directory"),
+    ("[camera]", "[camera]\nfps = nan", ConfigError, "must be finite"),
+]
+EXTRA_REFUSED = [
+    ("[link]\nkind = \"radio\"", ConfigError, "[link] kind: must be one of udp, serial, dry-run"),
+    ("[link]\nport = 70000", ConfigError, "[link] port: must be in [1, 65535]"),
+    ("[link]\nport = \"9000\"", ConfigError, "[link] port: must be an integer"),
+    ("[link]\nreply_timeout = 0", ConfigError, "reply_timeout"),
+    ("[link]\ndribbler_speed = 2", ConfigError, "dribbler_speed"),
+    ("[limits]\nmax_speed = -1", ConfigError, "[limits] max_speed"),
+    ("[limits]\nmax_kick_speed = 8.0", ConfigError, "max_kick_speed"),
+    ("[limits]\nmax_speed = true", ConfigError, "must be a number"),
+    ("[safety]\nwatchdog_timeout = 5", ConfigError, "watchdog_timeout"),
+    ("[start]\nkind = \"whistle\"", ConfigError, "[start] kind"),
+    ("[trial]\ntime_limit = -3", ConfigError, "time_limit"),
+    ("[trial]\ntask = \"penalty\"", ConfigError, "[trial] task"),
+    ("[recording]\nvideo = \"yes\"", ConfigError, "true or false"),
+    ("[recording]\nsize = 3", ConfigError, "unknown key(s) 'size' in [recording]"),
+    ("limits = 3", ConfigError, "[limits] must be a table"),
+]
+
+
+@pytest.mark.parametrize("old,new,exc,fragment", REFUSED)
+def test_refused_configs(tmp_path, old, new, exc, fragment):
+    body = BASE.replace(old, new, 1)
+    with pytest.raises(exc) as info:
+        load_config(write(tmp_path, body))
+    assert fragment in str(info.value)
+
+
+@pytest.mark.parametrize("extra,exc,fragment", EXTRA_REFUSED)
+def test_refused_sections(tmp_path, extra, exc, fragment):
+    body = extra + "\n" + BASE if extra.startswith("limits =") else BASE + extra + "\n"
+    with pytest.raises(exc) as info:
+        load_config(write(tmp_path, body))
+    assert fragment in str(info.value)
+
+
+def test_missing_required_section(tmp_path):
+    with pytest.raises(ConfigError, match=r"section \[perception\] is required"):
+        load_config(write(tmp_path, BASE.replace('[perception]\ndetector = "det.onnx"', "")))
+
+
+def test_missing_and_malformed_files(tmp_path):
+    with pytest.raises(FileNotFoundError, match="config file not found"):
+        load_config(tmp_path / "nope.toml")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_config(write(tmp_path, "[camera\n"))
+
+
+def test_recording_dir_that_is_a_file(tmp_path):
+    (tmp_path / "runs").write_text("")
+    with pytest.raises(ConfigError, match="not a directory"):
+        load_config(write(tmp_path, BASE + '[recording]\ndir = "runs"\n'))
