@@ -1,0 +1,553 @@
+"""The robot program's loop, at the camera's rate:
+
+    capture -> perception pipeline -> observation -> policy -> action -> command -> watchdog gate -> link
+
+Trial flow (like a challenge trial): WAITING (the robot is held with the stop command; perception runs so
+the tracker is warm) -> START (start signal) -> RUNNING (the policy drives) -> ENDED. A trial ends on
+success, on the time limit, on a STOP / HALT / FAILURE command, at the end of a replayed stream, or when
+the watchdog latched (stall, exception, silent robot, SIGINT/SIGTERM). After the end the robot stays
+stopped: the watchdog repeats the stop command until the program exits.
+
+Success: for ``grab_ball`` the robot decides itself (ball sensor on with the robot stopped for
+``success_hold`` s, the task's rule); for the goal tasks the referee says so (``SUCCESS`` / ``GOAL``;
+in ``--sim`` the simulator peer sends it).
+
+Referee-style start signal (UDP, one ASCII word per datagram, case-insensitive, surrounding whitespace
+ignored; e.g. ``echo -n START | nc -u -w0 ROBOT_IP 10010``):
+
+    START (aliases FORCE_START, NORMAL_START)   start the trial
+    STOP                                        end the trial (not a success), robot stopped
+    HALT                                        end the trial, robot stopped
+    SUCCESS (alias GOAL)                        the referee saw the task done: end as a success
+    FAILURE                                     end as a failure
+
+Clocks: the trial clock (time limit, ``time_left``, ``dt``) runs on the frame timestamps, so a replay or
+the lock-stepped simulator behave like the live robot; the watchdog runs on ``time.monotonic()``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import queue
+import socket
+import sys
+import threading
+import time
+from abc import ABC, abstractmethod
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Protocol
+
+import numpy as np
+
+from hardware.camera_source import EndOfStream, Frame, FrameSource, SourceError
+from hardware.links import RobotLink, RobotState
+from hardware.watchdog import Watchdog
+from perception.memory import OdometryDelta
+from perception.observation import Proprioception, encode
+from ssl_blackout_env.action import CommandLimits, action_to_command
+
+REFEREE_COMMANDS: dict[str, str] = {
+    "START": "START",
+    "FORCE_START": "START",
+    "NORMAL_START": "START",
+    "STOP": "STOP",
+    "HALT": "HALT",
+    "SUCCESS": "SUCCESS",
+    "GOAL": "SUCCESS",
+    "FAILURE": "FAILURE",
+}
+
+OUTCOMES = ("success", "failure", "time_limit", "stopped", "halted", "end_of_stream", "watchdog", "error", "interrupted")
+
+
+def parse_referee(data: bytes) -> str | None:
+    """The canonical command of one referee datagram (``START``, ``STOP``, ``HALT``, ``SUCCESS``,
+    ``FAILURE``), or None when it is not one."""
+    try:
+        word = data.decode("ascii").strip().upper()
+    except UnicodeDecodeError:
+        return None
+    return REFEREE_COMMANDS.get(word)
+
+
+# --- start signals ------------------------------------------------------------------------------------
+class StartSignal(ABC):
+    @abstractmethod
+    def poll(self) -> list[str]:
+        """Referee commands received since the last call (canonical names), oldest first."""
+
+    def close(self) -> None:
+        pass
+
+    def describe(self) -> str:
+        return type(self).__name__
+
+
+class QueueSignal(StartSignal):
+    """Commands pushed by code (tests, replay of a recorded run, ``immediate`` start)."""
+
+    def __init__(self, *initial: str) -> None:
+        self._q: queue.SimpleQueue[str] = queue.SimpleQueue()
+        for c in initial:
+            self.push(c)
+
+    def push(self, command: str) -> None:
+        canon = REFEREE_COMMANDS.get(command.upper())
+        if canon is None:
+            raise ValueError(f"unknown referee command {command!r}; expected one of {sorted(REFEREE_COMMANDS)}")
+        self._q.put(canon)
+
+    def poll(self) -> list[str]:
+        out = []
+        while True:
+            try:
+                out.append(self._q.get_nowait())
+            except queue.Empty:
+                return out
+
+    def describe(self) -> str:
+        return "immediate start"
+
+
+class UdpRefereeSignal(StartSignal):
+    """Referee-style text commands (see the module docstring) on a UDP port."""
+
+    def __init__(self, host: str = "0.0.0.0", port: int = 10010) -> None:
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self._sock.bind((host, int(port)))
+        except OSError as exc:
+            self._sock.close()
+            raise OSError(f"cannot listen for referee commands on udp {host}:{port}: {exc}") from exc
+        self._sock.setblocking(False)
+        self.ignored = 0
+
+    @property
+    def address(self) -> tuple[str, int]:
+        return self._sock.getsockname()
+
+    def poll(self) -> list[str]:
+        out = []
+        while True:
+            try:
+                data, _ = self._sock.recvfrom(256)
+            except (BlockingIOError, InterruptedError):
+                return out
+            cmd = parse_referee(data)
+            if cmd is None:
+                self.ignored += 1
+            else:
+                out.append(cmd)
+
+    def close(self) -> None:
+        self._sock.close()
+
+    def describe(self) -> str:
+        host, port = self.address
+        return f"referee commands on udp {host}:{port} (START, STOP, HALT, SUCCESS, FAILURE)"
+
+
+class KeyboardSignal(StartSignal):
+    """Lines typed on stdin: Enter or ``start`` starts, ``s``/``stop`` stops, ``h``/``halt`` halts,
+    ``g``/``success`` declares success, ``f``/``failure`` failure."""
+
+    KEYS = {"": "START", "start": "START", "s": "STOP", "stop": "STOP", "h": "HALT", "halt": "HALT",
+            "g": "SUCCESS", "success": "SUCCESS", "goal": "SUCCESS", "f": "FAILURE", "failure": "FAILURE"}
+
+    def __init__(self, stream=None) -> None:
+        self._inner = QueueSignal()
+        self._stream = stream if stream is not None else sys.stdin
+        threading.Thread(target=self._read, name="keyboard", daemon=True).start()
+
+    def _read(self) -> None:
+        for line in self._stream:
+            cmd = self.KEYS.get(line.strip().lower())
+            if cmd is not None:
+                self._inner.push(cmd)
+
+    def poll(self) -> list[str]:
+        return self._inner.poll()
+
+    def describe(self) -> str:
+        return "keyboard: Enter = START, s = STOP, h = HALT, g = SUCCESS, f = FAILURE"
+
+
+# --- timing statistics --------------------------------------------------------------------------------
+class StageTimer:
+    """Per-stage durations (ms) with mean / median / 95th percentile / max."""
+
+    def __init__(self) -> None:
+        self._samples: dict[str, list[float]] = {}
+
+    def add(self, stage: str, ms: float) -> None:
+        self._samples.setdefault(stage, []).append(float(ms))
+
+    def summary(self) -> dict[str, dict[str, float]]:
+        out = {}
+        for stage, vals in self._samples.items():
+            a = np.asarray(vals)
+            out[stage] = {"n": int(a.size), "mean": float(a.mean()), "p50": float(np.median(a)),
+                          "p95": float(np.percentile(a, 95)), "max": float(a.max())}
+        return out
+
+    def table(self) -> str:
+        rows = ["stage           n    mean ms   p50 ms   p95 ms   max ms"]
+        for stage, s in self.summary().items():
+            rows.append(f"{stage:<12} {s['n']:>5} {s['mean']:>9.2f} {s['p50']:>8.2f} {s['p95']:>8.2f} {s['max']:>8.2f}")
+        return "\n".join(rows)
+
+
+# --- recording ----------------------------------------------------------------------------------------
+def _jsonable(v: Any) -> Any:
+    if isinstance(v, dict):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return _jsonable(v.tolist())
+    if isinstance(v, (np.floating, float)):
+        f = float(v)
+        return f if math.isfinite(f) else None
+    if isinstance(v, (np.integer,)):
+        return int(v)
+    if isinstance(v, (np.bool_,)):
+        return bool(v)
+    if isinstance(v, Path):
+        return str(v)
+    if hasattr(v, "value") and hasattr(v, "name"):  # enums
+        return v.name
+    return v
+
+
+class Recorder:
+    """Writes ``frames.avi`` (lossless FFV1 where OpenCV has it, else MJPG) and ``log.jsonl`` (one JSON
+    object per line: a ``header``, one ``frame`` record per processed frame, ``event`` records, and the
+    ``result``) into ``directory``. ``hardware.cli`` replays such a directory with ``--replay``."""
+
+    def __init__(self, directory: str | Path, video: bool = True, fps: float = 30.0) -> None:
+        self.dir = Path(directory)
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.log_path = self.dir / "log.jsonl"
+        self._log = self.log_path.open("w", encoding="utf-8")
+        self._video_enabled = video
+        self._writer = None
+        self.fps = fps
+        self.video_path = self.dir / "frames.avi"
+        self.codec: str | None = None
+        self.frames_written = 0
+
+    def write(self, record: dict[str, Any]) -> None:
+        self._log.write(json.dumps(_jsonable(record), separators=(",", ":")) + "\n")
+
+    def frame(self, image: np.ndarray) -> None:
+        if not self._video_enabled:
+            return
+        import cv2
+
+        if self._writer is None:
+            h, w = image.shape[:2]
+            for codec in ("FFV1", "MJPG"):
+                writer = cv2.VideoWriter(str(self.video_path), cv2.VideoWriter_fourcc(*codec), self.fps, (w, h))
+                if writer.isOpened():
+                    self._writer, self.codec = writer, codec
+                    break
+            if self._writer is None:
+                raise OSError(f"cannot write video {self.video_path}: no FFV1 or MJPG encoder in this OpenCV")
+        self._writer.write(image)
+        self.frames_written += 1
+
+    def close(self) -> None:
+        if self._writer is not None:
+            self._writer.release()
+            self._writer = None
+        if not self._log.closed:
+            self._log.close()
+
+
+def read_log(path: str | Path) -> list[dict[str, Any]]:
+    """The records of a ``log.jsonl`` (malformed lines raise ``ValueError`` with the line number)."""
+    out = []
+    with Path(path).open(encoding="utf-8") as f:
+        for i, line in enumerate(f, 1):
+            if not line.strip():
+                continue
+            try:
+                out.append(json.loads(line))
+            except json.JSONDecodeError as exc:
+                raise ValueError(f"{path}:{i}: not a JSON line: {exc}") from exc
+    return out
+
+
+# --- the loop -----------------------------------------------------------------------------------------
+class Pipeline(Protocol):
+    def process(self, frame_bgr: np.ndarray, odometry: OdometryDelta, dt: float) -> Any: ...
+
+
+@dataclass(frozen=True)
+class TrialResult:
+    outcome: str
+    """One of ``OUTCOMES``."""
+    reason: str
+    frames: int
+    """Frames processed, waiting included."""
+    running_frames: int
+    duration: float
+    """Trial time from START to the end, on the frame clock (s); 0 if it never started."""
+    started: bool
+    timings: dict[str, dict[str, float]] = field(default_factory=dict)
+
+    @property
+    def success(self) -> bool:
+        return self.outcome == "success"
+
+
+def _percept_record(p) -> dict[str, Any]:
+    return {"x": p.x, "y": p.y, "sigma": p.sigma, "visible": p.visible, "age": p.age, "confidence": p.confidence}
+
+
+def _detection_record(d) -> dict[str, Any]:
+    rec = {"cls": int(d.cls), "score": float(d.score)}
+    box = getattr(d, "box", None)
+    if box is not None:
+        rec["box"] = [float(v) for v in np.asarray(box).reshape(-1)]
+    return rec
+
+
+class Runner:
+    """One trial of the robot program. Everything is passed in (tests pass their own pieces):
+
+    ``source``: a ``FrameSource``; ``pipeline``: ``process(frame, OdometryDelta, dt) -> PipelineOutput``;
+    ``policy``: ``policy(obs) -> action`` with ``reset()``; ``link``: a ``RobotLink`` (clamps to the safety
+    limits); ``watchdog``: the gate in front of ``link``; ``start``: a ``StartSignal``.
+    ``action_limits``: the scaling of actions into commands (the simulator's, so a policy behaves as it was
+    trained; the link then clamps to the configured limits). ``on_frame``: called with each new frame
+    before processing (replay of a recorded run feeds the recorded odometry there).
+    """
+
+    def __init__(
+        self,
+        source: FrameSource,
+        pipeline: Pipeline,
+        policy: Callable[[np.ndarray], np.ndarray],
+        link: RobotLink,
+        watchdog: Watchdog,
+        start: StartSignal,
+        task: str,
+        time_limit: float,
+        success_hold: float = 0.2,
+        stopped_speed: float = 0.05,
+        stopped_omega: float = 0.2,
+        action_limits: CommandLimits | None = None,
+        recorder: Recorder | None = None,
+        on_frame: Callable[[Frame], None] | None = None,
+        nominal_fps: float = 30.0,
+        report_every: float = 5.0,
+        log: Callable[[str], None] | None = None,
+        max_frames: int | None = None,
+    ) -> None:
+        if not (math.isfinite(time_limit) and time_limit > 0):
+            raise ValueError(f"time_limit must be a positive number of seconds, got {time_limit!r}")
+        self.source, self.pipeline, self.policy, self.link = source, pipeline, policy, link
+        self.watchdog, self.start = watchdog, start
+        self.task = task
+        self.time_limit = float(time_limit)
+        self.success_hold = float(success_hold)
+        self.stopped_speed = float(stopped_speed)
+        self.stopped_omega = float(stopped_omega)
+        self.action_limits = action_limits or CommandLimits()
+        self.recorder = recorder
+        self.on_frame = on_frame
+        self.nominal_dt = 1.0 / nominal_fps
+        self.report_every = report_every
+        self.log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
+        self.max_frames = max_frames
+        self.timer = StageTimer()
+        self.commands: list[dict[str, Any]] = []
+
+    # ------------------------------------------------------------------------------------------------
+    def _event(self, what: str, **data: Any) -> None:
+        if self.recorder is not None:
+            self.recorder.write({"type": "event", "what": what, "wall": time.time(), **data})
+
+    def run(self) -> TrialResult:
+        wd = self.watchdog
+        waiting_msg = f"waiting for the start signal ({self.start.describe()}); robot held stopped"
+        self.log(waiting_msg)
+        self._event("waiting")
+        started = False
+        t_start: float | None = None
+        last_stamp: float | None = None
+        prev_pose: np.ndarray | None = None
+        hold_since: float | None = None
+        frames = running_frames = 0
+        last_report = time.monotonic()
+        outcome, reason = "error", "loop ended unexpectedly"
+        wd.send_stop()
+        wd.arm()
+        while True:
+            trip = wd.tripped
+            if trip is not None:
+                outcome = "interrupted" if trip.reason.startswith("signal") else "watchdog"
+                reason = trip.reason
+                break
+            ended = self._referee(started)
+            if ended is not None:
+                outcome, reason = ended
+                break
+            if not started and self._start_requested:
+                started = True
+                self._start_requested = False
+                t_start = None  # set on the next frame's timestamp
+                if hasattr(self.policy, "reset"):
+                    self.policy.reset()
+                self.log("START: trial running")
+            if self.max_frames is not None and frames >= self.max_frames:
+                outcome, reason = "end_of_stream", f"frame limit {self.max_frames} reached"
+                break
+
+            t0 = time.perf_counter()
+            try:
+                frame = self.source.read(wd.timeout)
+            except EndOfStream:
+                outcome, reason = "end_of_stream", "the replayed stream ended"
+                break
+            except (SourceError, OSError) as exc:
+                wd.trip(f"camera failed: {exc}")
+                outcome, reason = "error", f"camera failed: {exc}"
+                break
+            if frame is None:
+                continue  # the watchdog trips on its own once the stall exceeds its timeout
+            wd.feed_frame()
+            t_capture = (time.perf_counter() - t0) * 1e3
+            if self.on_frame is not None:
+                self.on_frame(frame)
+
+            state = self.link.latest()
+            pose = state.pose_array if state is not None else np.zeros(3)
+            odom = OdometryDelta.between(prev_pose, pose) if prev_pose is not None else OdometryDelta()
+            prev_pose = pose
+            dt = frame.timestamp - last_stamp if last_stamp is not None else self.nominal_dt
+            if not (math.isfinite(dt) and dt > 0):
+                dt = self.nominal_dt
+            last_stamp = frame.timestamp
+            if started and t_start is None:
+                t_start = frame.timestamp
+            elapsed = frame.timestamp - t_start if started else 0.0
+            time_left = max(0.0, self.time_limit - elapsed)
+
+            try:
+                t1 = time.perf_counter()
+                out = self.pipeline.process(frame.image, odom, dt)
+                t2 = time.perf_counter()
+                wd.feed_percept()
+                vel = state.velocity if state is not None else (0.0, 0.0, 0.0)
+                ball = bool(state.ball_on_dribbler) if state is not None else False
+                obs = encode(out.percepts_by_slot, Proprioception(vel[0], vel[1], vel[2], ball, time_left))
+                t3 = time.perf_counter()
+                action = None
+                if started:
+                    action = np.asarray(self.policy(obs), dtype=np.float64)
+                    cmd = action_to_command(action, self.action_limits)
+                t4 = time.perf_counter()
+            except Exception as exc:  # a broken pipeline or policy must never leave the robot moving
+                wd.trip(f"{type(exc).__name__} in the loop: {exc}")
+                outcome, reason = "error", f"{type(exc).__name__}: {exc}"
+                self._event("error", frame=frame.index, message=reason)
+                break
+            sent = wd.send(cmd) if started else wd.send_stop()
+            t5 = time.perf_counter()
+
+            frames += 1
+            running_frames += int(started)
+            stages = {"capture": t_capture, "pipeline": (t2 - t1) * 1e3, "observe": (t3 - t2) * 1e3,
+                      "policy": (t4 - t3) * 1e3, "send": (t5 - t4) * 1e3, "loop": (t5 - t0) * 1e3}
+            for k, v in stages.items():
+                self.timer.add(k, v)
+            for k, v in getattr(out, "timings", {}).items():
+                self.timer.add(f"pipe.{k}", v)
+            self._record(frame, started, elapsed, state, odom, dt, out, obs, action, sent, stages)
+
+            now = time.monotonic()
+            if now - last_report >= self.report_every:
+                last_report = now
+                loop = self.timer.summary().get("loop", {})
+                self.log(f"frame {frame.index}: {'running' if started else 'waiting'}, t={elapsed:.1f} s, "
+                         f"loop mean {loop.get('mean', 0):.1f} ms, p95 {loop.get('p95', 0):.1f} ms")
+
+            if started:
+                if self.task == "grab_ball" and state is not None:
+                    stopped = state.speed < self.stopped_speed and abs(state.velocity[2]) < self.stopped_omega
+                    if state.ball_on_dribbler and stopped:
+                        hold_since = frame.timestamp if hold_since is None else hold_since
+                        if frame.timestamp - hold_since >= self.success_hold - 1e-9:
+                            outcome, reason = "success", "ball on the dribbler with the robot stopped"
+                            break
+                    else:
+                        hold_since = None
+                if elapsed >= self.time_limit:
+                    outcome, reason = "time_limit", f"time limit of {self.time_limit:.1f} s reached"
+                    break
+
+        trip = wd.trip(f"trial ended: {outcome} ({reason})", fault=outcome not in ("success", "time_limit", "stopped", "halted", "end_of_stream"))
+        duration = 0.0
+        if started and t_start is not None and last_stamp is not None:
+            duration = last_stamp - t_start
+        result = TrialResult(outcome, reason, frames, running_frames, duration, started, self.timer.summary())
+        self._event("end", outcome=outcome, reason=reason, stop_at=trip.at)
+        if self.recorder is not None:
+            self.recorder.write({"type": "result", **asdict(result)})
+        self.log(f"trial ended: {outcome} ({reason}) after {duration:.2f} s, {frames} frames; robot stopped")
+        self.log(self.timer.table())
+        return result
+
+    _start_requested = False
+
+    def _referee(self, started: bool) -> tuple[str, str] | None:
+        for cmd in self.start.poll():
+            self._event("referee", command=cmd)
+            if cmd == "START":
+                if not started:
+                    self._start_requested = True
+            elif cmd == "STOP":
+                return "stopped", "STOP command"
+            elif cmd == "HALT":
+                return "halted", "HALT command"
+            elif cmd == "SUCCESS" and started:
+                return "success", "the referee reported success"
+            elif cmd == "FAILURE" and started:
+                return "failure", "the referee reported failure"
+        return None
+
+    def _record(self, frame, started, elapsed, state: RobotState | None, odom, dt, out, obs, action, sent, stages) -> None:
+        cmd_rec = None
+        if sent is not None:
+            m = sent.message
+            cmd_rec = {"sequence": m.sequence, "halt": m.halt, "vx": m.vx, "vy": m.vy, "omega": m.omega,
+                       "dribbler": m.dribbler_on, "kick_speed": m.kick_speed}
+            self.commands.append(cmd_rec)
+        if self.recorder is None:
+            return
+        self.recorder.frame(frame.image)
+        self.recorder.write({
+            "type": "frame",
+            "index": frame.index,
+            "stamp": frame.timestamp,
+            "running": started,
+            "elapsed": elapsed,
+            "dt": dt,
+            "robot": None if state is None else {
+                "sequence": state.sequence, "pose": state.pose, "velocity": state.velocity,
+                "ball_on_dribbler": state.ball_on_dribbler, "battery_voltage": state.battery_voltage,
+                "kicker_ready": state.kicker_ready,
+            },
+            "odometry": {"dx": odom.dx, "dy": odom.dy, "dtheta": odom.dtheta},
+            "detections": [_detection_record(d) for d in getattr(out, "detections", ())],
+            "percepts": {k: _percept_record(p) for k, p in out.percepts_by_slot.items()},
+            "observation": obs,
+            "action": action,
+            "command": cmd_rec,
+            "timings": stages,
+            "pipeline_timings": getattr(out, "timings", {}),
+        })
