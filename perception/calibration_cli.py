@@ -103,12 +103,15 @@ def _ground_regression(args) -> int:
     from perception.localization import GroundLocalizer
 
     camera = load_camera(args.camera)
-    samples = read_samples(args.samples, require_ground=True)
+    samples = read_samples(args.samples)
+    unmarked = sum(s.ground is None for s in samples)
     geometric = GroundLocalizer(camera, method="geometric").contact_pixels if has_mount(args.camera) else None
     regression = fit_ground_regression(samples, (camera.width, camera.height), args.folds, geometric)
     out = args.out or default_regression_path(args.camera)
     regression.save(out)
     folds = "leave-one-out" if args.folds is None else f"{args.folds}-fold"
+    if unmarked:
+        print(f"{unmarked} row(s) without ground_u, ground_v skipped")
     print(f"held-out ({folds}) residuals of the predicted contact pixel:")
     print(regression.summary())
     print(f"wrote {out}")
