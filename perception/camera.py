@@ -121,6 +121,24 @@ class CameraModel:
         object.__setattr__(self, "_r_rc", r_rc)
         object.__setattr__(self, "_r_cr", r_rc.T.copy())
         object.__setattr__(self, "_t", self.mount.translation())
+        object.__setattr__(self, "_r_fold2", self._fold_radius() ** 2)
+
+    def _fold_radius(self) -> float:
+        """Normalised radius where the radial distortion r * radial(r) stops increasing (inf if never,
+        searched up to r = 20). Beyond it the polynomial folds back and far-off points would land in the
+        image, so ``in_view`` refuses them."""
+        if not np.any(self.dist != 0):
+            return math.inf
+        r = np.linspace(0.0, 20.0, 4001)
+        xd, _ = self.distort_normalized(r, np.zeros_like(r))
+        # radial part only: tangential terms are tiny and would spoil the test along the x axis
+        d = np.zeros(8)
+        d[: self.dist.size] = self.dist
+        k1, k2, _, _, k3, k4, k5, k6 = d
+        r2 = r * r
+        rd = r * (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+        bad = np.flatnonzero((np.diff(rd) <= 0) | ~np.isfinite(rd[1:]))
+        return math.inf if bad.size == 0 else float(r[bad[0]])
 
     # --- pose ----------------------------------------------------------------------------------------
     @property
@@ -260,12 +278,17 @@ class CameraModel:
 
     # --- visibility ---------------------------------------------------------------------------------------
     def in_view(self, points_robot: np.ndarray, margin_px: float = 0.0) -> np.ndarray:
-        """Whether robot-frame points (..., 3) project inside the image (shrunk by ``margin_px``)."""
+        """Whether robot-frame points (..., 3) project inside the image (shrunk by ``margin_px``).
+
+        With distortion, points beyond the radius where the distortion polynomial folds back are never in
+        view (the polynomial would map some of them into the image although the lens cannot see them)."""
         pc = self.robot_to_camera(points_robot)
         uv = self.project_camera(pc)
-        with np.errstate(invalid="ignore"):
+        with np.errstate(invalid="ignore", divide="ignore"):
+            rn2 = (pc[..., 0] ** 2 + pc[..., 1] ** 2) / pc[..., 2] ** 2
             return (
                 (pc[..., 2] > 1e-6)
+                & (rn2 < self._r_fold2)
                 & (uv[..., 0] >= margin_px)
                 & (uv[..., 0] <= self.width - 1 - margin_px)
                 & (uv[..., 1] >= margin_px)
@@ -357,7 +380,7 @@ def _open_storage(path: Path):
         raise CameraFileError(f"camera file {path} does not exist")
     try:
         fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    except cv2.error as exc:
+    except (cv2.error, SystemError) as exc:  # the Python binding may surface parser errors as SystemError
         raise CameraFileError(f"camera file {path} is not valid OpenCV YAML/XML: {exc}") from None
     if not fs.isOpened():
         raise CameraFileError(f"camera file {path} cannot be opened as OpenCV FileStorage")
