@@ -9,9 +9,12 @@ One object, ``PerceptionPipeline``, runs the same code in the simulator's percep
    size at the distance it was localised at (``size_ratio_min`` .. ``size_ratio_max``; truncated boxes
    touching the image border are only checked against the upper bound);
 3. **localise**: balls and robots through ``perception.localization.GroundLocalizer`` (regression or
-   geometric cast); a goal's posts are its box's bottom corners back-projected onto the floor -- the left
-   corner is the left post as seen facing the goal from the field; a corner on the image border is not
-   a post (the goal is cut off there) and stays unmeasured;
+   geometric cast); a goal's posts come from its box's bottom corners back-projected onto the floor -- the
+   left corner is the left post as seen facing the goal from the field. Both corners lie on the row of the
+   *nearer* post, so the farther post is pushed out along its viewing ray until the posts are a goal width
+   apart; which post is nearer the box cannot tell, so both hypotheses go to the tracker, which keeps the
+   one that agrees with its estimate (``GoalMeasurement.alternative``). A corner on the image border is
+   not a post (the goal is cut off there) and stays unmeasured;
 4. **track** (``perception.tracker.Tracker``) with the robot's odometry since the previous frame.
 
 Robot frame: x forward, y left, z up, metres, origin on the floor below the robot centre. numpy, OpenCV and
@@ -22,7 +25,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Protocol, Sequence
 
@@ -273,6 +276,41 @@ class PerceptionPipeline:
             return f"{what} {measured:.1f} px too small for the distance (expected {expected:.1f} px)"
         return None
 
+    def complete_truncated(self, det: Detection, left: bool, top: bool, right: bool, bottom: bool) -> Detection:
+        """A ball or robot box cut off by the image border on one side, extended to the object's full size
+        (a box centre that slides inwards as an object leaves the image would look like motion).
+
+        Ball: its box is square, so the uncut side gives the cut one. Robot: the expected width at the
+        distance of its bottom edge. Boxes cut on both axes, or on opposite sides, are returned unchanged."""
+        x0, y0, x1, y1 = det.box
+        if det.cls == ObjectClass.BALL:
+            if (left or right) and not (left and right) and not (top or bottom):
+                size = y1 - y0
+                x0, x1 = (x1 - size, x1) if left else (x0, x0 + size)
+            elif (top or bottom) and not (top and bottom) and not (left or right):
+                size = x1 - x0
+                y0, y1 = (y1 - size, y1) if top else (y0, y0 + size)
+            else:
+                return det
+        elif det.cls == ObjectClass.ROBOT:
+            if not (left or right) or (left and right) or bottom:
+                return det
+            u = x1 if left else x0
+            floor = self.camera.pixel_to_floor(np.array([u, y1]))
+            if not np.all(np.isfinite(floor)):
+                return det
+            r = self.config.robot.radius
+            ray = floor - self.camera.center_robot[:2]
+            centre = floor + r * ray / max(float(np.hypot(*ray)), 1e-9)
+            width = float(self.camera.K[0, 0]) * self.config.robot.diameter / max(
+                self._depth(centre, self.config.robot.height / 2), 1e-6)
+            if width <= x1 - x0:
+                return det
+            x0, x1 = (x1 - width, x1) if left else (x0, x0 + width)
+        else:
+            return det
+        return Detection(det.cls, det.score, (x0, y0, x1, y1))
+
     def _measure_one(self, det: Detection) -> tuple[LocatedObject | None, str]:
         c = self.config
         if det.score < c.min_score:
@@ -284,7 +322,7 @@ class PerceptionPipeline:
         fx = float(self.camera.K[0, 0])
         if det.cls == ObjectClass.GOAL:
             return self._measure_goal(det, left, right, top or bottom)
-        p = self.localizer.locate(det)
+        p = self.localizer.locate(self.complete_truncated(det, left, top, right, bottom))
         if p is None:
             return None, "cannot be placed on the floor"
         reason = self._range_reason(p.xy)
@@ -320,6 +358,42 @@ class PerceptionPipeline:
         cov = c.goal_pixel_sigma**2 * (jac @ jac.T) + np.eye(2) * model**2
         return Percept(float(xy[0]), float(xy[1]), cov=0.5 * (cov + cov.T))
 
+    def _width_constrained(self, outer_l: Percept, outer_r: Percept, near_left: bool) -> tuple[Percept, Percept] | None:
+        """The goal's inner posts if the ``near_left`` (else right) outer corner is the nearer one.
+
+        Both box corners lie on the row of the *nearer* post's foot, so the farther post really lies farther
+        out on its corner's viewing ray: at the distance where the outer corners are the goal's outer width
+        apart. Returns None when no such point exists (the box is wider than the goal can look)."""
+        c = self.config
+        cam = self.camera.center_robot[:2]
+        near, far = (outer_l, outer_r) if near_left else (outer_r, outer_l)
+        width = c.field.goal_width + 2 * c.field.wall_thickness
+        q = near.xy - cam
+        ray = far.xy - cam
+        naive = float(np.hypot(*ray))
+        if naive < 1e-9:
+            return None
+        u = ray / naive
+        b = float(u @ q)
+        disc = b * b - (float(q @ q) - width * width)
+        if disc < 0:
+            return None
+        s = b + math.sqrt(disc)
+        if s < naive - 1e-6:
+            return None
+        far_xy = cam + s * u
+        # Along-ray uncertainty of the far post: the constraint amplifies the near post's error.
+        grow = max(0.0, s - naive)
+        far_cov = far.cov * (s / naive) ** 2 + np.outer(u, u) * (c.goal_sigma_per_metre * max(grow, 1.0)) ** 2
+        d = far_xy - near.xy
+        d = d / np.hypot(*d)
+        inset = c.field.wall_thickness
+        near_in = near.xy + inset * d
+        far_in = far_xy - inset * d
+        near_p = Percept(float(near_in[0]), float(near_in[1]), cov=near.cov)
+        far_p = Percept(float(far_in[0]), float(far_in[1]), cov=0.5 * (far_cov + far_cov.T))
+        return (near_p, far_p) if near_left else (far_p, near_p)
+
     def _measure_goal(self, det: Detection, cut_left: bool, cut_right: bool, cut_v: bool) -> tuple[LocatedObject | None, str]:
         c = self.config
         x0, y0, x1, y1 = det.box
@@ -340,19 +414,28 @@ class PerceptionPipeline:
         reason = self._size_reason(det, det.height, expected_h, "goal height", False)
         if reason:
             return None, reason
+        score = det.score
         if pl is not None and pr is not None:
             gap = float(np.hypot(*(pl.xy - pr.xy)))
             widest = c.size_ratio_max * (c.field.goal_width + 2 * c.field.wall_thickness)
             if gap > widest:
                 return None, f"goal posts {gap:.2f} m apart, wider than a goal"
-            centre = Percept(*((pl.xy + pr.xy) / 2), cov=(pl.cov + pr.cov) / 4, confidence=det.score)
+            hyps = [h for h in (self._width_constrained(pl, pr, near_left=True),
+                                self._width_constrained(pl, pr, near_left=False)) if h is not None]
+            if not hyps:
+                hyps = [(pl, pr)]
+            goals = [GoalMeasurement(a.moved(confidence=score), b.moved(confidence=score), confidence=score)
+                     for a, b in hyps]
+            g = goals[0] if len(goals) == 1 else replace(goals[0], alternative=goals[1])
+            a, b = hyps[0]
+            centre = Percept(*((a.xy + b.xy) / 2), cov=(a.cov + b.cov) / 4, confidence=score)
         else:
-            centre = (pl or pr).moved(confidence=det.score)
-        g = GoalMeasurement(
-            post_left=None if pl is None else pl.moved(confidence=det.score),
-            post_right=None if pr is None else pr.moved(confidence=det.score),
-            confidence=det.score,
-        )
+            centre = (pl or pr).moved(confidence=score)
+            g = GoalMeasurement(
+                post_left=None if pl is None else pl.moved(confidence=score),
+                post_right=None if pr is None else pr.moved(confidence=score),
+                confidence=score,
+            )
         return LocatedObject(det, centre, g), ""
 
 

@@ -32,13 +32,15 @@ target goal when its centre lies within ``goal_assign_radius`` (default half the
 field, 4.5 m: nearer to the target goal's estimate than the other goal can be) of the current estimate of
 the target goal's centre. The estimate is the tracked goal once seen, else the hint given to ``reset``
 (e.g. "the target goal is about 3 m ahead"); with neither, the first goal seen becomes the target goal.
-Measurements of the other goal are ignored.
+Measurements of the other goal are ignored. A goal box seen obliquely has two readings (which post is nearer,
+``GoalMeasurement.alternative``): the one nearer the estimate is used; with no estimate the track starts
+only once both readings agree (a view from in front of the goal).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -58,13 +60,14 @@ class TrackerConfig:
     """Odometry rotation error std (rad) per radian turned."""
     odom_rotation_per_metre: float = 0.02
     """Odometry rotation error std (rad) per metre travelled (wheel slip turns the robot)."""
-    ball_accel_noise: float = 3.0
-    """Ball process noise: white acceleration std (m/s^2); covers collisions, dribbling and kicks in part."""
+    ball_accel_noise: float = 0.5
+    """Ball process noise: white acceleration std (m/s^2). Small: the ball mostly lies still or rolls freely;
+    kicks and collisions are caught by the gate and ``ball_reacquire_frames``."""
     ball_deceleration: float = 0.5
     """Rolling deceleration applied to the ball's predicted speed (m/s^2); 0 for a pure constant-velocity model."""
     ball_max_speed: float = 8.0
     """Predicted ball speeds are clipped to this (m/s)."""
-    ball_initial_speed_sigma: float = 1.0
+    ball_initial_speed_sigma: float = 3.0
     """Velocity std (m/s) of a newly started ball track."""
     ball_reacquire_frames: int = 3
     """Consecutive frames with only rejected ball measurements after which the ball track restarts."""
@@ -86,6 +89,9 @@ class TrackerConfig:
     """A goal measurement belongs to the target goal when its centre is this close (m) to the estimate."""
     hint_sigma: float = 1.5
     """Std (m) attached to a goal hint given to ``reset`` (only used for assignment, never output)."""
+    goal_ambiguity: float = 0.3
+    """With no goal estimate and no hint, a goal measurement whose readings (``alternative``) place a post
+    farther apart than this (m) does not start the goal track; a later, clearer view will."""
 
     def __post_init__(self) -> None:
         for name in (
@@ -103,7 +109,7 @@ class TrackerConfig:
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"TrackerConfig.{name} must be a finite number >= 0, got {v!r}")
         for name in ("ball_max_speed", "ball_initial_speed_sigma", "gate_chi2", "goal_assign_radius", "hint_sigma",
-                     "robot_merge_distance"):
+                     "robot_merge_distance", "goal_ambiguity"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"TrackerConfig.{name} must be a finite number > 0, got {v!r}")
@@ -120,10 +126,16 @@ class GoalMeasurement:
     post_left: Percept | None = None
     post_right: Percept | None = None
     confidence: float = 1.0
+    alternative: "GoalMeasurement | None" = None
+    """Another reading of the same detection (e.g. the other post nearer); the tracker keeps the one whose
+    centre is nearer its estimate, and with no estimate uses their mean when their posts agree within
+    ``TrackerConfig.goal_ambiguity``."""
 
     def __post_init__(self) -> None:
         if self.post_left is None and self.post_right is None:
             raise ValueError("GoalMeasurement needs at least one post")
+        if self.alternative is not None and self.alternative.alternative is not None:
+            raise ValueError("GoalMeasurement.alternative must not have an alternative of its own")
 
     @property
     def centre(self) -> np.ndarray | None:
@@ -369,13 +381,38 @@ class Tracker:
             return g.post_left.xy + (est_c - self._goal.x[:2])
         return g.post_right.xy + (est_c - self._goal.x[2:])
 
+    def _resolve(self, g: GoalMeasurement, ref: tuple[np.ndarray, np.ndarray] | None) -> GoalMeasurement | None:
+        """Pick one reading of an ambiguous goal measurement (see ``GoalMeasurement.alternative``)."""
+        if g.alternative is None:
+            return g
+        a, b = replace(g, alternative=None), g.alternative
+        ca, cb = self._goal_measurement_centre(a), self._goal_measurement_centre(b)
+        if ref is not None:
+            return a if np.hypot(*(ca - ref[0])) <= np.hypot(*(cb - ref[0])) else b
+        if a.post_left is None or a.post_right is None or b.post_left is None or b.post_right is None:
+            return None
+        spread = max(float(np.hypot(*(a.post_left.xy - b.post_left.xy))),
+                     float(np.hypot(*(a.post_right.xy - b.post_right.xy))))
+        if spread > self.config.goal_ambiguity:
+            return None
+
+        def mean(p: Percept, q: Percept) -> Percept:
+            diff = p.xy - q.xy
+            return Percept(*((p.xy + q.xy) / 2), cov=(p.cov + q.cov) / 2 + np.outer(diff, diff) / 4,
+                           confidence=p.confidence)
+
+        return GoalMeasurement(mean(a.post_left, b.post_left), mean(a.post_right, b.post_right), g.confidence)
+
     def _update_goal(self, goals: tuple[GoalMeasurement, ...]) -> None:
         if not goals:
             return
         c = self.config
         ref = self._goal_reference()
+        resolved = [self._resolve(g, ref) for g in goals]
         candidates = []
-        for g in goals:
+        for g in resolved:
+            if g is None:
+                continue
             centre = self._goal_measurement_centre(g)
             dist = 0.0 if ref is None else float(np.hypot(*(centre - ref[0])))
             if dist <= c.goal_assign_radius:
