@@ -29,6 +29,11 @@ from dataclasses import dataclass, fields
 
 import pymunk
 
+try:  # pymunk's cffi binding: calling it directly skips the Python wrappers in the substep loop
+    from pymunk._chipmunk import lib as _cp
+except ImportError:  # pragma: no cover - a pymunk without the private module
+    _cp = None
+
 from perception.field import BALL, ROBOT, BallSpec, FieldGeometry, RobotSpec
 from ssl_blackout_env.action import RULE_MAX_KICK_SPEED, RobotCommand
 
@@ -52,7 +57,7 @@ class PhysicsConfig:
     """Ramp limit of the commanded angular velocity (rad/s^2)."""
     ball_deceleration: float = 0.5
     """Rolling deceleration of the free ball (m/s^2)."""
-    drive_force: float = 60.0
+    drive_force: float = 20.0
     """Largest force (N) the drive applies to follow the control body (pivot joint ``max_force``)."""
     drive_torque: float = 5.0
     """Largest torque (N m) of the drive (gear joint ``max_force``)."""
@@ -307,8 +312,12 @@ class World:
         release_omega = cfg.dribbler_release_omega
         vx, vy, om = self._cmd_vx, self._cmd_vy, self._cmd_omega
         t = self.time
+        if _cp is not None:
+            rb, cb, sp = robot._body, control._body, space._space
+            get_angle, get_omega = _cp.cpBodyGetAngle, _cp.cpBodyGetAngularVelocity
+            set_vel, set_omega, space_step = _cp.cpBodySetVelocity, _cp.cpBodySetAngularVelocity, _cp.cpSpaceStep
         for _ in range(n):
-            th = robot.angle
+            th = get_angle(rb) if _cp is not None else robot.angle
             c, s = math.cos(th), math.sin(th)
             ex = c * cvx - s * cvy - vx
             ey = s * cvx + c * cvy - vy
@@ -323,17 +332,28 @@ class World:
                     vx += ex
                     vy += ey
                 om += max(-dw_max, min(dw_max, ew))
-                control.velocity = (vx, vy)
-                control.angular_velocity = om
-            space.step(h)
+                if _cp is not None:
+                    set_vel(cb, (vx, vy))
+                    set_omega(cb, om)
+                else:
+                    control.velocity = (vx, vy)
+                    control.angular_velocity = om
+            if _cp is not None:
+                # Safe without Space.step's bookkeeping: callbacks here only set a flag, nothing is added
+                # or removed during the step.
+                space_step(sp, h)
+            else:
+                space.step(h)
             t += h
             if self._touch_flag:
                 self._touch_flag = False
                 self.touched_step = True
                 if self.dribbler_on and not self.ball_held and t >= self._no_capture_until:
                     self._try_capture()
-            if self.ball_held and abs(robot.angular_velocity) > release_omega:
-                self._release()
+            if self.ball_held:
+                w = get_omega(rb) if _cp is not None else robot.angular_velocity
+                if abs(w) > release_omega:
+                    self._release()
         self._cmd_vx, self._cmd_vy, self._cmd_omega = vx, vy, om
         self.time = t
         if not self.ball_held:

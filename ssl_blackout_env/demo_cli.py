@@ -1,0 +1,202 @@
+"""``ssl-blackout demo``: one episode of each task with a built-in controller, a top-down video or PNG strip.
+
+The controller (``TrueStateController``) reads the simulator's TRUE state: it exists to show and test the
+environment, not to solve the challenge (the real policies, which see only observations, live in
+``policies/``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+import numpy as np
+
+from ssl_blackout_env.action import CommandLimits, RobotCommand, command_to_action
+
+
+def _wrap(a: float) -> float:
+    return math.atan2(math.sin(a), math.cos(a))
+
+
+class TrueStateController:
+    """Drive to the ball facing it with the dribbler on; then stop (GrabBall) or turn towards the goal
+    and kick (scoring tasks), aiming at the side of the goal the defender leaves open."""
+
+    def __init__(self, kick_distance: float = 2.5, approach_speed: float = 1.5, turn_gain: float = 4.0) -> None:
+        self.kick_distance = kick_distance
+        self.approach_speed = approach_speed
+        self.turn_gain = turn_gain
+
+    def command(self, env) -> RobotCommand:
+        env = env.unwrapped
+        w, f, task = env.world, env.field, env.task
+        rx, ry, th = w.robot_x, w.robot_y, w.robot_theta
+        if not w.ball_held:
+            dx, dy = w.ball_x - rx, w.ball_y - ry
+            dist = math.hypot(dx, dy)
+            err = _wrap(math.atan2(dy, dx) - th)
+            omega = self.turn_gain * err
+            gap = dist - env.robot_spec.front_distance - env.ball_spec.radius
+            speed = min(self.approach_speed, 0.3 + 1.5 * max(gap, 0.0)) if abs(err) < 0.5 else 0.0
+            # Robot-frame velocity towards the ball, also correcting the lateral offset.
+            c, s = math.cos(th), math.sin(th)
+            bx, by = c * dx + s * dy, -s * dx + c * dy
+            norm = math.hypot(bx, by) or 1.0
+            return RobotCommand(speed * bx / norm, speed * by / norm, omega, True, 0.0)
+        if task.name == "grab_ball":
+            return RobotCommand(0.0, 0.0, 0.0, True, 0.0)
+        side = task.target_side
+        gx = side * f.half_length
+        aim_y = self._aim(env, gx)
+        dx, dy = gx - rx, aim_y - ry
+        err = _wrap(math.atan2(dy, dx) - th)
+        dist = math.hypot(dx, dy)
+        keep_out = f.defense_depth + env.robot_spec.radius + 0.25
+        forward = 0.0
+        if abs(err) < 0.3 and abs(gx - rx) > keep_out + 0.05 and dist > self.kick_distance:
+            forward = 0.8
+        omega = max(-2.5, min(2.5, self.turn_gain * err))
+        kick = 6.5 if abs(err) < 0.03 and dist <= self.kick_distance + 0.5 else 0.0
+        if abs(err) < 0.03 and abs(gx - rx) <= keep_out + 0.05:
+            kick = 6.5
+        return RobotCommand(forward, 0.0, omega, True, kick)
+
+    def _aim(self, env, gx: float) -> float:
+        f = env.field
+        ball = (env.world.ball_x, env.world.ball_y)
+        half = f.goal_width / 2 - env.ball_spec.radius - 0.03
+        candidates = np.linspace(-half, half, 11)
+        if not env.world.obstacles:
+            return 0.0
+        best, best_clear = 0.0, -1.0
+        for y in candidates:
+            clear = min(_point_segment_distance((ox, oy), ball, (gx, y)) for ox, oy, _ in env.world.obstacles)
+            if clear > best_clear:
+                best, best_clear = float(y), clear
+        return best
+
+    def action(self, env, limits: CommandLimits | None = None) -> np.ndarray:
+        return command_to_action(self.command(env), limits or env.unwrapped.limits)
+
+
+def _point_segment_distance(p, a, b) -> float:
+    ax, ay = a
+    bx, by = b
+    px, py = p
+    vx, vy = bx - ax, by - ay
+    l2 = vx * vx + vy * vy
+    t = 0.0 if l2 == 0 else max(0.0, min(1.0, ((px - ax) * vx + (py - ay) * vy) / l2))
+    return math.hypot(px - ax - t * vx, py - ay - t * vy)
+
+
+def run_episode(env_id: str, seed: int, controller: str = "scripted", record: bool = True, max_steps: int | None = None):
+    """One episode; returns (frames, summary dict)."""
+    import gymnasium as gym
+
+    import ssl_blackout_env  # noqa: F401  (registers the ids)
+
+    env = gym.make(env_id, render_mode="rgb_array" if record else None)
+    try:
+        obs, info = env.reset(seed=seed)
+        ctrl = TrueStateController()
+        frames = [env.render()] if record else []
+        total = 0.0
+        steps = 0
+        terminated = truncated = False
+        while not (terminated or truncated):
+            if controller == "random":
+                action = env.action_space.sample()
+            else:
+                action = ctrl.action(env)
+            obs, reward, terminated, truncated, info = env.step(action)
+            total += float(reward)
+            steps += 1
+            if record:
+                frames.append(env.render())
+            if max_steps is not None and steps >= max_steps:
+                break
+        summary = {
+            "env_id": env_id,
+            "seed": seed,
+            "steps": steps,
+            "elapsed": info["elapsed"],
+            "success": info["success"],
+            "failure": info["failure"],
+            "points": info["points"],
+            "return": total,
+            "truncated": truncated,
+        }
+        return frames, summary
+    finally:
+        env.close()
+
+
+def demo(task: str = "all", out: str = "demo", seed: int = 0, controller: str = "scripted", fmt: str = "gif",
+         max_steps: int | None = None) -> list[dict]:
+    """Run the demo episodes, write ``<out>/<task>.<fmt>`` (gif, mp4 or png strip); returns the summaries."""
+    from pathlib import Path
+
+    from ssl_blackout_env import ENV_IDS
+    from ssl_blackout_env.video import png_strip, write_video
+
+    ids = {t: eid for eid, t in ENV_IDS.items()}
+    if task == "all":
+        chosen = list(ENV_IDS)
+    elif task in ids:
+        chosen = [ids[task]]
+    elif task in ENV_IDS:
+        chosen = [task]
+    else:
+        raise ValueError(f"unknown task {task!r}; choose 'all', one of {sorted(ids)} or an env id {sorted(ENV_IDS)}")
+    if controller not in ("scripted", "random"):
+        raise ValueError(f"controller must be 'scripted' or 'random', got {controller!r}")
+    if fmt not in ("gif", "mp4", "png"):
+        raise ValueError(f"format must be gif, mp4 or png, got {fmt!r}")
+    out_dir = Path(out)
+    summaries = []
+    for env_id in chosen:
+        frames, summary = run_episode(env_id, seed, controller, max_steps=max_steps)
+        name = ENV_IDS[env_id]
+        if fmt == "png":
+            path = png_strip(frames, out_dir / f"{name}.png")
+        else:
+            # Every other frame keeps GIFs small; the video still plays at the real speed.
+            fps = 30.0 if fmt == "mp4" else 15.0
+            path = write_video(frames if fmt == "mp4" else frames[::2], out_dir / f"{name}.{fmt}", fps=fps)
+        summary["file"] = str(path)
+        summaries.append(summary)
+    return summaries
+
+
+def _handler(args: argparse.Namespace) -> int:
+    summaries = demo(args.task, args.out, args.seed, args.controller, args.format, args.max_steps)
+    print(f"{'env id':34s} {'outcome':24s} {'points':>6s} {'time s':>7s} {'return':>8s}  file")
+    for s in summaries:
+        if s["success"]:
+            outcome = "success"
+        elif s["failure"]:
+            outcome = f"failure: {s['failure']}"
+        else:
+            outcome = "time out" if s["truncated"] else "stopped"
+        print(f"{s['env_id']:34s} {outcome:24s} {s['points']:>6d} {s['elapsed']:>7.2f} {s['return']:>8.2f}  {s['file']}")
+    return 0
+
+
+def register(groups) -> None:
+    p = groups[None].add_parser(
+        "demo",
+        help="run one episode of each task with a built-in controller and write a top-down video",
+        description="Run one episode per task (a controller that reads the true state, or random actions), "
+        "write a top-down video (gif/mp4) or a PNG strip per task and print the outcome.",
+    )
+    p.add_argument("--task", default="all", help="all (default), grab_ball, score_empty_goal, score_defended_goal or an env id")
+    p.add_argument("--out", default="demo", help="output folder (default: demo)")
+    p.add_argument("--seed", type=int, default=0, help="reset seed (default: 0)")
+    p.add_argument("--controller", choices=("scripted", "random"), default="scripted")
+    p.add_argument("--format", choices=("gif", "mp4", "png"), default="gif", help="gif (default), mp4 (needs imageio-ffmpeg) or png strip")
+    p.add_argument("--max-steps", type=int, default=None, help="stop an episode after this many steps")
+    p.set_defaults(func=_handler)
+
+
+__all__ = ["TrueStateController", "run_episode", "demo", "register"]
