@@ -1,0 +1,204 @@
+"""Observation mode ``"perception"``: the robot's own perception code in the loop.
+
+Each control step the onboard camera's frame is rendered from the true scene (``OnboardRenderer``, with
+optional domain randomisation drawn from the env's ``np_random``), and the same ``PerceptionPipeline`` that
+runs on the robot turns it into percepts: the ONNX detector, the impossible-detection filters, ground
+localisation and the tracker, fed with the env's *noisy* odometry of the step (``env.last_odometry``). The
+observation is ``perception.observation.encode(tracker output, env.proprioception())`` -- the same 35-float
+layout as the state mode.
+
+Options (``gymnasium.make(..., obs_mode="perception", obs_options={...})`` or however the env passes them):
+
+- ``model``: path of the ONNX detector (default ``models/detector.onnx``), or ``"ground_truth"`` to skip the
+  network and use the renderer's ground-truth boxes (fast; isolates localisation and tracking);
+- ``regression``: optional ground-regression file (``calibrate ground-regression``) for the localiser;
+- ``domain_randomize``: randomise lighting, colours and noise of the rendered frames (default False);
+- ``renderer_config``: a ``RenderConfig`` (default: the renderer's own; with ``domain_randomize`` and no
+  ``randomization`` in it, the default ``DomainRandomization`` is added);
+- ``pipeline_config`` / ``tracker_config``: ``PipelineConfig`` (default: for the env's field) /
+  ``TrackerConfig`` (default: its odometry drift set from the env's ``NoiseModel``, which is what the
+  odometry really does);
+- ``threads``: onnxruntime intra-op threads (default 1: one core per env);
+- ``goal_hint``: tell the tracker at reset roughly where the target goal is (default True): the true centre
+  plus Gaussian noise of ``hint_sigma`` (default 0.5 m) per axis, drawn from ``env.np_random`` -- like an
+  operator saying "the goal is about there". It is only used to tell the target goal from the other one
+  and to pick the reading of an obliquely seen goal, never shown in the observation. False gives the
+  behaviour without a hint (the first goal seen from in front becomes the target goal).
+
+``last_output`` keeps the latest ``PipelineOutput`` (detections, rejected detections, timings) and
+``last_frame`` the latest rendered frame, for debugging and videos.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from perception import observation
+from perception.memory import OdometryDelta
+from perception.pipeline import PerceptionPipeline, PipelineConfig, PipelineOutput
+from perception.tracker import Tracker, TrackerConfig
+
+GROUND_TRUTH = "ground_truth"
+_DETECTORS: dict[tuple[str, int | None], Any] = {}
+
+
+def shared_detector(model: str | Path, threads: int | None):
+    """One loaded detector per (model file, threads) in this process; envs share it (it holds no state)."""
+    from perception.detector import Detector
+
+    key = (str(Path(model).resolve()), threads)
+    det = _DETECTORS.get(key)
+    if det is None:
+        det = Detector(model_path=model, threads=threads)
+        _DETECTORS[key] = det
+    return det
+
+
+class _GroundTruthDetector:
+    """Stands in for the network: returns the renderer's ground-truth boxes of the frame just rendered."""
+
+    def __init__(self) -> None:
+        self.boxes: list = []
+
+    def detect(self, frame_bgr: np.ndarray) -> list:
+        return [b.to_detection() for b in self.boxes]
+
+
+def tracker_config_for(noise) -> TrackerConfig:
+    """A ``TrackerConfig`` whose odometry drift matches the env's ``NoiseModel`` (a floor of 1 % keeps the
+    filter from trusting odometry blindly when noise is off)."""
+    floor = 0.01
+    if not getattr(noise, "enabled", False):
+        return TrackerConfig(odom_drift_per_metre=floor, odom_drift_per_radian=floor, odom_rotation_per_metre=floor)
+    return TrackerConfig(
+        odom_drift_per_metre=max(noise.odom_translation, floor),
+        odom_drift_per_radian=max(noise.odom_rotation, floor),
+        odom_rotation_per_metre=max(noise.odom_rotation_per_m, floor),
+    )
+
+
+class PerceptionObservation:
+    """Renders the onboard frame and runs the robot's ``PerceptionPipeline`` on it (see the module docstring)."""
+
+    def __init__(
+        self,
+        env,
+        model: str | Path | None = None,
+        regression: str | Path | None = None,
+        domain_randomize: bool = False,
+        renderer_config: Any = None,
+        pipeline_config: PipelineConfig | None = None,
+        tracker_config: TrackerConfig | None = None,
+        threads: int | None = 1,
+        goal_hint: bool = True,
+        hint_sigma: float = 0.5,
+    ) -> None:
+        from dataclasses import replace
+
+        from perception.detector import DEFAULT_MODEL
+        from perception.localization import GroundLocalizer
+        from ssl_blackout_env.onboard import DomainRandomization, OnboardRenderer, RenderConfig
+
+        if not isinstance(domain_randomize, bool):
+            raise ValueError(f"domain_randomize must be a bool, got {domain_randomize!r}")
+        if not isinstance(goal_hint, bool):
+            raise ValueError(f"goal_hint must be a bool, got {goal_hint!r}")
+        if not (isinstance(hint_sigma, (int, float)) and np.isfinite(hint_sigma) and hint_sigma >= 0):
+            raise ValueError(f"hint_sigma must be a finite number of metres >= 0, got {hint_sigma!r}")
+        self.hint_sigma = float(hint_sigma)
+        self.env = env
+        camera = env.camera
+        self.domain_randomize = domain_randomize
+        self.goal_hint = goal_hint
+        if renderer_config is not None and not isinstance(renderer_config, RenderConfig):
+            raise ValueError(f"renderer_config must be a RenderConfig, got {type(renderer_config).__name__}")
+        rcfg = renderer_config or RenderConfig()
+        if domain_randomize and rcfg.randomization is None:
+            rcfg = replace(rcfg, randomization=DomainRandomization())
+        if not domain_randomize and rcfg.randomization is not None:
+            rcfg = replace(rcfg, randomization=None)
+        self.renderer = OnboardRenderer(camera, rcfg)
+        self._model = DEFAULT_MODEL if model is None else model
+        self._threads = threads
+        reg = None
+        if regression is not None:
+            from perception.ground_regression import load_regression
+
+            reg = load_regression(regression)
+        if model == GROUND_TRUTH:
+            self._gt = _GroundTruthDetector()
+            detector = self._gt
+        else:
+            self._gt = None
+            detector = shared_detector(self._model, threads)
+        if pipeline_config is not None and not isinstance(pipeline_config, PipelineConfig):
+            raise ValueError(f"pipeline_config must be a PipelineConfig, got {type(pipeline_config).__name__}")
+        if tracker_config is not None and not isinstance(tracker_config, TrackerConfig):
+            raise ValueError(f"tracker_config must be a TrackerConfig, got {type(tracker_config).__name__}")
+        cfg = pipeline_config or PipelineConfig(field=env.field, ball=env.ball_spec, robot=env.robot_spec)
+        self.pipeline = PerceptionPipeline(camera, detector, GroundLocalizer(camera, regression=reg),
+                                           Tracker(tracker_config or tracker_config_for(env.noise)), cfg)
+        self.last_output: PipelineOutput | None = None
+        self.last_frame: np.ndarray | None = None
+        self._fresh = True
+
+    def __getstate__(self) -> dict:
+        # An onnxruntime session cannot be pickled; the unpickled copy loads the model again.
+        state = self.__dict__.copy()
+        if self._gt is None:
+            state["pipeline"] = None
+            state["_pipeline_parts"] = (self.pipeline.camera, self.pipeline.localizer, self.pipeline.tracker,
+                                        self.pipeline.config)
+        state["last_frame"] = None
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        parts = state.pop("_pipeline_parts", None)
+        self.__dict__.update(state)
+        if parts is not None:
+            camera, localizer, tracker, cfg = parts
+            self.pipeline = PerceptionPipeline(camera, shared_detector(self._model, self._threads), localizer,
+                                               tracker, cfg)
+
+    def space(self):
+        from gymnasium import spaces
+
+        low, high = observation.bounds()
+        return spaces.Box(low, high, dtype=np.float32)
+
+    def reset(self) -> None:
+        """Forget the tracks (called by the env's reset, after the new start state exists)."""
+        hint = None
+        if self.goal_hint:
+            scene = self.env.scene()
+            from perception.camera import field_to_robot
+
+            hint = field_to_robot(scene.field.goal_center(scene.target_side), scene.ego)[:2]
+            if self.hint_sigma > 0:
+                hint = hint + self.env.np_random.normal(0.0, self.hint_sigma, 2)
+        self.pipeline.reset(goal_hint=hint)
+        self.last_output = None
+        self._fresh = True
+
+    def observe(self) -> np.ndarray:
+        """Render, perceive, encode: one fresh float32 array of ``perception.observation.OBS_SIZE``."""
+        env = self.env
+        scene = env.scene()
+        rng = env.np_random if self.domain_randomize else None
+        frame, boxes = self.renderer.render(scene, rng=rng)
+        if self._gt is not None:
+            self._gt.boxes = list(boxes)
+        if self._fresh:
+            odom, dt = OdometryDelta(), 0.0
+            self._fresh = False
+        else:
+            odom, dt = env.last_odometry, env.dt
+        self.last_frame = frame
+        self.last_output = self.pipeline.process(frame, odom, dt)
+        return observation.encode(self.last_output.percepts_by_slot, env.proprioception())
+
+
+__all__ = ["PerceptionObservation", "GROUND_TRUTH", "shared_detector", "tracker_config_for"]
