@@ -39,8 +39,10 @@ def register(groups) -> None:
         description="Solve PnP from a CSV of marked pixels (u, v) and either a named field landmark "
         "('landmark' column) or explicit field coordinates (x, y[, z], metres), and write the mounting "
         "pose into the camera YAML. The points are in the field frame; --robot-pose (or CSV columns "
-        "robot_x, robot_y, robot_theta_deg) says where the robot stood; by default the field frame is "
-        "the robot frame.",
+        "robot_x, robot_y, robot_theta_deg) says where the robot stood (x, y in metres, heading in degrees). "
+        "By default the points' coordinates are read as robot-frame coordinates; points measured from the "
+        "floor below the camera (the camera-ground frame of eval localization) then give offsets near 0. "
+        "To keep a known camera offset (ox, oy) with such points, pass --robot-pose -ox -oy 0.",
     )
     p.add_argument("points", help="CSV of u, v, landmark | x, y[, z]")
     p.add_argument("--camera", required=True, help="camera YAML with the intrinsics")

@@ -161,3 +161,23 @@ def test_cli_ground_regression_and_bad_csv(tmp_path, capsys):
     csv_path.write_text("label,xmin,ymin,xmax,ymax,ground_u,ground_v,x,y\nball,1,2,3,4,,,oops,0\n")
     assert main(["eval", "localization", str(csv_path), "--camera", str(cam)]) == 2
     assert "column 'x' must be a number" in capsys.readouterr().err
+
+
+def test_paper_experiment_script_runs(tmp_path, capsys):
+    pytest.importorskip("ssl_blackout_env.onboard")
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "paper_experiment.py"
+    spec = importlib.util.spec_from_file_location("paper_experiment", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert len(module.PAPER_POINTS) == 30
+    assert module.main(["--seeds", "1", "--box-noise", "0", "--mark-noise", "0", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "paper (real robot, in-sample)" in out and "14.37" in out and "67.32" in out
+    assert (tmp_path / "samples.csv").is_file() and (tmp_path / "scatter.png").is_file()
+    # with exact boxes and marks the geometric method is exact
+    line = next(l for l in out.splitlines() if l.startswith("ours, held out (LOO), geometric"))
+    near, all30 = float(line.split()[5]), float(line.split()[8])
+    assert near < 1.0 and all30 < 1.0
