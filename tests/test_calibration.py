@@ -19,7 +19,7 @@ from perception.calibration import (
     read_correspondences,
     solve_extrinsics,
 )
-from perception.camera import CameraModel, CameraMount, has_mount, load_camera, save_camera, robot_to_field
+from perception.camera import CameraModel, CameraMount, field_to_robot, has_mount, load_camera, save_camera
 from perception.field import CHALLENGE_2021
 
 K_TRUE = np.array([[600.0, 0.0, 318.0], [0.0, 604.0, 243.0], [0.0, 0.0, 1.0]])
@@ -215,7 +215,6 @@ def test_paper_five_landmarks_with_robot_pose():
     field = CHALLENGE_2021
     pose = (-1.4, 0.05, math.radians(1.0))
     lm = field.landmarks()
-    from perception.camera import field_to_robot
 
     pts_field = np.array([lm[n] for n in names])
     px = CAM_TRUE.project(field_to_robot(pts_field, np.array(pose)))
@@ -306,7 +305,6 @@ def test_cli_intrinsics_then_extrinsics(tmp_path, undistort_grid, capsys):
     names = ["goal_pos_post_left", "goal_pos_post_right", "goal_pos_centre", "defense_pos_front_left", "defense_pos_front_right", "defense_pos_back_left", "defense_pos_back_right"]
     lm = CHALLENGE_2021.landmarks()
     pose = np.array([-0.8, 0.0, 0.0])
-    from perception.camera import field_to_robot
 
     true_cam = cam.with_mount(MOUNT_TRUE)
     pr = field_to_robot(np.array([lm[n] for n in names]), pose)
