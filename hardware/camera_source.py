@@ -397,8 +397,10 @@ def open_source(cfg, realtime: bool = False, sim_port: int | None = None) -> Fra
     if cfg.kind == "images":
         return ImageFolderSource(cfg.path, cfg.fps, realtime=realtime)
     if cfg.kind == "sim":
+        if sim_port is None and str(cfg.device).isdigit():
+            sim_port = int(cfg.device)  # a peer started on its own: `python -m hardware.sim_peer`
         if sim_port is None:
-            raise SourceError("camera kind 'sim' needs the simulator peer (run with --sim)")
+            raise SourceError("camera kind 'sim' needs the simulator peer: run with --sim, or set device to its camera port")
         return SimCameraSource(sim_port)
     raise SourceError(f"unknown camera kind {cfg.kind!r}")
 

@@ -118,6 +118,9 @@ class TrialConfig:
     """grab_ball: translational speed (m/s) below which the robot counts as stopped."""
     stopped_omega: float = 0.2
     """grab_ball: turn rate (rad/s) below which the robot counts as stopped."""
+    goal_hint: tuple[float, float] | None = None
+    """Rough (x, y) of the target goal's centre in the robot frame at the start (m), only used to tell the
+    target goal from the other one; None: the first goal seen is taken as the target."""
 
 
 @dataclass(frozen=True)
@@ -271,13 +274,21 @@ def parse_config(data: Mapping[str, Any], base_dir: Path, where: str = "config",
     )
 
     t = sec["trial"]
-    t.check_keys(("task", "time_limit", "success_hold", "stopped_speed", "stopped_omega"))
+    t.check_keys(("task", "time_limit", "success_hold", "stopped_speed", "stopped_omega", "goal_hint"))
+    hint = t.table.get("goal_hint")
+    if hint is not None:
+        ok = isinstance(hint, list) and len(hint) == 2 and all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in hint)
+        if not ok:
+            raise t._err("goal_hint", f"must be [x, y] in metres (robot frame), got {hint!r}")
+        hint = (float(hint[0]), float(hint[1]))
     trial = TrialConfig(
         task=t.str("task", "grab_ball", TASKS),
         time_limit=t.number("time_limit", 30.0, 0.0, 600.0, lo_open=True),
         success_hold=t.number("success_hold", 0.2, 0.0, 10.0),
         stopped_speed=t.number("stopped_speed", 0.05, 0.0, 1.0, lo_open=True),
         stopped_omega=t.number("stopped_omega", 0.2, 0.0, 5.0, lo_open=True),
+        goal_hint=hint,
     )
 
     pol = sec["policy"]

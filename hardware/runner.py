@@ -346,6 +346,7 @@ class Runner:
         report_every: float = 5.0,
         log: Callable[[str], None] | None = None,
         max_frames: int | None = None,
+        goal_hint: np.ndarray | None = None,
     ) -> None:
         if not (math.isfinite(time_limit) and time_limit > 0):
             raise ValueError(f"time_limit must be a positive number of seconds, got {time_limit!r}")
@@ -363,6 +364,8 @@ class Runner:
         self.report_every = report_every
         self.log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
         self.max_frames = max_frames
+        self.goal_hint = None if goal_hint is None else np.asarray(goal_hint, dtype=float)
+        self._start_requested = False
         self.timer = StageTimer()
         self.commands: list[dict[str, Any]] = []
 
@@ -402,6 +405,10 @@ class Runner:
                 t_start = None  # set on the next frame's timestamp
                 if hasattr(self.policy, "reset"):
                     self.policy.reset()
+                if hasattr(self.pipeline, "reset"):  # a fresh tracker from the start pose, as in the simulator
+                    self.pipeline.reset(goal_hint=self.goal_hint)
+                prev_pose = None
+                self._event("start")
                 self.log("START: trial running")
             if self.max_frames is not None and frames >= self.max_frames:
                 outcome, reason = "end_of_stream", f"frame limit {self.max_frames} reached"
@@ -501,8 +508,6 @@ class Runner:
         self.log(f"trial ended: {outcome} ({reason}) after {duration:.2f} s, {frames} frames; robot stopped")
         self.log(self.timer.table())
         return result
-
-    _start_requested = False
 
     def _referee(self, started: bool) -> tuple[str, str] | None:
         for cmd in self.start.poll():

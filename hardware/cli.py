@@ -1,0 +1,334 @@
+"""``ssl-blackout run``: the robot program (also ``python hardware/run_on_robot.py``).
+
+    ssl-blackout run --config robot.toml                  # the real robot (camera, detector, link from the file)
+    ssl-blackout run --sim --task grab_ball [--config F]  # one trial against the simulator peer, over UDP/TCP loopback
+    ssl-blackout run --replay runs/2026-12-13_150000      # a recorded run, odometry and start from its log
+    ssl-blackout run --config robot.toml --replay frames/  # a video file or image folder, dry-run link
+
+Exit code: 0 when the trial succeeded (``--sim``: the simulator agrees), for ``--replay`` when the stream
+was processed to its end without a fault; 1 otherwise; 2 for a bad configuration.
+The real-robot and replay paths import no simulator code (no gymnasium, pymunk or torch).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import tempfile
+import time
+from contextlib import ExitStack
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+TASKS = ("grab_ball", "empty_goal", "defended_goal")
+
+
+def register(groups: dict) -> None:
+    p = groups[None].add_parser(
+        "run",
+        help="run the robot program: camera -> perception -> policy -> robot link (or --sim / --replay)",
+        description=__doc__.split("\n\n")[0],
+    )
+    add_arguments(p)
+    p.set_defaults(func=run_command)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", type=Path, default=None, help="robot config (TOML, see hardware/robot.example.toml)")
+    p.add_argument("--sim", action="store_true", help="drive the simulated robot (hardware.sim_peer) instead")
+    p.add_argument("--task", choices=TASKS, default=None, help="task of the trial (default: the config's)")
+    p.add_argument("--seed", type=int, default=0, help="--sim: the start state's seed")
+    p.add_argument("--replay", type=Path, default=None,
+                   help="a recorded run directory, a video file or an image folder (dry-run link)")
+    p.add_argument("--detector", type=Path, default=None, help="override the detector model")
+    p.add_argument("--time-limit", type=float, default=None, help="override the trial time limit (s)")
+    p.add_argument("--record", type=Path, default=None, help="record into this directory (overrides the config)")
+    p.add_argument("--max-frames", type=int, default=None, help="stop after this many frames")
+    p.add_argument("--watchdog-timeout", type=float, default=None, help="override the watchdog timeout (s)")
+
+
+def run_command(args: argparse.Namespace) -> int:
+    result, sim_success = run(args)
+    if args.sim:
+        return 0 if (result.success and sim_success) else 1
+    if args.replay is not None:
+        return 0 if result.outcome not in ("error", "watchdog", "interrupted") else 1
+    return 0 if result.success else 1
+
+
+# --- building the pieces -------------------------------------------------------------------------------
+def _load(args: argparse.Namespace):
+    from hardware.config import RobotConfig, load_config, parse_config
+
+    recording_dir = _recording_dir(args.replay) if args.replay is not None else None
+    if args.config is not None:
+        cfg = load_config(args.config, check_files=not (args.sim or recording_dir is not None))
+    elif args.sim:
+        cfg = parse_config({}, Path.cwd(), where="--sim defaults", check_files=False)
+    elif recording_dir is not None:
+        cfg = _config_from_recording(recording_dir)
+    else:
+        raise ValueError("--config FILE is required (except with --sim or --replay of a recorded run)")
+    assert isinstance(cfg, RobotConfig)
+    trial = cfg.trial
+    if args.task is not None:
+        trial = replace(trial, task=args.task)
+    if args.time_limit is not None:
+        if not args.time_limit > 0:
+            raise ValueError(f"--time-limit must be positive, got {args.time_limit}")
+        trial = replace(trial, time_limit=args.time_limit)
+    policy = cfg.policy
+    if policy.scripted_task is not None and policy.scripted_task != trial.task:
+        if args.config is not None and args.task is not None and not args.sim:
+            raise ValueError(f"the config's policy is {policy.spec!r} but --task is {trial.task!r}")
+        policy = replace(policy, spec=f"scripted:{trial.task}")
+    safety = cfg.safety
+    if args.watchdog_timeout is not None:
+        if not 0.01 <= args.watchdog_timeout <= 2.0:
+            raise ValueError(f"--watchdog-timeout must be in [0.01, 2] s, got {args.watchdog_timeout}")
+        safety = replace(safety, watchdog_timeout=args.watchdog_timeout)
+    perception = cfg.perception
+    if args.detector is not None:
+        if not args.detector.is_file():
+            raise FileNotFoundError(f"--detector: no such file: {args.detector}")
+        perception = replace(perception, detector=args.detector.resolve())
+    recording = cfg.recording
+    if args.record is not None:
+        recording = replace(recording, dir=args.record.resolve())
+    return replace(cfg, trial=trial, policy=policy, safety=safety, perception=perception, recording=recording), recording_dir
+
+
+def _recording_dir(path: Path) -> Path | None:
+    return path if path.is_dir() and (path / "log.jsonl").is_file() else None
+
+
+def _config_from_recording(directory: Path):
+    """The configuration a recorded run was made with (from its log header), its camera YAML copied there."""
+    from hardware.config import parse_config
+    from hardware.runner import read_log
+
+    records = read_log(directory / "log.jsonl")
+    if not records or records[0].get("type") != "header":
+        raise ValueError(f"{directory / 'log.jsonl'}: no header record; not a recording of this program")
+    summary = records[0]["config"]
+    data = {
+        "camera": {"calibration": str(directory / "camera.yaml"), "kind": "video", "path": str(directory / "frames.avi")},
+        "perception": {k: v for k, v in summary["perception"].items() if v is not None},
+        "policy": {"model": summary["policy"]["spec"]},
+        "trial": {k: v for k, v in summary["trial"].items() if v is not None},
+        "limits": summary["limits"],
+    }
+    return parse_config(data, directory, where=f"recording {directory}")
+
+
+def build_policy(cfg):
+    if cfg.policy.scripted_task is not None:
+        from policies.scripted import make_scripted_policy
+
+        return make_scripted_policy(cfg.policy.scripted_task)
+    from policies.onnx_policy import OnnxPolicy
+
+    return OnnxPolicy(cfg.policy.onnx_path)
+
+
+def build_link(cfg, host: str | None = None, port: int | None = None):
+    from hardware.links import DryRunLink, SerialLink, UdpLink
+
+    lk = cfg.link
+    common = {"dribbler_speed": lk.dribbler_speed}
+    if host is not None:  # --sim: the peer on loopback
+        return UdpLink(host, port, cfg.limits, local_host=host, local_port=0, **common)
+    if lk.kind == "udp":
+        return UdpLink(lk.host, lk.port, cfg.limits, local_port=lk.local_port, **common)
+    if lk.kind == "serial":
+        return SerialLink(lk.device, lk.baud, cfg.limits, **common)
+    return DryRunLink(cfg.limits, **common)
+
+
+def build_start(cfg):
+    from hardware.runner import KeyboardSignal, QueueSignal, UdpRefereeSignal
+
+    if cfg.start.kind == "udp":
+        return UdpRefereeSignal(cfg.start.host, cfg.start.port)
+    if cfg.start.kind == "keyboard":
+        return KeyboardSignal()
+    return QueueSignal("START")
+
+
+def _log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def run(args: argparse.Namespace, log=_log):
+    """Run one trial as the arguments say; returns (TrialResult, simulator verdict or None)."""
+    from hardware.camera_source import open_replay, open_source
+    from hardware.config import config_summary
+    from hardware.links import DryRunLink, RobotState
+    from hardware.runner import QueueSignal, Recorder, Runner, UdpRefereeSignal, read_log
+    from hardware.watchdog import Watchdog
+    from perception.pipeline import PerceptionPipeline
+
+    if args.sim and args.replay is not None:
+        raise ValueError("--sim and --replay exclude each other")
+    cfg, recording_dir = _load(args)
+    with ExitStack() as stack:
+        tmp = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="ssl-blackout-run-")))
+        peer = None
+        goal_hint = cfg.trial.goal_hint
+        on_frame = None
+        nominal_fps = cfg.camera.fps
+        if args.sim:
+            from hardware.sim_peer import SimPeer
+            from perception.camera import save_camera
+            from perception.detector import DEFAULT_MODEL
+
+            start = UdpRefereeSignal("127.0.0.1", 0)
+            stack.callback(start.close)
+            try:
+                peer = SimPeer(cfg.trial.task, seed=args.seed, referee_port=start.address[1],
+                               trial_time=cfg.trial.time_limit + 1.0)
+            except ModuleNotFoundError as exc:
+                raise ValueError(f"--sim needs the simulator installed (gymnasium, pymunk): {exc}") from exc
+            stack.callback(peer.close)
+            camera_yaml = tmp / "sim_camera.yaml"
+            save_camera(peer.env.camera, camera_yaml)
+            detector = cfg.perception.detector or DEFAULT_MODEL
+            if not Path(detector).is_file():
+                raise FileNotFoundError(f"detector model not found: {detector} (train one or pass --detector)")
+            cfg = replace(cfg, camera=replace(cfg.camera, calibration=camera_yaml, kind="sim"),
+                          perception=replace(cfg.perception, detector=Path(detector)))
+            if goal_hint is None and cfg.trial.task != "grab_ball":
+                goal_hint = tuple(float(v) for v in peer.goal_hint())
+            peer.start()
+            link = build_link(cfg, "127.0.0.1", peer.link_port)
+            stack.callback(link.close)
+            source = open_source(cfg.camera, sim_port=peer.camera_port)
+        elif args.replay is not None:
+            link = DryRunLink(cfg.limits, dribbler_speed=cfg.link.dribbler_speed)
+            stack.callback(link.close)
+            start = QueueSignal()
+            if recording_dir is not None:
+                source, on_frame = _recorded_run(recording_dir, link, start, read_log, RobotState)
+            else:
+                source = open_replay(args.replay, fps=cfg.camera.fps)
+                start.push("START")
+        else:
+            start = build_start(cfg)
+            stack.callback(start.close)
+            link = build_link(cfg)
+            stack.callback(link.close)
+            source = None
+        pipeline = PerceptionPipeline.from_files(cfg.camera.calibration, cfg.perception.detector, cfg.perception.regression)
+        policy = build_policy(cfg)
+        if source is None:
+            source = open_source(cfg.camera)
+        stack.callback(source.close)
+
+        replaying = args.replay is not None
+        wd = Watchdog(
+            link,
+            # A replay reads frames from disk with no robot to protect: the deadlines only guard against a hang.
+            timeout=10.0 if replaying else cfg.safety.watchdog_timeout,
+            stop_interval=cfg.safety.stop_interval,
+            reply_timeout=None if replaying else cfg.link.reply_timeout,
+        )
+        stack.callback(wd.close)
+        wd.install_signal_handlers()
+
+        recorder = None
+        if cfg.recording.dir is not None:
+            run_dir = Path(cfg.recording.dir) / time.strftime("%Y-%m-%d_%H%M%S")
+            recorder = Recorder(run_dir, video=cfg.recording.video, fps=nominal_fps)
+            stack.callback(recorder.close)
+            shutil.copyfile(cfg.camera.calibration, run_dir / "camera.yaml")
+            recorder.write({"type": "header", "config": config_summary(cfg), "argv": sys.argv,
+                            "mode": "sim" if args.sim else "replay" if replaying else "robot", "wall": time.time()})
+            log(f"recording into {run_dir}")
+
+        # Warm the detector up before the deadlines start (the first inference allocates and optimises).
+        import numpy as np
+
+        from perception.memory import OdometryDelta
+
+        pipeline.process(np.zeros((pipeline.camera.height, pipeline.camera.width, 3), np.uint8), OdometryDelta(), 1.0 / 30)
+        pipeline.reset()
+
+        runner = Runner(
+            source, pipeline, policy, link, wd, start,
+            task=cfg.trial.task, time_limit=cfg.trial.time_limit, success_hold=cfg.trial.success_hold,
+            stopped_speed=cfg.trial.stopped_speed, stopped_omega=cfg.trial.stopped_omega,
+            recorder=recorder, on_frame=on_frame, nominal_fps=nominal_fps, log=log,
+            max_frames=args.max_frames, goal_hint=goal_hint,
+        )
+        result = runner.run()
+        sim_success = None
+        if peer is not None:
+            # Let the peer see the last commands before reading its verdict.
+            deadline = time.monotonic() + 0.5
+            while not peer.outcome.ended and time.monotonic() < deadline and result.outcome == "success":
+                time.sleep(0.02)
+            sim_success = peer.outcome.success
+            log(f"simulator: {json.dumps(peer.outcome.__dict__)}")
+            if peer.error is not None:
+                log(f"simulator peer failed: {peer.error!r}")
+        if recorder is not None:
+            recorder.write({"type": "summary", "sim": None if peer is None else peer.outcome.__dict__,
+                            "stops_sent": wd.stops_sent})
+        return result, sim_success
+
+
+def _recorded_run(directory: Path, link, start, read_log, RobotState) -> tuple[Any, Any]:
+    """A recorded run's frames with their recorded timestamps, odometry and start moment."""
+    from hardware.camera_source import Frame, VideoFileSource
+
+    records = [r for r in read_log(directory / "log.jsonl") if r.get("type") == "frame"]
+    if not records:
+        raise ValueError(f"{directory / 'log.jsonl'} has no frame records")
+    video = directory / "frames.avi"
+    if not video.is_file():
+        raise FileNotFoundError(f"{video}: the recording has no video (recorded with video = false?)")
+
+    class RecordedSource(VideoFileSource):
+        def read(self, timeout: float):
+            f = super().read(timeout)
+            if f.index < len(records):
+                return Frame(f.image, float(records[f.index]["stamp"]), f.index)
+            return f
+
+    started = {"done": False}
+
+    def on_frame(frame) -> None:
+        i = frame.index
+        rec = records[i] if i < len(records) else None
+        robot = rec.get("robot") if rec else None
+        if robot is not None:
+            link.feed_reply(RobotState(int(robot["sequence"]), tuple(robot["pose"]), tuple(robot["velocity"]),
+                                       bool(robot["ball_on_dribbler"]), float(robot["battery_voltage"]),
+                                       bool(robot["kicker_ready"]), 0.0))
+        nxt = records[i + 1] if i + 1 < len(records) else None
+        if not started["done"] and nxt is not None and nxt.get("running"):
+            start.push("START")  # the recorded run started with the next frame
+            started["done"] = True
+
+    if records[0].get("running"):
+        start.push("START")
+        started["done"] = True
+    return RecordedSource(video), on_frame
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python hardware/run_on_robot.py ...``: the same arguments and exit codes as ``ssl-blackout run``."""
+    parser = argparse.ArgumentParser(prog="run_on_robot.py", description=__doc__.split("\n\n")[0])
+    add_arguments(parser)
+    args = parser.parse_args(argv)
+    try:
+        return run_command(args)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    except (ValueError, FileNotFoundError, OSError) as exc:
+        print(f"run_on_robot: error: {exc}", file=sys.stderr)
+        return 2
