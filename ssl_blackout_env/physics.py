@@ -29,10 +29,8 @@ from dataclasses import dataclass, fields
 
 import pymunk
 
-try:  # pymunk's cffi binding: calling it directly skips the Python wrappers in the substep loop
-    from pymunk._chipmunk import lib as _cp
-except ImportError:  # pragma: no cover - a pymunk without the private module
-    _cp = None
+# pymunk's cffi binding of Chipmunk: the hot loop calls it directly, skipping pymunk's Python wrappers.
+from pymunk._chipmunk import lib as _cp
 
 from perception.field import BALL, ROBOT, BallSpec, FieldGeometry, RobotSpec
 from ssl_blackout_env.action import RULE_MAX_KICK_SPEED, RobotCommand
@@ -128,6 +126,7 @@ class World:
         self._half_chord = robot_spec.dribbler_chord / 2
         self._hold_dist = fd + ball_spec.radius
         self._touch_dist = fd + ball_spec.radius + self.config.dribbler_capture_margin
+        self._contact_dist = robot_spec.radius + ball_spec.radius
         self.obstacles: tuple[tuple[float, float, float], ...] = ()
         self.space: pymunk.Space | None = None
         self._init_state()
@@ -272,39 +271,35 @@ class World:
     def step(self, command: RobotCommand, dt: float) -> None:
         """Advance by one control period ``dt`` (s) under ``command`` (robot frame, already clamped)."""
         cfg = self.config
-        space = self.space
-        robot, ball, control = self._robot, self._ball, self._control
+        rb, bb, cb, sp = self._robot._body, self._ball._body, self._control._body, self.space._space
         self.touched_step = self.captured_step = self.kicked_step = False
         self.dribbler_on = bool(command.dribbler)
+        bvx, bvy = self.ball_vx, self.ball_vy
         if self.ball_held and (not self.dribbler_on or command.kick_speed > 0.0):
             self._release()
             if command.kick_speed > 0.0:
                 speed = min(command.kick_speed, cfg.max_kick_speed)
-                th = robot.angle
-                ball.velocity = (speed * math.cos(th), speed * math.sin(th))
+                th = self.robot_theta
+                bvx, bvy = speed * math.cos(th), speed * math.sin(th)
+                _cp.cpBodySetVelocity(bb, (bvx, bvy))
                 self.kicked_step = True
                 self._no_capture_until = self.time + cfg.kick_recapture_delay
-
-        if not self.ball_held:
-            self._decelerate_ball(0.5 * dt)
+        held = self.ball_held
+        if not held and (bvx != 0.0 or bvy != 0.0):
+            bvx, bvy = self._decelerate_ball(bvx, bvy, 0.5 * dt)
         n = self.substeps(dt)
         h = dt / n
         # Refine the substeps so that the ball travels at most max_ball_travel per substep; near the robot
         # bound its speed by what a hit from the robot could add.
-        bvx, bvy = ball.velocity
         vb = math.hypot(bvx, bvy)
-        if not self.ball_held:
-            rx, ry = robot.position
-            bx, by = ball.position
-            rvx, rvy = robot.velocity
-            reach = self.robot_spec.radius * max(abs(robot.angular_velocity), abs(command.omega))
-            vr = max(math.hypot(rvx, rvy), math.hypot(command.vx, command.vy)) + reach
-            gap = math.hypot(bx - rx, by - ry) - self.robot_spec.radius - self.ball_spec.radius
+        if not held:
+            reach = self.robot_spec.radius * max(abs(self.robot_omega), abs(command.omega))
+            vr = max(math.hypot(self.robot_vx, self.robot_vy), math.hypot(command.vx, command.vy)) + reach
+            gap = math.hypot(self.ball_x - self.robot_x, self.ball_y - self.robot_y) - self._contact_dist
             if gap < (vr + vb) * dt + 0.01:
                 vb += (1.0 + cfg.ball_elasticity) * vr
         if vb * h > cfg.max_ball_travel:
-            k = math.ceil(vb * h / cfg.max_ball_travel)
-            n *= k
+            n *= math.ceil(vb * h / cfg.max_ball_travel)
             h = dt / n
         cvx, cvy, com = command.vx, command.vy, command.omega
         dv_max = cfg.max_acceleration * h
@@ -312,18 +307,17 @@ class World:
         release_omega = cfg.dribbler_release_omega
         vx, vy, om = self._cmd_vx, self._cmd_vy, self._cmd_omega
         t = self.time
-        if _cp is not None:
-            rb, cb, sp = robot._body, control._body, space._space
-            get_angle, get_omega = _cp.cpBodyGetAngle, _cp.cpBodyGetAngularVelocity
-            set_vel, set_omega, space_step = _cp.cpBodySetVelocity, _cp.cpBodySetAngularVelocity, _cp.cpSpaceStep
+        get_angle, get_omega = _cp.cpBodyGetAngle, _cp.cpBodyGetAngularVelocity
+        set_vel, set_omega, space_step = _cp.cpBodySetVelocity, _cp.cpBodySetAngularVelocity, _cp.cpSpaceStep
+        cos, sin, hypot = math.cos, math.sin, math.hypot
         for _ in range(n):
-            th = get_angle(rb) if _cp is not None else robot.angle
-            c, s = math.cos(th), math.sin(th)
+            th = get_angle(rb)
+            c, s = cos(th), sin(th)
             ex = c * cvx - s * cvy - vx
             ey = s * cvx + c * cvy - vy
             ew = com - om
             if ex != 0.0 or ey != 0.0 or ew != 0.0:
-                e = math.hypot(ex, ey)
+                e = hypot(ex, ey)
                 if e > dv_max:
                     k = dv_max / e
                     vx += ex * k
@@ -332,47 +326,38 @@ class World:
                     vx += ex
                     vy += ey
                 om += max(-dw_max, min(dw_max, ew))
-                if _cp is not None:
-                    set_vel(cb, (vx, vy))
-                    set_omega(cb, om)
-                else:
-                    control.velocity = (vx, vy)
-                    control.angular_velocity = om
-            if _cp is not None:
-                # Safe without Space.step's bookkeeping: callbacks here only set a flag, nothing is added
-                # or removed during the step.
-                space_step(sp, h)
-            else:
-                space.step(h)
+                set_vel(cb, (vx, vy))
+                set_omega(cb, om)
+            # Safe without pymunk's Space.step bookkeeping: the collision callback only sets a flag,
+            # nothing is added or removed during the step.
+            space_step(sp, h)
             t += h
             if self._touch_flag:
                 self._touch_flag = False
                 self.touched_step = True
                 if self.dribbler_on and not self.ball_held and t >= self._no_capture_until:
                     self._try_capture()
-            if self.ball_held:
-                w = get_omega(rb) if _cp is not None else robot.angular_velocity
-                if abs(w) > release_omega:
-                    self._release()
+            if self.ball_held and abs(get_omega(rb)) > release_omega:
+                self._release()
         self._cmd_vx, self._cmd_vy, self._cmd_omega = vx, vy, om
         self.time = t
-        if not self.ball_held:
-            self._decelerate_ball(0.5 * dt)
         self._read_state()
+        if not self.ball_held and (self.ball_vx != 0.0 or self.ball_vy != 0.0):
+            self.ball_vx, self.ball_vy = self._decelerate_ball(self.ball_vx, self.ball_vy, 0.5 * dt)
 
-    def _decelerate_ball(self, duration: float) -> None:
-        """Rolling deceleration over ``duration`` s, applied as one velocity change (half a control
-        period before and half after the substeps: a kick-drift-kick split, exact for free rolling)."""
-        ball = self._ball
-        bvx, bvy = ball.velocity
-        speed = math.hypot(bvx, bvy)
-        if speed > 0.0:
-            dv = self.config.ball_deceleration * duration
-            if speed <= dv:
-                ball.velocity = (0.0, 0.0)
-            else:
-                k = 1.0 - dv / speed
-                ball.velocity = (bvx * k, bvy * k)
+    def _decelerate_ball(self, vx: float, vy: float, duration: float) -> tuple[float, float]:
+        """Rolling deceleration over ``duration`` s as one velocity change of the ball, whose velocity is
+        (vx, vy); returns the new velocity. Applied for half a control period before and half after the
+        substeps (a kick-drift-kick split, exact for a freely rolling ball)."""
+        speed = math.hypot(vx, vy)
+        dv = self.config.ball_deceleration * duration
+        if speed <= dv:
+            vx = vy = 0.0
+        else:
+            k = 1.0 - dv / speed
+            vx, vy = vx * k, vy * k
+        _cp.cpBodySetVelocity(self._ball._body, (vx, vy))
+        return vx, vy
 
     # --- dribbler ----------------------------------------------------------------------------------------
     def _ball_in_robot_frame(self) -> tuple[float, float]:
@@ -415,13 +400,17 @@ class World:
 
     # --- state -------------------------------------------------------------------------------------------
     def _read_state(self) -> None:
-        r, b = self._robot, self._ball
-        self.robot_x, self.robot_y = r.position
-        self.robot_theta = r.angle
-        self.robot_vx, self.robot_vy = r.velocity
-        self.robot_omega = r.angular_velocity
-        self.ball_x, self.ball_y = b.position
-        self.ball_vx, self.ball_vy = b.velocity
+        rb, bb = self._robot._body, self._ball._body
+        p = _cp.cpBodyGetPosition(rb)
+        v = _cp.cpBodyGetVelocity(rb)
+        self.robot_x, self.robot_y = p.x, p.y
+        self.robot_vx, self.robot_vy = v.x, v.y
+        self.robot_theta = _cp.cpBodyGetAngle(rb)
+        self.robot_omega = _cp.cpBodyGetAngularVelocity(rb)
+        p = _cp.cpBodyGetPosition(bb)
+        v = _cp.cpBodyGetVelocity(bb)
+        self.ball_x, self.ball_y = p.x, p.y
+        self.ball_vx, self.ball_vy = v.x, v.y
 
     def ball_in_dribbler_zone(self) -> bool:
         """Break-beam: the ball is held, or its centre lies in the box in front of the flat face."""
@@ -491,7 +480,7 @@ class World:
 
 
 _PLAIN_PRIVATE = (
-    "_outline", "_front", "_half_chord", "_hold_dist", "_touch_dist", "_cmd_vx", "_cmd_vy", "_cmd_omega",
+    "_outline", "_front", "_half_chord", "_hold_dist", "_touch_dist", "_contact_dist", "_cmd_vx", "_cmd_vy", "_cmd_omega",
     "_no_capture_until", "_touch_flag",
 )
 
