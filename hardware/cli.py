@@ -222,6 +222,8 @@ def run(args: argparse.Namespace, log=_log):
             stack.callback(link.close)
             source = None
         pipeline = PerceptionPipeline.from_files(cfg.camera.calibration, cfg.perception.detector, cfg.perception.regression)
+        providers = list(getattr(pipeline.detector, "providers", []))
+        log(f"detector {cfg.perception.detector} on {', '.join(providers) or 'unknown providers'}")
         policy = build_policy(cfg)
         if source is None:
             source = open_source(cfg.camera)
@@ -245,7 +247,8 @@ def run(args: argparse.Namespace, log=_log):
             stack.callback(recorder.close)
             shutil.copyfile(cfg.camera.calibration, run_dir / "camera.yaml")
             recorder.write({"type": "header", "config": config_summary(cfg), "argv": sys.argv,
-                            "mode": "sim" if args.sim else "replay" if replaying else "robot", "wall": time.time()})
+                            "mode": "sim" if args.sim else "replay" if replaying else "robot", "wall": time.time(),
+                            "providers": providers})
             log(f"recording into {run_dir}")
 
         # Warm the detector up before the deadlines start (the first inference allocates and optimises).
