@@ -40,10 +40,10 @@ class TrueStateController:
             gap = dist - env.robot_spec.front_distance - env.ball_spec.radius
             speed = min(self.approach_speed, 0.3 + 1.5 * max(gap, 0.0)) if abs(err) < 0.5 else 0.0
             # Robot-frame velocity towards the ball, also correcting the lateral offset.
+            norm = dist or 1.0
+            vx, vy = self._avoid_defense_areas(env, speed * dx / norm, speed * dy / norm)
             c, s = math.cos(th), math.sin(th)
-            bx, by = c * dx + s * dy, -s * dx + c * dy
-            norm = math.hypot(bx, by) or 1.0
-            return RobotCommand(speed * bx / norm, speed * by / norm, omega, True, 0.0)
+            return RobotCommand(c * vx + s * vy, -s * vx + c * vy, omega, True, 0.0)
         if task.name == "grab_ball":
             return RobotCommand(0.0, 0.0, 0.0, True, 0.0)
         side = task.target_side
@@ -61,6 +61,25 @@ class TrueStateController:
         if abs(err) < 0.03 and abs(gx - rx) <= keep_out + 0.05:
             kick = 6.5
         return RobotCommand(forward, 0.0, omega, True, kick)
+
+    def _avoid_defense_areas(self, env, vx: float, vy: float) -> tuple[float, float]:
+        """Field-frame velocity with the part towards a nearby defense area removed (scoring tasks)."""
+        if not env.task.defense_area_fails:
+            return vx, vy
+        f, w = env.field, env.world
+        clearance = env.robot_spec.radius + 0.15
+        for side in (1, -1):
+            x_lo, x_hi = sorted((side * f.half_length, side * (f.half_length - f.defense_depth)))
+            qx = min(max(w.robot_x, x_lo), x_hi)
+            qy = min(max(w.robot_y, -f.defense_width / 2), f.defense_width / 2)
+            nx, ny = w.robot_x - qx, w.robot_y - qy
+            d = math.hypot(nx, ny)
+            if 0 < d < clearance:
+                nx, ny = nx / d, ny / d
+                towards = vx * nx + vy * ny
+                if towards < 0:
+                    vx, vy = vx - towards * nx, vy - towards * ny
+        return vx, vy
 
     def _aim(self, env, gx: float) -> float:
         f = env.field
@@ -171,7 +190,7 @@ def demo(task: str = "all", out: str = "demo", seed: int = 0, controller: str = 
 
 def _handler(args: argparse.Namespace) -> int:
     summaries = demo(args.task, args.out, args.seed, args.controller, args.format, args.max_steps)
-    print(f"{'env id':34s} {'outcome':24s} {'points':>6s} {'time s':>7s} {'return':>8s}  file")
+    print(f"{'env id':34s} {'outcome':32s} {'points':>6s} {'time s':>7s} {'return':>8s}  file")
     for s in summaries:
         if s["success"]:
             outcome = "success"
@@ -179,7 +198,7 @@ def _handler(args: argparse.Namespace) -> int:
             outcome = f"failure: {s['failure']}"
         else:
             outcome = "time out" if s["truncated"] else "stopped"
-        print(f"{s['env_id']:34s} {outcome:24s} {s['points']:>6d} {s['elapsed']:>7.2f} {s['return']:>8.2f}  {s['file']}")
+        print(f"{s['env_id']:34s} {outcome:32s} {s['points']:>6d} {s['elapsed']:>7.2f} {s['return']:>8.2f}  {s['file']}")
     return 0
 
 
