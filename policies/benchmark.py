@@ -1,0 +1,413 @@
+"""Success-rate benchmark of a policy on the three tasks.
+
+For every task, ``episodes`` seeded trials (trial ``i`` resets the env with ``seed + i``, so every policy
+faces the same start states) run in worker processes; each trial records success, the time to success
+(the env's ``info["elapsed"]``, s), the rules' points, and why it ended. The summary per task holds the
+success rate with its Wilson 95 % interval, the median and 90th-percentile time to success, the mean
+points, and the failure reasons. ``rank`` orders policies by the challenge's rule: more points first,
+then the shorter time.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing as mp
+import os
+from collections import Counter
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable, Protocol, Sequence
+
+import numpy as np
+
+from policies.scripted import TASK_NAMES, canonical_task
+
+ENV_IDS: dict[str, str] = {
+    "grab_ball": "SSLBlackout/GrabBall-v0",
+    "empty_goal": "SSLBlackout/ScoreEmptyGoal-v0",
+    "defended_goal": "SSLBlackout/ScoreDefendedGoal-v0",
+}
+OBS_MODES: tuple[str, ...] = ("state", "perception")
+
+
+class Policy(Protocol):
+    def __call__(self, observation: np.ndarray) -> np.ndarray: ...
+
+    def reset(self) -> None: ...
+
+
+def wilson_interval(successes: int, trials: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """Wilson score interval for a binomial proportion (default 95 %). ``trials == 0`` gives (0, 1)."""
+    if trials < 0 or successes < 0 or successes > trials:
+        raise ValueError(f"need 0 <= successes <= trials, got {successes} of {trials}")
+    if trials == 0:
+        return 0.0, 1.0
+    p = successes / trials
+    z2 = z * z
+    denom = 1.0 + z2 / trials
+    centre = (p + z2 / (2 * trials)) / denom
+    half = z * math.sqrt(p * (1 - p) / trials + z2 / (4 * trials * trials)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+# ---------------------------------------------------------------------------------------------- policies
+def resolve_policy_path(spec: str, task: str) -> Path | None:
+    """The model file a policy spec names for ``task``: None for ``scripted``; a ``.onnx``/``.zip`` file as
+    is; a directory gives ``<dir>/<task>.onnx`` (or ``.zip``). Missing files raise FileNotFoundError."""
+    if spec == "scripted":
+        return None
+    path = Path(spec)
+    if path.is_dir():
+        for suffix in (".onnx", ".zip"):
+            candidate = path / f"{task}{suffix}"
+            if candidate.is_file():
+                return candidate
+        raise FileNotFoundError(f"policy directory {path} has no {task}.onnx or {task}.zip")
+    if path.suffix not in (".onnx", ".zip"):
+        raise ValueError(f"policy must be 'scripted', a .onnx or .zip file, or a directory of them; got {spec!r}")
+    if not path.is_file():
+        raise FileNotFoundError(f"policy file not found: {path}")
+    return path
+
+
+def policy_label(spec: str) -> str:
+    if spec == "scripted":
+        return "scripted"
+    p = Path(spec)
+    return f"{p.parent.name}/{p.name}" if p.is_file() else p.name or str(p)
+
+
+def load_policy(spec: str, task: str, field_name: str = "division_b") -> Policy:
+    """A policy object for ``task`` from a spec (see ``resolve_policy_path``)."""
+    task = canonical_task(task)
+    path = resolve_policy_path(spec, task)
+    if path is None:
+        from perception.field import get_field
+        from policies.scripted import ScriptedParams, make_scripted_policy
+
+        return make_scripted_policy(task, ScriptedParams(field=get_field(field_name)))
+    if path.suffix == ".onnx":
+        from policies.onnx_policy import OnnxPolicy
+
+        return OnnxPolicy(path)
+    from policies.sb3_policy import SB3Policy
+
+    return SB3Policy(path)
+
+
+# ---------------------------------------------------------------------------------------------- trials
+@dataclass(frozen=True)
+class TrialResult:
+    """One trial: ``time_s`` is the elapsed time at the end (at success, if it succeeded), s."""
+
+    task: str
+    seed: int
+    success: bool
+    time_s: float
+    points: float
+    outcome: str
+    steps: int
+
+
+def _failure_reason(info: dict[str, Any], terminated: bool, truncated: bool) -> str:
+    failure = info.get("failure")
+    if isinstance(failure, str) and failure:
+        return failure
+    if failure:
+        return "failure"
+    if truncated:
+        return "timeout"
+    return "terminated"
+
+
+def make_env(task: str, obs_mode: str, field_name: str, noise: bool | None = None):
+    import gymnasium as gym
+
+    import ssl_blackout_env  # noqa: F401  (registers the ids)
+
+    kwargs: dict[str, Any] = {"obs_mode": obs_mode, "field": field_name}
+    if noise is not None:
+        kwargs["noise"] = noise
+    return gym.make(ENV_IDS[task], **kwargs)
+
+
+def run_trial(env, policy: Policy, task: str, seed: int) -> TrialResult:
+    """Run one trial of ``policy`` in ``env`` reset with ``seed``."""
+    obs, info = env.reset(seed=seed)
+    policy.reset()
+    steps = 0
+    terminated = truncated = False
+    while True:
+        action = policy(obs)
+        obs, _, terminated, truncated, info = env.step(action)
+        steps += 1
+        if terminated or truncated:
+            break
+    success = bool(info.get("success", False))
+    outcome = "success" if success else _failure_reason(info, terminated, truncated)
+    return TrialResult(
+        task=task,
+        seed=int(seed),
+        success=success,
+        time_s=float(info.get("elapsed", float("nan"))),
+        points=float(info.get("points", 0.0)),
+        outcome=outcome,
+        steps=steps,
+    )
+
+
+@dataclass(frozen=True)
+class _Job:
+    spec: str
+    task: str
+    seed: int
+    obs_mode: str
+    field_name: str
+    noise: bool | None
+
+
+_WORKER_CACHE: dict[tuple, tuple[Any, Policy]] = {}
+
+
+def _run_job(job: _Job) -> TrialResult:
+    key = (job.spec, job.task, job.obs_mode, job.field_name, job.noise)
+    if key not in _WORKER_CACHE:
+        _WORKER_CACHE.clear()
+        env = make_env(job.task, job.obs_mode, job.field_name, job.noise)
+        _WORKER_CACHE[key] = (env, load_policy(job.spec, job.task, job.field_name))
+    env, policy = _WORKER_CACHE[key]
+    return run_trial(env, policy, job.task, job.seed)
+
+
+def _worker_init() -> None:
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:
+        pass
+
+
+# ---------------------------------------------------------------------------------------------- summary
+def summarise(results: Sequence[TrialResult]) -> dict[str, Any]:
+    """Statistics of one task's trials (see the module docstring)."""
+    n = len(results)
+    k = sum(r.success for r in results)
+    times = np.array([r.time_s for r in results if r.success], dtype=float)
+    points = np.array([r.points for r in results], dtype=float)
+    lo, hi = wilson_interval(k, n)
+    reasons = Counter(r.outcome for r in results if not r.success)
+    return {
+        "episodes": n,
+        "successes": k,
+        "success_rate": k / n if n else 0.0,
+        "ci95": [lo, hi],
+        "median_time_s": float(np.median(times)) if times.size else None,
+        "p90_time_s": float(np.percentile(times, 90)) if times.size else None,
+        "mean_time_s": float(times.mean()) if times.size else None,
+        "mean_points": float(points.mean()) if n else 0.0,
+        "total_points": float(points.sum()),
+        "failure_reasons": dict(sorted(reasons.items(), key=lambda kv: (-kv[1], kv[0]))),
+        "seeds": [r.seed for r in results],
+    }
+
+
+def rank(entries: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Entries (each with ``mean_points`` and ``median_time_s``) ordered by the challenge's rule: more
+    points first, then the shorter time (no successful time counts as the slowest)."""
+
+    def key(e: dict[str, Any]) -> tuple[float, float]:
+        t = e.get("median_time_s")
+        return (-float(e["mean_points"]), float("inf") if t is None else float(t))
+
+    return sorted(entries, key=key)
+
+
+@dataclass(frozen=True)
+class BenchmarkConfig:
+    """What to run: policy specs, tasks, trials per task, obs mode, field, first seed, processes."""
+
+    policies: tuple[str, ...] = ("scripted",)
+    tasks: tuple[str, ...] = TASK_NAMES
+    episodes: int = 100
+    obs_mode: str = "state"
+    field_name: str = "division_b"
+    seed: int = 0
+    workers: int = 0
+    """0: one process per CPU core; 1: run in this process."""
+    noise: bool | None = None
+    """None: the env's default noise."""
+
+    def __post_init__(self) -> None:
+        if not self.policies:
+            raise ValueError("BenchmarkConfig.policies must name at least one policy")
+        tasks = tuple(canonical_task(t) for t in self.tasks)
+        object.__setattr__(self, "tasks", tasks)
+        if not tasks:
+            raise ValueError("BenchmarkConfig.tasks must name at least one task")
+        if not (isinstance(self.episodes, int) and self.episodes >= 1):
+            raise ValueError(f"BenchmarkConfig.episodes must be a positive integer, got {self.episodes!r}")
+        if self.obs_mode not in OBS_MODES:
+            raise ValueError(f"unknown obs mode {self.obs_mode!r}; choose one of {list(OBS_MODES)}")
+        if not (isinstance(self.workers, int) and self.workers >= 0):
+            raise ValueError(f"BenchmarkConfig.workers must be a non-negative integer, got {self.workers!r}")
+        if not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"BenchmarkConfig.seed must be a non-negative integer, got {self.seed!r}")
+        from perception.field import get_field
+
+        get_field(self.field_name)
+        for spec in self.policies:  # fail early on missing files
+            for task in tasks:
+                resolve_policy_path(spec, task)
+
+
+def run_benchmark(
+    config: BenchmarkConfig,
+    progress: bool = True,
+    on_result: Callable[[TrialResult], None] | None = None,
+) -> dict[str, Any]:
+    """Run every policy x task of ``config``; returns the report (see ``write_report`` for its files)."""
+    jobs = [
+        _Job(spec, task, config.seed + i, config.obs_mode, config.field_name, config.noise)
+        for spec in config.policies
+        for task in config.tasks
+        for i in range(config.episodes)
+    ]
+    workers = config.workers or (os.cpu_count() or 1)
+    workers = min(workers, len(jobs))
+    results: dict[tuple[str, str], list[TrialResult]] = {}
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(jobs), desc="trials", unit="trial", dynamic_ncols=True)
+
+    def collect(job: _Job, res: TrialResult) -> None:
+        results.setdefault((job.spec, job.task), []).append(res)
+        if on_result is not None:
+            on_result(res)
+        if bar is not None:
+            bar.update(1)
+
+    try:
+        if workers <= 1:
+            for job in jobs:
+                collect(job, _run_job(job))
+        else:
+            ctx = mp.get_context("spawn")
+            with ctx.Pool(workers, initializer=_worker_init) as pool:
+                # Keep one policy x task per worker chunk so the env and policy are built once per chunk.
+                chunk = max(1, min(16, config.episodes // (2 * workers) or 1))
+                for job, res in zip(jobs, pool.imap(_run_job, jobs, chunksize=chunk)):
+                    collect(job, res)
+    finally:
+        if bar is not None:
+            bar.close()
+        _WORKER_CACHE.clear()
+
+    report: dict[str, Any] = {
+        "config": {
+            "policies": list(config.policies),
+            "tasks": list(config.tasks),
+            "episodes": config.episodes,
+            "obs_mode": config.obs_mode,
+            "field": config.field_name,
+            "seed": config.seed,
+            "noise": config.noise,
+        },
+        "results": {},
+        "trials": {},
+        "ranking": {},
+    }
+    for spec in config.policies:
+        label = policy_label(spec)
+        report["results"][label] = {}
+        report["trials"][label] = {}
+        for task in config.tasks:
+            trials = sorted(results.get((spec, task), []), key=lambda r: r.seed)
+            report["results"][label][task] = summarise(trials)
+            report["trials"][label][task] = [asdict(r) for r in trials]
+    for task in config.tasks:
+        entries = [{"policy": label, **report["results"][label][task]} for label in report["results"]]
+        report["ranking"][task] = [e["policy"] for e in rank(entries)]
+    return report
+
+
+# ---------------------------------------------------------------------------------------------- output
+def _fmt(v: float | None, digits: int = 1) -> str:
+    return "-" if v is None else f"{v:.{digits}f}"
+
+
+def markdown_table(report: dict[str, Any]) -> str:
+    """One row per policy x task: success rate (95 % CI), median / p90 time, mean points, failures."""
+    mode = report["config"]["obs_mode"]
+    lines = [
+        "| policy | task | obs mode | success | 95 % CI | median time (s) | p90 time (s) | mean points | failures |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for task in report["config"]["tasks"]:
+        for label in report["ranking"][task]:
+            s = report["results"][label][task]
+            lo, hi = s["ci95"]
+            failures = ", ".join(f"{k} {v}" for k, v in s["failure_reasons"].items()) or "-"
+            lines.append(
+                f"| {label} | {task} | {mode} | {100 * s['success_rate']:.0f} % ({s['successes']}/{s['episodes']}) "
+                f"| {100 * lo:.0f}-{100 * hi:.0f} % | {_fmt(s['median_time_s'])} | {_fmt(s['p90_time_s'])} "
+                f"| {s['mean_points']:.2f} | {failures} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def plot_success_vs_time(report: dict[str, Any], path: Path, max_time: float = 60.0) -> None:
+    """Fraction of trials succeeded by time t, one curve per policy x task (matplotlib Agg)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    t = np.linspace(0.0, max_time, 601)
+    for label, per_task in report["trials"].items():
+        for task, trials in per_task.items():
+            if not trials:
+                continue
+            times = np.array([r["time_s"] for r in trials if r["success"]])
+            frac = (times[None, :] <= t[:, None]).sum(axis=1) / len(trials)
+            ax.step(t, frac, where="post", label=f"{label} / {task}")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("fraction of trials succeeded")
+    ax.set_ylim(0, 1.02)
+    ax.set_xlim(0, max_time)
+    ax.grid(alpha=0.3)
+    ax.set_title(f"success vs time ({report['config']['obs_mode']} mode)")
+    ax.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def write_report(report: dict[str, Any], out_dir: Path) -> dict[str, Path]:
+    """Write ``benchmark.json``, ``benchmark.md`` and ``success_vs_time.png`` into ``out_dir``."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = {
+        "json": out_dir / "benchmark.json",
+        "markdown": out_dir / "benchmark.md",
+        "plot": out_dir / "success_vs_time.png",
+    }
+    paths["json"].write_text(json.dumps(report, indent=2) + "\n")
+    paths["markdown"].write_text(markdown_table(report))
+    plot_success_vs_time(report, paths["plot"])
+    return paths
+
+
+def expand_tasks(task: str) -> tuple[str, ...]:
+    return TASK_NAMES if task == "all" else (canonical_task(task),)
+
+
+def iter_summaries(report: dict[str, Any]) -> Iterable[tuple[str, str, dict[str, Any]]]:
+    for label, per_task in report["results"].items():
+        for task, summary in per_task.items():
+            yield label, task, summary

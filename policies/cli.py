@@ -1,0 +1,69 @@
+"""Subcommands of the policies layer: ``ssl-blackout benchmark`` and ``ssl-blackout train policy``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def _benchmark(args: argparse.Namespace) -> int:
+    from policies.benchmark import BenchmarkConfig, expand_tasks, markdown_table, run_benchmark, write_report
+
+    config = BenchmarkConfig(
+        policies=tuple(args.policy or ["scripted"]),
+        tasks=expand_tasks(args.task),
+        episodes=args.episodes,
+        obs_mode=args.obs_mode,
+        field_name=args.field,
+        seed=args.seed,
+        workers=args.workers,
+        noise=None if args.noise is None else args.noise == "on",
+    )
+    report = run_benchmark(config, progress=not args.no_progress and not args.json)
+    if args.out:
+        paths = write_report(report, Path(args.out))
+        print(f"wrote {', '.join(str(p) for p in paths.values())}", file=sys.stderr)
+    if args.json:
+        slim = {k: v for k, v in report.items() if k != "trials"}
+        print(json.dumps(slim, indent=2))
+    else:
+        print(markdown_table(report), end="")
+    return 0
+
+
+def _train_policy(args: argparse.Namespace) -> int:
+    from policies.train import main_train_policy
+
+    return main_train_policy(args)
+
+
+def register(groups: dict) -> None:
+    top = groups[None]
+    p = top.add_parser(
+        "benchmark",
+        help="success rate of a policy on the tasks (seeded trials, 95 % CI, times, points)",
+        description="Run N seeded trials per task and report success rate (Wilson 95 %% CI), median and p90 "
+        "time to success, mean points, the ranking (points, then time) and failure reasons.",
+    )
+    p.add_argument("--policy", action="append", default=None,
+                   help="'scripted', a .onnx or SB3 .zip file, or a directory with <task>.onnx; repeat to compare")
+    p.add_argument("--task", default="all", choices=["grab_ball", "empty_goal", "defended_goal", "all"])
+    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--obs-mode", default="state", choices=["state", "perception"])
+    p.add_argument("--seed", type=int, default=0, help="trial i uses seed S + i")
+    p.add_argument("--field", default="division_b")
+    p.add_argument("--noise", choices=["on", "off"], default=None, help="observation noise (default: the env's)")
+    p.add_argument("--workers", type=int, default=0, help="processes (0: one per CPU core)")
+    p.add_argument("--json", action="store_true", help="print the JSON summary instead of the table")
+    p.add_argument("--out", default=None, help="write benchmark.json, benchmark.md and success_vs_time.png here")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=_benchmark)
+
+    from policies.train import add_arguments
+
+    t = groups["train"].add_parser("policy", help="train a PPO/SAC policy with stable-baselines3",
+                                   description="Train a policy for one task with stable-baselines3.")
+    add_arguments(t)
+    t.set_defaults(func=_train_policy)

@@ -1,0 +1,116 @@
+"""Export the deterministic actor of a stable-baselines3 PPO or SAC model to ONNX.
+
+The graph: ``obs`` float32 (batch, OBS_SIZE) raw observation -> the model's feature extractor (the fixed
+scaling of ``policies.features``) -> actor MLP -> mean action (PPO) or tanh of the mean (SAC) -> clipped to
+[-1, 1] -> ``action`` float32 (batch, 5): exactly what ``model.predict(obs, deterministic=True)`` returns.
+Metadata (``custom_metadata_map``, JSON values): obs_size, action_size, action_names, algo, task, source.
+"""
+
+from __future__ import annotations
+
+import json
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from perception.observation import OBS_SIZE
+from ssl_blackout_env.action import ACTION_NAMES, ACTION_SIZE
+
+
+def _actor_module(model):
+    import torch
+    from stable_baselines3.common.policies import ActorCriticPolicy
+
+    policy = model.policy
+    if isinstance(policy, ActorCriticPolicy):
+
+        class PPOActor(torch.nn.Module):
+            def __init__(self) -> None:
+                super().__init__()
+                self.features = policy.pi_features_extractor
+                self.mlp = policy.mlp_extractor
+                self.action_net = policy.action_net
+
+            def forward(self, obs: torch.Tensor) -> torch.Tensor:
+                latent = self.mlp.forward_actor(self.features(obs))
+                return torch.clamp(self.action_net(latent), -1.0, 1.0)
+
+        return PPOActor()
+
+    actor = getattr(policy, "actor", None)
+    if actor is None or not hasattr(actor, "mu"):
+        raise ValueError(f"cannot export policy class {type(policy).__name__}: only PPO and SAC are supported")
+
+    class SACActor(torch.nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.features = actor.features_extractor
+            self.latent = actor.latent_pi
+            self.mu = actor.mu
+
+        def forward(self, obs: torch.Tensor) -> torch.Tensor:
+            return torch.clamp(torch.tanh(self.mu(self.latent(self.features(obs)))), -1.0, 1.0)
+
+    return SACActor()
+
+
+def export_onnx(model, path: str | Path, metadata: dict[str, Any] | None = None) -> Path:
+    """Write ``model``'s deterministic actor to ``path`` (.onnx); returns the path."""
+    import onnx
+    import torch
+
+    from policies.sb3_policy import ALGOS
+
+    if model.observation_space.shape != (OBS_SIZE,):
+        raise ValueError(f"model observations have shape {model.observation_space.shape}, not ({OBS_SIZE},)")
+    if model.action_space.shape != (ACTION_SIZE,):
+        raise ValueError(f"model actions have shape {model.action_space.shape}, not ({ACTION_SIZE},)")
+    if not (np.allclose(model.action_space.low, -1) and np.allclose(model.action_space.high, 1)):
+        raise ValueError("model action space must be Box(-1, 1): SB3 would rescale actions otherwise")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    module = _actor_module(model).to("cpu").eval()
+    dummy = torch.zeros(1, OBS_SIZE, dtype=torch.float32)
+    # The TorchScript exporter: seconds instead of the dynamo exporter's minute for this small MLP, and
+    # the same graph (a test compares the actions with SB3's).
+    with torch.no_grad(), warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        torch.onnx.export(
+            module,
+            (dummy,),
+            str(path),
+            input_names=["obs"],
+            output_names=["action"],
+            dynamic_axes={"obs": {0: "batch"}, "action": {0: "batch"}},
+            opset_version=17,
+            dynamo=False,
+        )
+    proto = onnx.load(str(path))
+    algo = "ppo" if type(model).__name__.lower() == "ppo" else type(model).__name__.lower()
+    meta = {
+        "obs_size": OBS_SIZE,
+        "action_size": ACTION_SIZE,
+        "action_names": list(ACTION_NAMES),
+        "algo": algo if algo in ALGOS else type(model).__name__,
+        **(metadata or {}),
+    }
+    del proto.metadata_props[:]
+    for key, value in meta.items():
+        entry = proto.metadata_props.add()
+        entry.key = str(key)
+        entry.value = json.dumps(value)
+    onnx.checker.check_model(proto)
+    onnx.save(proto, str(path))
+    return path
+
+
+def export_zip(zip_path: str | Path, onnx_path: str | Path | None = None, metadata: dict[str, Any] | None = None) -> Path:
+    """Load an SB3 zip and export it (default: same name with ``.onnx``)."""
+    from policies.sb3_policy import load_model
+
+    zip_path = Path(zip_path)
+    model = load_model(zip_path)
+    out = Path(onnx_path) if onnx_path is not None else zip_path.with_suffix(".onnx")
+    return export_onnx(model, out, {"source": zip_path.name, **(metadata or {})})

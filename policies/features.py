@@ -1,0 +1,42 @@
+"""Fixed input scaling of the learned policies, inside the network (so the SB3 zip and its ONNX export
+both take the raw observation vector of ``perception.observation``).
+
+Each element is divided by a typical magnitude (positions by 3 m, ages by 5 s, time left by 60 s,
+velocities by the command limits) and clipped to [-5, 5]. Needs torch.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from gymnasium import spaces
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+
+from perception.observation import OBS_SIZE, PROPRIO_FIELDS, SLOT_FIELDS, SLOTS, index
+
+_SLOT_SCALE = {"visible": 1.0, "known": 1.0, "x": 3.0, "y": 3.0, "age": 5.0, "sigma": 0.5}
+_PROPRIO_SCALE = {"odom_vx": 2.5, "odom_vy": 2.5, "odom_omega": 6.0, "ball_sensor": 1.0, "time_left": 60.0}
+
+
+def observation_scale() -> np.ndarray:
+    """Divisors (OBS_SIZE,) float32 of the observation elements."""
+    scale = np.ones(OBS_SIZE, dtype=np.float32)
+    for slot in SLOTS:
+        for name in SLOT_FIELDS:
+            scale[index(slot, name)] = _SLOT_SCALE[name]
+    for name in PROPRIO_FIELDS:
+        scale[index("proprio", name)] = _PROPRIO_SCALE[name]
+    return scale
+
+
+class ScaledObservation(BaseFeaturesExtractor):
+    """obs -> clip(obs / scale, -5, 5); features_dim = OBS_SIZE."""
+
+    def __init__(self, observation_space: spaces.Box) -> None:
+        if observation_space.shape != (OBS_SIZE,):
+            raise ValueError(f"ScaledObservation needs observations of shape ({OBS_SIZE},), got {observation_space.shape}")
+        super().__init__(observation_space, features_dim=OBS_SIZE)
+        self.register_buffer("inv_scale", torch.as_tensor(1.0 / observation_scale()))
+
+    def forward(self, observations: torch.Tensor) -> torch.Tensor:
+        return torch.clamp(observations * self.inv_scale, -5.0, 5.0)

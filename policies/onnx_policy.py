@@ -1,0 +1,99 @@
+"""Run an exported policy with onnxruntime: numpy + onnxruntime only, so the robot needs no torch.
+
+The model (written by ``policies.export``) takes ``obs``, float32 (batch, OBS_SIZE), the raw observation
+vector of ``perception.observation`` (any scaling is inside the graph), and returns ``action``, float32
+(batch, 5) in [-1, 1], the deterministic action in the layout of ``ssl_blackout_env.action``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from perception.observation import OBS_SIZE
+from ssl_blackout_env.action import ACTION_SIZE
+
+
+class PolicyFileError(ValueError):
+    """A policy file that cannot be used; the message names the file and the problem."""
+
+
+class OnnxPolicy:
+    """``action = policy(observation)`` with an ONNX model; stateless, so ``reset()`` does nothing.
+
+    ``metadata`` holds the model's custom metadata (task, algo, obs_size, action_size, ...).
+    """
+
+    def __init__(self, path: str | Path, intra_op_threads: int = 1) -> None:
+        import onnxruntime as ort
+
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise FileNotFoundError(f"ONNX policy file not found: {self.path}")
+        options = ort.SessionOptions()
+        options.intra_op_num_threads = max(1, int(intra_op_threads))
+        options.inter_op_num_threads = 1
+        try:
+            self._session = ort.InferenceSession(str(self.path), options, providers=["CPUExecutionProvider"])
+        except Exception as exc:  # onnxruntime raises its own exception types for malformed files
+            raise PolicyFileError(f"cannot load ONNX policy {self.path}: {exc}") from exc
+        inputs = self._session.get_inputs()
+        outputs = self._session.get_outputs()
+        if len(inputs) != 1 or len(outputs) < 1:
+            raise PolicyFileError(
+                f"ONNX policy {self.path} must have one input and an action output, "
+                f"has inputs {[i.name for i in inputs]} and outputs {[o.name for o in outputs]}"
+            )
+        self._input = inputs[0].name
+        self._output = outputs[0].name
+        in_shape = inputs[0].shape
+        out_shape = outputs[0].shape
+        if len(in_shape) != 2 or (isinstance(in_shape[1], int) and in_shape[1] != OBS_SIZE):
+            raise PolicyFileError(
+                f"ONNX policy {self.path} expects input shape {in_shape}, this project's observation is "
+                f"(batch, {OBS_SIZE})"
+            )
+        if len(out_shape) != 2 or (isinstance(out_shape[1], int) and out_shape[1] != ACTION_SIZE):
+            raise PolicyFileError(
+                f"ONNX policy {self.path} outputs shape {out_shape}, the action is (batch, {ACTION_SIZE})"
+            )
+        meta = self._session.get_modelmeta().custom_metadata_map
+        self.metadata: dict[str, Any] = {}
+        for key, value in meta.items():
+            try:
+                self.metadata[key] = json.loads(value)
+            except (TypeError, ValueError):
+                self.metadata[key] = value
+        size = self.metadata.get("obs_size")
+        if size is not None and int(size) != OBS_SIZE:
+            raise PolicyFileError(f"ONNX policy {self.path} was trained on {size}-element observations, not {OBS_SIZE}")
+
+    def reset(self) -> None:
+        """Nothing to reset (the exported actor is feed-forward); kept for the policy interface."""
+
+    @property
+    def info(self) -> dict[str, Any]:
+        return {"policy": "onnx", "path": str(self.path), **self.metadata}
+
+    def __call__(self, observation: np.ndarray) -> np.ndarray:
+        return self.act(observation)
+
+    def act(self, observation: np.ndarray) -> np.ndarray:
+        """One action, float32 (5,), for one observation (OBS_SIZE,)."""
+        obs = np.asarray(observation, dtype=np.float32)
+        if obs.shape != (OBS_SIZE,):
+            raise ValueError(f"observation must have shape ({OBS_SIZE},), got {obs.shape}")
+        return self.act_batch(obs[None])[0]
+
+    def act_batch(self, observations: np.ndarray) -> np.ndarray:
+        """Actions (n, 5) for observations (n, OBS_SIZE)."""
+        obs = np.asarray(observations, dtype=np.float32)
+        if obs.ndim != 2 or obs.shape[1] != OBS_SIZE:
+            raise ValueError(f"observations must have shape (n, {OBS_SIZE}), got {obs.shape}")
+        if not np.all(np.isfinite(obs)):
+            raise ValueError("observation contains non-finite values")
+        (action,) = self._session.run([self._output], {self._input: obs})[:1]
+        return np.clip(np.asarray(action, dtype=np.float32), -1.0, 1.0)

@@ -1,0 +1,901 @@
+"""Scripted state-machine policies for the three Vision Blackout tasks.
+
+They read only the observation vector (``perception.observation``), never the simulator, so the same
+object drives the simulated robot and the real one: ``action = policy(observation)``, ``policy.reset()``
+between trials, ``policy.info`` for debugging.
+
+Frames and units: observation positions are in the robot frame (x forward, y left, m); angles in rad,
+counter-clockwise; the clock is the observation's ``time_left`` (s). Two more frames are kept internally:
+
+* the *start frame*: the robot's pose at reset, integrated from the odometry velocities (dead reckoning);
+* the *attack frame*: origin at the field centre, x towards the target goal (the field frame when the
+  target is the positive goal). The robot localises itself in it whenever the target goal's posts are
+  known (seen now, or remembered and carried by odometry); then it knows where the field lines and both
+  defense areas are.
+
+States (``State``)
+------------------
+search      turn in place at ``search_omega`` for a full turn, looking for the ball (holding the ball: the
+            goal, turning about the ball at ``hold_omega`` so the dribbler keeps it);
+explore     drive to the next exploration waypoint, then search again. Localised: a grid over the field,
+            nearest unvisited point first, never near a defense area or a field line. Not localised: a
+            star of out-and-back legs of growing length around the start point (the field's position is
+            unknown, so every leg is a risk; going back to the start point is not);
+approach    drive to the ball facing it, slowing down as it gets near; localised, from a direction that
+            keeps the robot out of the defense areas and inside the field;
+capture     dribbler on, creep onto the ball with the flat front centred on it until the break-beam fires;
+hold        (GrabBall) stop with the ball on the dribbler;
+carry       holding the ball, goal known: move the ball to the kick point (at most ``kick_distance`` from
+            the goal, outside the defense area) while turning about the ball to face the aim point: the
+            goal centre, or in ScoreDefendedGoal the middle of the wider gap between the defender and a post;
+kick        flat kick at ``kick_fraction`` of the maximum kick speed once aligned and settled;
+follow      after the kick: stop and wait; if the trial goes on, look for the ball again.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from dataclasses import field as dc_field
+from enum import Enum
+from typing import Any
+
+import numpy as np
+
+from perception.field import BALL, DIVISION_B, ROBOT, BallSpec, FieldGeometry, RobotSpec
+from perception.observation import OBS_SIZE, Proprioception, SlotView, decode
+from ssl_blackout_env.action import CommandLimits, RobotCommand, command_to_action
+
+TASK_NAMES: tuple[str, ...] = ("grab_ball", "empty_goal", "defended_goal")
+_TASK_ALIASES: dict[str, str] = {
+    "grab_ball": "grab_ball",
+    "grabball": "grab_ball",
+    "sslblackout/grabball_v0": "grab_ball",
+    "empty_goal": "empty_goal",
+    "score_empty_goal": "empty_goal",
+    "scoreemptygoal": "empty_goal",
+    "sslblackout/scoreemptygoal_v0": "empty_goal",
+    "defended_goal": "defended_goal",
+    "score_defended_goal": "defended_goal",
+    "scoredefendedgoal": "defended_goal",
+    "sslblackout/scoredefendedgoal_v0": "defended_goal",
+}
+
+
+def canonical_task(name: str) -> str:
+    """``grab_ball`` / ``empty_goal`` / ``defended_goal`` from a task name, the env's task name or an env id."""
+    key = str(name).strip().lower().replace("-", "_")
+    try:
+        return _TASK_ALIASES[key]
+    except KeyError:
+        raise ValueError(f"unknown task {name!r}; choose one of {list(TASK_NAMES)}") from None
+
+
+class State(str, Enum):
+    SEARCH = "search"
+    EXPLORE = "explore"
+    APPROACH = "approach"
+    CAPTURE = "capture"
+    HOLD = "hold"
+    CARRY = "carry"
+    KICK = "kick"
+    FOLLOW = "follow"
+
+
+@dataclass(frozen=True)
+class ScriptedParams:
+    """Tuning of the scripted policies. Speeds in m/s, angular speeds in rad/s, accelerations in m/s^2,
+    distances in m, angles in rad, times in s. ``field`` must be the field the robot plays on."""
+
+    field: FieldGeometry = DIVISION_B
+    limits: CommandLimits = dc_field(default_factory=CommandLimits)
+    robot: RobotSpec = ROBOT
+    ball: BallSpec = BALL
+    camera_hfov: float = math.radians(53.0)
+    """Horizontal field of view; a remembered ball inside it that is not seen is stale."""
+    detection_range: float = 3.5
+
+    search_omega: float = 3.5
+    search_turn: float = 2.0 * math.pi + 0.3
+    explore_speed: float = 1.8
+    star_directions: int = 3
+    star_legs: tuple[float, ...] = (1.5, 3.0, 4.5)
+    """Blind exploration: out-and-back legs of these lengths in ``star_directions`` directions."""
+    grid_spacing: float = 2.2
+    """Localised exploration: spacing of the waypoint grid."""
+    line_margin: float = 0.5
+    """Localised: keep the robot this far inside the field lines."""
+    defense_margin: float = 0.06
+    pose_blend: float = 0.1
+    pose_settle_measurements: int = 20
+    pose_settle_omega: float = 0.8
+    """Scoring tasks: the search turn slows to this while the goal is in view and the pose has fewer than
+    ``pose_settle_measurements`` looks."""
+    """Weight of a new goal-based pose measurement against the odometry prediction (0..1]."""
+    barrier_gain: float = 2.5
+    """Localised: speed (m/s) allowed towards a field line or defense area per metre of clearance."""
+    barrier_margin: float = 0.08
+    line_margin_hard: float = 0.15
+    """Localised: the barrier keeps the robot centre this far inside (field line + robot radius)."""
+    """Localised: keep the robot's footprint this far from the defense areas."""
+
+    approach_speed: float = 2.2
+    approach_decel: float = 2.0
+    """Deceleration used to plan the approach speed, v <= sqrt(2 * decel * distance)."""
+    heading_gain: float = 5.0
+    max_omega: float = 5.0
+    capture_distance: float = 0.2
+    """Switch from approach to capture when the ball centre is this far beyond the dribbler face."""
+    capture_bearing: float = math.radians(10.0)
+    capture_speed: float = 0.5
+    lateral_gain: float = 4.0
+    standoff: float = 0.35
+    """Localised: when the direct approach is not allowed, first go to a point this far behind the ball."""
+    stale_time: float = 0.4
+    secure_time: float = 0.2
+    """Keep creeping forward this long after the break-beam fires (it sees the ball before contact)."""
+    hold_retry_time: float = 0.6
+    """GrabBall: if the trial has not ended this long after stopping, creep onto the ball again."""
+
+    hold_omega: float = 2.5
+    hold_speed: float = 1.2
+    hold_accel: float = 1.5
+    carry_heading_gain: float = 4.0
+    kick_distance_empty: float = 2.5
+    kick_distance_defended: float = 2.0
+    aim_tolerance: float = 0.08
+    """Allowed miss (m) of the kick line at the aim point, before the window limit."""
+    aim_window_fraction: float = 0.35
+    """The kick line may deviate by at most this fraction of the open window's half-width."""
+    settle_omega: float = 0.3
+    settle_speed: float = 0.15
+    kick_fraction: float = 1.0
+    post_margin: float = 0.04
+    defender_margin: float = 0.03
+    min_gap: float = math.radians(3.0)
+    follow_time: float = 1.2
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, (int, float)) and not isinstance(v, bool):
+                if not math.isfinite(v) or v < 0:
+                    raise ValueError(f"ScriptedParams.{f.name} must be a non-negative finite number, got {v!r}")
+        if not isinstance(self.field, FieldGeometry):
+            raise ValueError(f"ScriptedParams.field must be a FieldGeometry, got {type(self.field).__name__}")
+        if not 0 < self.kick_fraction <= 1:
+            raise ValueError(f"ScriptedParams.kick_fraction must be in (0, 1], got {self.kick_fraction}")
+        if not 0 < self.camera_hfov < math.pi:
+            raise ValueError(f"ScriptedParams.camera_hfov must be in (0, pi), got {self.camera_hfov}")
+        for name in ("hold_omega", "max_omega", "search_omega"):
+            if getattr(self, name) > self.limits.max_angular_speed:
+                raise ValueError(f"ScriptedParams.{name} exceeds limits.max_angular_speed")
+        for name in ("explore_speed", "approach_speed", "hold_speed"):
+            if getattr(self, name) > self.limits.max_speed:
+                raise ValueError(f"ScriptedParams.{name} exceeds limits.max_speed")
+        if self.star_directions < 1 or not self.star_legs or any(not (L > 0) for L in self.star_legs):
+            raise ValueError("ScriptedParams.star_directions must be >= 1 and star_legs positive lengths")
+        if self.grid_spacing <= 0.2:
+            raise ValueError("ScriptedParams.grid_spacing must exceed 0.2 m")
+
+    @property
+    def ball_offset(self) -> float:
+        """Distance from the robot centre to the centre of a ball on the dribbler (m)."""
+        return self.robot.front_distance + self.ball.radius
+
+
+# ------------------------------------------------------------------------------------------- geometry
+def wrap(angle: float) -> float:
+    return math.atan2(math.sin(angle), math.cos(angle))
+
+
+def _clip(v: float, lim: float) -> float:
+    return max(-lim, min(lim, v))
+
+
+@dataclass(frozen=True)
+class Pose2D:
+    """A pose (x, y, theta): m, m, rad."""
+
+    x: float
+    y: float
+    theta: float
+
+    def to_local(self, point) -> np.ndarray:
+        """A point of the pose's parent frame (2,) in the pose's own frame."""
+        c, s = math.cos(self.theta), math.sin(self.theta)
+        dx, dy = float(point[0]) - self.x, float(point[1]) - self.y
+        return np.array([c * dx + s * dy, -s * dx + c * dy])
+
+    def to_parent(self, point) -> np.ndarray:
+        """A point of the pose's own frame (2,) in the parent frame."""
+        c, s = math.cos(self.theta), math.sin(self.theta)
+        px, py = float(point[0]), float(point[1])
+        return np.array([self.x + c * px - s * py, self.y + s * px + c * py])
+
+    def vector_to_local(self, v) -> np.ndarray:
+        c, s = math.cos(self.theta), math.sin(self.theta)
+        return np.array([c * v[0] + s * v[1], -s * v[0] + c * v[1]])
+
+
+def localise(
+    slots: dict[str, SlotView],
+    field_geometry: FieldGeometry,
+    visible_only: bool = False,
+    lateral_ratio: float = 0.3,
+) -> Pose2D | None:
+    """The robot's pose in the attack frame from the known (or, with ``visible_only``, the visible)
+    points of the target goal, or None when fewer than two are known.
+
+    In the attack frame the goal centre is at (L/2, 0), the left post at (L/2, +w/2), the right post at
+    (L/2, -w/2) (a defender may hide one of them). A camera measures bearings much better than ranges:
+    each point's error is taken as ``sigma`` along the line of sight and ``lateral_ratio * sigma`` across
+    it. The pose is the weighted least-squares fit (2-D Kabsch start, then Gauss-Newton steps).
+    """
+    f = field_geometry
+    g = f.goal_width / 2
+    meas, refs, sigmas = [], [], []
+    for name, ref in (("goal_post_left", (f.half_length, g)), ("goal_post_right", (f.half_length, -g)),
+                      ("goal_centre", (f.half_length, 0.0))):
+        v = slots[name]
+        if v.known and (v.visible or not visible_only):
+            meas.append((v.x, v.y))
+            refs.append(ref)
+            sigmas.append(max(v.sigma, 0.005))
+    if len(meas) < 2:
+        return None
+    m = np.asarray(meas)
+    q = np.asarray(refs)
+    w = 1.0 / np.asarray(sigmas) ** 2
+    w = w / w.sum()
+    cm, cq = w @ m, w @ q
+    m0, q0 = m - cm, q - cq
+    if float(np.sqrt(w @ (m0**2).sum(axis=1))) < 0.15 * float(np.sqrt(w @ (q0**2).sum(axis=1))):
+        return None  # degenerate (points measured on top of each other)
+    h = (m0 * w[:, None]).T @ q0
+    theta = math.atan2(h[0, 1] - h[1, 0], h[0, 0] + h[1, 1])
+    c, s = math.cos(theta), math.sin(theta)
+    t = cq - np.array([c * cm[0] - s * cm[1], s * cm[0] + c * cm[1]])
+    # Information matrices of the measurements (robot frame): radial sigma, lateral sigma * ratio.
+    infos = []
+    for (mx, my), sg in zip(meas, sigmas):
+        d = max(math.hypot(mx, my), 1e-6)
+        u = np.array([mx / d, my / d])
+        n = np.array([-u[1], u[0]])
+        infos.append(np.outer(u, u) / sg**2 + np.outer(n, n) / (lateral_ratio * sg) ** 2)
+    x = np.array([t[0], t[1], theta])
+    for _ in range(5):
+        c, s = math.cos(x[2]), math.sin(x[2])
+        jtj = np.zeros((3, 3))
+        jtr = np.zeros(3)
+        for (mx, my), (qx, qy), info in zip(meas, refs, infos):
+            dx, dy = qx - x[0], qy - x[1]
+            pred = np.array([c * dx + s * dy, -s * dx + c * dy])  # reference point in the robot frame
+            r = np.array([mx, my]) - pred
+            jac = np.array([[-c, -s, -s * dx + c * dy], [s, -c, -c * dx - s * dy]])  # d pred / d (x, y, theta)
+            jtj += jac.T @ info @ jac
+            jtr += jac.T @ info @ r
+        try:
+            step = np.linalg.solve(jtj + 1e-9 * np.eye(3), jtr)
+        except np.linalg.LinAlgError:
+            break
+        x = x + step
+        if float(np.abs(step).max()) < 1e-6:
+            break
+    return Pose2D(float(x[0]), float(x[1]), wrap(float(x[2])))
+
+
+def defense_rects(f: FieldGeometry, grow: float) -> list[tuple[float, float, float, float]]:
+    """Both defense areas as (x_lo, x_hi, y_lo, y_hi) in the attack frame, grown by ``grow`` (m)."""
+    hl, d, w = f.half_length, f.defense_depth, f.defense_width / 2
+    return [
+        (hl - d - grow, hl + grow, -w - grow, w + grow),
+        (-hl - grow, -hl + d + grow, -w - grow, w + grow),
+    ]
+
+
+def _point_rect_distance(p, rect) -> float:
+    x_lo, x_hi, y_lo, y_hi = rect
+    dx = max(x_lo - p[0], 0.0, p[0] - x_hi)
+    dy = max(y_lo - p[1], 0.0, p[1] - y_hi)
+    return math.hypot(dx, dy)
+
+
+def _segment_hits_rect(a, b, rect, samples: int = 24) -> bool:
+    for t in np.linspace(0.0, 1.0, samples):
+        p = (a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1]))
+        if _point_rect_distance(p, rect) == 0.0:
+            return True
+    return False
+
+
+def open_gaps(
+    posts: tuple[tuple[float, float], tuple[float, float]],
+    defender: tuple[float, float] | None,
+    origin: tuple[float, float],
+    params: ScriptedParams,
+) -> list[tuple[float, float]]:
+    """Open angular intervals (low, high), rad, of directions from ``origin`` into the goal between the
+    left post ``posts[0]``, the right post ``posts[1]`` and the defender's disc (any one frame; angles in
+    that frame), each edge shrunk by the ball radius plus a margin. Empty when the goal is not open."""
+    ox, oy = origin
+    rb = params.ball.radius
+
+    def bearing_halfwidth(p, radius: float) -> tuple[float, float]:
+        d = max(math.hypot(p[0] - ox, p[1] - oy), 1e-6)
+        return math.atan2(p[1] - oy, p[0] - ox), math.asin(min(1.0, radius / d))
+
+    bl, hl = bearing_halfwidth(posts[0], rb + params.post_margin)
+    br, hr = bearing_halfwidth(posts[1], rb + params.post_margin)
+    lo = br + hr
+    hi = lo + wrap(bl - hl - lo)  # the left post is counter-clockwise of the right one
+    if hi <= lo:
+        return []
+    intervals = [(lo, hi)]
+    if defender is not None:
+        bd, hd = bearing_halfwidth(defender, params.robot.radius + rb + params.defender_margin)
+        bd = lo + wrap(bd - lo)
+        if bd + hd > lo and bd - hd < hi:
+            intervals = [(a, b) for a, b in ((lo, bd - hd), (bd + hd, hi)) if b > a]
+    return intervals
+
+
+# ------------------------------------------------------------------------------------------- the policy
+class ScriptedPolicy:
+    """State machine for one task; callable: ``action = policy(observation)``.
+
+    ``task`` is ``grab_ball``, ``empty_goal`` or ``defended_goal`` (or an alias / env id). The action is a
+    float32 array (5,) in the layout of ``ssl_blackout_env.action``.
+    """
+
+    def __init__(self, task: str, params: ScriptedParams | None = None) -> None:
+        self.task = canonical_task(task)
+        self.params = params or ScriptedParams()
+        if not isinstance(self.params, ScriptedParams):
+            raise ValueError(f"params must be a ScriptedParams, got {type(self.params).__name__}")
+        self.reset()
+
+    # ------------------------------------------------------------------ interface
+    def reset(self) -> None:
+        self._state = State.SEARCH
+        self._state_since = 0.0
+        self._last_transition: tuple[str, str, str, float] | None = None
+        self._t = 0.0
+        self._prev_time_left: float | None = None
+        self._odom = Pose2D(0.0, 0.0, 0.0)  # start frame
+        self._turned = 0.0
+        self._ball_unseen_in_view = 0.0
+        self._ball_forgotten = False
+        self._star: list[tuple[float, float, bool]] = self._star_plan()
+        self._scanned: list[np.ndarray] = []  # attack-frame points where a search turn was made
+        self._waypoint: tuple[str, np.ndarray, bool] | None = None  # (frame, point, turn there)
+        self._pose: Pose2D | None = None
+        self._pose_measurements = 0
+        self._approach_dir: np.ndarray | None = None
+        self._aim: dict[str, float] | None = None
+        self._kicks = 0
+        self._search_dir = 1.0
+        self._search_with_ball = False
+        self._sensor_since: float | None = None
+
+    @property
+    def state(self) -> State:
+        return self._state
+
+    @property
+    def info(self) -> dict[str, Any]:
+        """State, time in it, the last transition (from, to, reason, time), clock (s since reset),
+        localised pose (attack frame) if any, the current aim and the number of kicks."""
+        return {
+            "state": self._state.value,
+            "state_since": self._state_since,
+            "last_transition": self._last_transition,
+            "time": self._t,
+            "pose": None if self._pose is None else (self._pose.x, self._pose.y, self._pose.theta),
+            "aim": self._aim,
+            "kicks": self._kicks,
+        }
+
+    def __call__(self, observation: np.ndarray) -> np.ndarray:
+        return self.act(observation)
+
+    def act(self, observation: np.ndarray) -> np.ndarray:
+        obs = np.asarray(observation)
+        if obs.shape != (OBS_SIZE,):
+            raise ValueError(f"observation must have shape ({OBS_SIZE},), got {obs.shape}")
+        slots, proprio = decode(obs)
+        dt = self._advance_clock(proprio)
+        self._update_pose(slots, proprio, dt)
+        self._update_ball_memory(slots, dt)
+        cmd = self._safe(self._step(slots, proprio))
+        return command_to_action(cmd, self.params.limits)
+
+    def _safe(self, cmd: RobotCommand) -> RobotCommand:
+        """Localised: limit the velocity towards the field lines and (scoring tasks) the defense areas so
+        that the robot slows to a stop before its footprint crosses them: the speed towards a boundary is
+        at most ``barrier_gain`` x (distance - ``barrier_margin``)."""
+        pose = self._pose
+        if pose is None:
+            return cmd
+        p, f = self.params, self.params.field
+        c, s = math.cos(pose.theta), math.sin(pose.theta)
+        v = np.array([c * cmd.vx - s * cmd.vy, s * cmd.vx + c * cmd.vy])  # attack frame
+        here = np.array([pose.x, pose.y])
+        r = p.robot.radius
+        barriers: list[tuple[np.ndarray, float]] = []  # (outward normal, clearance in m)
+        lim_x, lim_y = f.half_length + r - p.line_margin_hard, f.half_width + r - p.line_margin_hard
+        barriers += [(np.array([-1.0, 0.0]), lim_x - here[0]), (np.array([1.0, 0.0]), here[0] + lim_x),
+                     (np.array([0.0, -1.0]), lim_y - here[1]), (np.array([0.0, 1.0]), here[1] + lim_y)]
+        if self.task != "grab_ball":
+            for rect in defense_rects(f, r):
+                x_lo, x_hi, y_lo, y_hi = rect
+                nearest = np.array([min(max(here[0], x_lo), x_hi), min(max(here[1], y_lo), y_hi)])
+                d = here - nearest
+                dist = float(np.hypot(*d))
+                if dist > 1e-9:
+                    barriers.append((d / dist, dist))
+                else:  # inside: push out through the nearest side
+                    gaps = [(here[0] - x_lo, np.array([-1.0, 0.0])), (x_hi - here[0], np.array([1.0, 0.0])),
+                            (here[1] - y_lo, np.array([0.0, -1.0])), (y_hi - here[1], np.array([0.0, 1.0]))]
+                    depth, n = min(gaps, key=lambda g: g[0])
+                    barriers.append((n, -depth))
+        changed = False
+        for n, clearance in barriers:
+            if clearance > 1.0:
+                continue
+            towards = -float(v @ n)
+            allowed = p.barrier_gain * (clearance - p.barrier_margin)
+            if towards > allowed:
+                v = v + (towards - allowed) * n
+                changed = True
+        if not changed:
+            return cmd
+        return RobotCommand(vx=float(c * v[0] + s * v[1]), vy=float(-s * v[0] + c * v[1]), omega=cmd.omega,
+                            dribbler=cmd.dribbler, kick_speed=cmd.kick_speed)
+
+    def _update_pose(self, slots: dict[str, SlotView], proprio: Proprioception, dt: float) -> None:
+        """Attack-frame pose: predicted with the odometry velocities, blended towards each new measurement
+        from the visible goal points (``pose_blend``, a constant-gain filter that averages the noise)."""
+        pose = self._pose
+        if pose is not None:
+            c, s = math.cos(pose.theta), math.sin(pose.theta)
+            pose = Pose2D(pose.x + (c * proprio.vx - s * proprio.vy) * dt,
+                          pose.y + (s * proprio.vx + c * proprio.vy) * dt,
+                          wrap(pose.theta + proprio.omega * dt))
+        meas = localise(slots, self.params.field, visible_only=True)
+        if meas is not None:
+            self._pose_measurements += 1
+            if pose is None:
+                pose = meas
+            else:
+                k = max(self.params.pose_blend, 1.0 / self._pose_measurements)  # a running mean at first
+                pose = Pose2D(pose.x + k * (meas.x - pose.x), pose.y + k * (meas.y - pose.y),
+                              wrap(pose.theta + k * wrap(meas.theta - pose.theta)))
+        self._pose = pose
+
+    # ------------------------------------------------------------------ bookkeeping
+    def _advance_clock(self, proprio: Proprioception) -> float:
+        tl = proprio.time_left
+        dt = 0.0 if self._prev_time_left is None else self._prev_time_left - tl
+        if not 0.0 <= dt <= 1.0:  # time_left jumped: a new trial without reset, or a clamp
+            dt = 0.0
+        self._prev_time_left = tl
+        self._t += dt
+        self._turned += abs(proprio.omega) * dt
+        o = self._odom
+        c, s = math.cos(o.theta), math.sin(o.theta)
+        self._odom = Pose2D(
+            o.x + (c * proprio.vx - s * proprio.vy) * dt,
+            o.y + (s * proprio.vx + c * proprio.vy) * dt,
+            wrap(o.theta + proprio.omega * dt),
+        )
+        return dt
+
+    def _go(self, state: State, reason: str) -> None:
+        if state is self._state:
+            return
+        self._last_transition = (self._state.value, state.value, reason, round(self._t, 3))
+        self._state = state
+        self._state_since = self._t
+        self._turned = 0.0
+        self._approach_dir = None
+        if state is not State.CARRY:
+            self._aim = None
+
+    def _update_ball_memory(self, slots: dict[str, SlotView], dt: float) -> None:
+        """Forget a remembered ball that should be in view but is not seen (it moved, or memory drifted)."""
+        ball = slots["ball"]
+        p = self.params
+        if ball.visible:
+            self._ball_unseen_in_view = 0.0
+            self._ball_forgotten = False
+            return
+        if not ball.known or self._ball_forgotten:
+            return
+        in_view = abs(ball.bearing) < 0.4 * p.camera_hfov and 0.6 < ball.distance < 0.85 * p.detection_range
+        self._ball_unseen_in_view = self._ball_unseen_in_view + dt if in_view else 0.0
+        if self._ball_unseen_in_view > p.stale_time:
+            self._ball_forgotten = True
+
+    def _ball_known(self, slots: dict[str, SlotView]) -> bool:
+        return slots["ball"].known and not self._ball_forgotten
+
+    def _goal_known(self, slots: dict[str, SlotView]) -> bool:
+        return self._pose is not None
+
+    # ------------------------------------------------------------------ the machine
+    def _step(self, slots: dict[str, SlotView], proprio: Proprioception) -> RobotCommand:
+        p = self.params
+        holding = proprio.ball_sensor
+        s = self._state
+        if s is State.KICK:
+            self._go(State.FOLLOW, "kicked")
+            return RobotCommand()
+        if s is State.FOLLOW:
+            if self._t - self._state_since < p.follow_time:
+                return RobotCommand()
+            self._go(State.SEARCH, "no goal after the kick")
+        s = self._state
+        scoring = self.task != "grab_ball"
+        if not holding:
+            self._sensor_since = None
+        elif self._sensor_since is None:
+            self._sensor_since = self._t
+        secured = holding and self._t - self._sensor_since >= p.secure_time
+        if s is State.HOLD and self._t - self._state_since > p.hold_retry_time:
+            self._go(State.CAPTURE, "not yet holding the ball")  # the break-beam fires before contact
+            self._sensor_since = self._t
+            secured = False
+        s = self._state
+        if holding and s in (State.APPROACH, State.SEARCH, State.EXPLORE) and not self._with_ball_search():
+            self._go(State.CAPTURE, "ball at the dribbler")
+        s = self._state
+        if secured and s is State.CAPTURE:
+            if not scoring:
+                self._go(State.HOLD, "ball on the dribbler")
+            elif self._goal_known(slots):
+                self._go(State.CARRY, "ball on the dribbler, goal known")
+            else:
+                self._go(State.SEARCH, "ball on the dribbler, looking for the goal")
+                self._search_with_ball = True
+        elif not holding and (s in (State.HOLD, State.CARRY) or self._with_ball_search()):
+            self._search_with_ball = False
+            self._go(State.APPROACH if self._ball_known(slots) else State.SEARCH, "ball lost from the dribbler")
+
+        s = self._state
+        with_ball = self._with_ball_search()
+        if s in (State.SEARCH, State.EXPLORE):
+            if with_ball and self._goal_known(slots):
+                self._search_with_ball = False
+                self._go(State.CARRY, "goal found")
+            elif not with_ball and self._ball_known(slots) and not self._scanning(slots):
+                self._go(State.APPROACH, "ball known")
+        elif s in (State.APPROACH, State.CAPTURE) and not self._ball_known(slots):
+            self._go(State.SEARCH, "ball lost from sight")
+
+        s = self._state
+        if s is State.SEARCH:
+            return self._search(slots, with_ball)
+        if s is State.EXPLORE:
+            return self._explore(slots, with_ball)
+        if s is State.CAPTURE and holding:
+            return RobotCommand(vx=p.capture_speed, dribbler=True)  # straight on until the ball is secured
+        if s in (State.APPROACH, State.CAPTURE):
+            return self._approach(slots)
+        if s is State.HOLD:
+            return RobotCommand(dribbler=True)
+        return self._carry(slots, proprio)
+
+    def _scanning(self, slots: dict[str, SlotView]) -> bool:
+        """Scoring tasks: the first search turn continues after the ball is seen until the goal is known or
+        the turn is complete, so that the robot knows where the defense areas are before it moves."""
+        return (self.task != "grab_ball" and self._state is State.SEARCH and self._last_transition is None
+                and self._pose is None and self._turned <= self.params.search_turn)
+
+    def _with_ball_search(self) -> bool:
+        return self._search_with_ball and self._state in (State.SEARCH, State.EXPLORE)
+
+    # ------------------------------------------------------------------ search and explore
+    def _search(self, slots: dict[str, SlotView], with_ball: bool) -> RobotCommand:
+        p = self.params
+        if self._turned > p.search_turn:
+            if self._pose is not None:
+                self._scanned.append(np.array([self._pose.x, self._pose.y]))
+            self._search_dir = -self._search_dir
+            self._go(State.EXPLORE, "full turn without finding the " + ("goal" if with_ball else "ball"))
+            self._waypoint = None
+            return self._explore(slots, with_ball)
+        if with_ball:
+            # In place, not about the ball: the footprint stays where it is (a defense area may be near).
+            return RobotCommand(omega=self._search_dir * p.hold_omega, dribbler=True)
+        omega = p.search_omega
+        goal_in_view = any(slots[n].visible for n in ("goal_centre", "goal_post_left", "goal_post_right"))
+        if self.task != "grab_ball" and goal_in_view and self._pose_measurements < p.pose_settle_measurements:
+            omega = p.pose_settle_omega  # more looks at the goal: the pose estimate averages them
+        return RobotCommand(omega=self._search_dir * omega)
+
+    def _star_plan(self) -> list[tuple[float, float, bool]]:
+        """Blind exploration waypoints in the start frame: (x, y, search turn there)."""
+        p = self.params
+        plan = []
+        for length in p.star_legs:
+            for k in range(p.star_directions):
+                a = 2 * math.pi * (k + 0.5 * (len(plan) // (2 * p.star_directions) % 2)) / p.star_directions
+                plan.append((length * math.cos(a), length * math.sin(a), True))
+                plan.append((0.0, 0.0, False))
+        return plan
+
+    def _grid_waypoint(self) -> np.ndarray | None:
+        """The nearest unscanned point of the exploration grid (attack frame), or None."""
+        p, f = self.params, self.params.field
+        pose = self._pose
+        assert pose is not None
+        mx = f.half_length - p.line_margin
+        my = f.half_width - p.line_margin
+        nx = max(1, round(2 * mx / p.grid_spacing))
+        ny = max(1, round(2 * my / p.grid_spacing))
+        xs = np.linspace(-mx, mx, nx + 1)
+        ys = np.linspace(-my, my, ny + 1)
+        rects = defense_rects(f, p.robot.radius + p.defense_margin + 0.3)
+        best, best_d = None, float("inf")
+        here = np.array([pose.x, pose.y])
+        for x in xs:
+            for y in ys:
+                q = np.array([x, y])
+                if any(_point_rect_distance(q, r) == 0.0 for r in rects):
+                    continue
+                if any(np.hypot(*(q - s)) < 0.6 * p.grid_spacing for s in self._scanned):
+                    continue
+                d = float(np.hypot(*(q - here)))
+                if d < best_d:
+                    best, best_d = q, d
+        return best
+
+    def _explore(self, slots: dict[str, SlotView], with_ball: bool) -> RobotCommand:
+        p = self.params
+        if self._pose is not None:
+            if self._waypoint is None or self._waypoint[0] != "attack":
+                q = self._grid_waypoint()
+                if q is None:
+                    self._scanned.clear()
+                    q = self._grid_waypoint()
+                self._waypoint = ("attack", q, True)
+            target = self._pose.to_local(self._waypoint[1])
+        else:
+            if self._waypoint is None or self._waypoint[0] != "start":
+                if not self._star:
+                    self._star = self._star_plan()
+                x, y, turn = self._star.pop(0)
+                self._waypoint = ("start", np.array([x, y]), turn)
+            target = self._odom.to_local(self._waypoint[1])
+        dist = float(np.hypot(*target))
+        if dist < 0.15:
+            turn = self._waypoint[2]
+            self._waypoint = None
+            if turn:
+                self._go(State.SEARCH, "reached an exploration point")
+                return RobotCommand(dribbler=with_ball)
+            return self._explore(slots, with_ball)
+        speed = p.hold_speed if with_ball else p.explore_speed
+        return self._drive(target, speed, face=math.atan2(target[1], target[0]), with_ball=with_ball)
+
+    # ------------------------------------------------------------------ motion primitives
+    def _drive(self, target: np.ndarray, speed: float, face: float, with_ball: bool, decel: float | None = None,
+               final_speed: float = 0.0) -> RobotCommand:
+        """Move towards ``target`` (robot frame) at up to ``speed``, turning to the bearing ``face``;
+        localised, around the defense areas. With the ball, the ball (not the centre) follows the path."""
+        p = self.params
+        target = self._avoid_defense_areas(target)
+        dist = float(np.hypot(*target))
+        decel = decel if decel is not None else (p.hold_accel if with_ball else p.approach_decel)
+        v = min(speed, math.sqrt(2 * decel * dist) + final_speed)
+        heading_error = wrap(face)
+        omega_max = p.hold_omega if with_ball else p.max_omega
+        omega = _clip((p.carry_heading_gain if with_ball else p.heading_gain) * heading_error, omega_max)
+        v *= max(0.25, math.cos(heading_error)) if not with_ball else max(0.0, math.cos(heading_error)) ** 2
+        ux, uy = (target / dist) if dist > 1e-6 else (0.0, 0.0)
+        vx, vy = v * ux, v * uy
+        if with_ball:
+            vy -= omega * p.ball_offset  # turn about the ball
+        return RobotCommand(vx=vx, vy=vy, omega=omega, dribbler=with_ball)
+
+    def _avoid_defense_areas(self, target: np.ndarray) -> np.ndarray:
+        """Localised: replace a target (robot frame) whose straight path crosses a grown defense area by a
+        detour corner of that area."""
+        pose = self._pose
+        if pose is None or self.task == "grab_ball":  # only the scoring tasks forbid the defense areas
+            return target
+        p = self.params
+        grow = p.robot.radius + p.defense_margin
+        here = (pose.x, pose.y)
+        goal = pose.to_parent(target)
+        for rect in defense_rects(p.field, grow):
+            if _point_rect_distance(here, rect) == 0.0:
+                # Inside the grown area (odometry drift or a push): leave it the shortest way.
+                x_lo, x_hi, y_lo, y_hi = rect
+                exits = [(x_lo - 0.1, here[1]), (x_hi + 0.1, here[1]), (here[0], y_lo - 0.1), (here[0], y_hi + 0.1)]
+                f = p.field
+                inside = [e for e in exits if abs(e[0]) < f.half_length - 0.2 and abs(e[1]) < f.half_width - 0.2]
+                exits = inside or exits
+                best = min(exits, key=lambda e: math.hypot(e[0] - here[0], e[1] - here[1]))
+                return pose.to_local(best)
+            if _segment_hits_rect(here, goal, rect):
+                x_lo, x_hi, y_lo, y_hi = rect
+                m = 0.15
+                front_x = x_lo - m if x_hi > 0 and x_lo > 0 else x_hi + m
+                corners = [(front_x, y_lo - m), (front_x, y_hi + m)]
+                best = min(corners, key=lambda c: math.hypot(c[0] - here[0], c[1] - here[1]) +
+                           math.hypot(goal[0] - c[0], goal[1] - c[1]))
+                return pose.to_local(best)
+        return target
+
+    def _orbit(self, omega: float) -> RobotCommand:
+        """Turn about the ball on the dribbler (not the robot centre): vy = -omega * ball_offset."""
+        return RobotCommand(vy=-omega * self.params.ball_offset, omega=omega, dribbler=True)
+
+    # ------------------------------------------------------------------ approach and capture
+    def _allowed_robot_spot(self, q) -> bool:
+        """Localised: whether the robot centre at attack-frame ``q`` keeps clear of the defense areas (for
+        the scoring tasks, where entering one fails) and of the field lines."""
+        p, f = self.params, self.params.field
+        if abs(q[0]) > f.half_length + 0.05 or abs(q[1]) > f.half_width + 0.05:
+            return False
+        if self.task == "grab_ball":
+            return True
+        grow = p.robot.radius + p.defense_margin
+        return all(_point_rect_distance(q, r) > 0.0 for r in defense_rects(f, grow))
+
+    def _approach_direction(self, slots: dict[str, SlotView]) -> np.ndarray | None:
+        """Localised: a unit approach direction (robot frame) for which the capture spot and the standoff
+        point behind the ball are allowed, nearest to the direct one; None for the direct approach."""
+        pose = self._pose
+        if pose is None:
+            return None
+        p = self.params
+        ball = slots["ball"]
+        b = pose.to_parent((ball.x, ball.y))
+        direct = math.atan2(ball.y, ball.x) + pose.theta
+        for k in range(0, 13):
+            for sign in ((1,) if k == 0 else (1, -1)):
+                a = direct + sign * k * math.radians(15.0)
+                u = np.array([math.cos(a), math.sin(a)])
+                spots = [b - u * p.ball_offset, b - u * (p.ball_offset + p.standoff)]
+                if all(self._allowed_robot_spot(q) for q in spots):
+                    if k == 0:
+                        return None
+                    return pose.vector_to_local(u)
+        return None
+
+    def _approach(self, slots: dict[str, SlotView]) -> RobotCommand:
+        p = self.params
+        ball = slots["ball"]
+        bearing = ball.bearing
+        gap = ball.distance - p.ball_offset  # how far the ball centre is beyond its held position
+        if self._state is State.APPROACH:
+            u = self._approach_direction(slots)
+            if u is not None and gap > 0.1:
+                # Go round to the standoff point first, facing the ball.
+                b = np.array([ball.x, ball.y])
+                standoff = b - u * (p.ball_offset + p.standoff)
+                if float(np.hypot(*standoff)) > 0.1:
+                    return self._drive(standoff, p.approach_speed, face=bearing, with_ball=False)
+            if gap < p.capture_distance and abs(bearing) < p.capture_bearing:
+                self._go(State.CAPTURE, "close and facing the ball")
+        elif gap > 2.5 * p.capture_distance or abs(bearing) > 3.0 * p.capture_bearing:
+            self._go(State.APPROACH, "ball moved away from the dribbler")
+
+        omega = _clip(p.heading_gain * bearing, p.max_omega)
+        if self._state is State.CAPTURE:
+            vy = _clip(p.lateral_gain * ball.y, 0.4)
+            vx = p.capture_speed * max(0.0, math.cos(bearing))
+            return RobotCommand(vx=vx, vy=vy, omega=omega, dribbler=True)
+        # Planned to arrive at the capture distance at the capture speed.
+        dist = max(gap - p.capture_distance, 0.0)
+        speed = min(p.approach_speed, math.sqrt(2 * p.approach_decel * dist) + p.capture_speed)
+        speed *= max(0.0, math.cos(bearing)) ** 2 if ball.distance < 1.0 else max(0.3, math.cos(bearing))
+        target = self._avoid_defense_areas(np.array([ball.x, ball.y]))
+        n = max(float(np.hypot(*target)), 1e-6)
+        return RobotCommand(vx=speed * target[0] / n, vy=speed * target[1] / n, omega=omega,
+                            dribbler=gap < 3 * p.capture_distance)
+
+    # ------------------------------------------------------------------ with the ball
+    def _aim_point(self, slots: dict[str, SlotView], from_attack: np.ndarray) -> tuple[np.ndarray, float]:
+        """The aim point (attack frame) and the half-width (rad) of its open window, seen from
+        ``from_attack`` (the ball's position, attack frame)."""
+        p, f = self.params, self.params.field
+        posts = ((f.half_length, f.goal_width / 2), (f.half_length, -f.goal_width / 2))
+        defender = None
+        if self.task == "defended_goal" and slots["robot"].known and self._pose is not None:
+            d = self._pose.to_parent((slots["robot"].x, slots["robot"].y))
+            defender = (float(d[0]), float(d[1]))
+        gaps = open_gaps(posts, defender, (float(from_attack[0]), float(from_attack[1])), p)
+        if not gaps:
+            return np.array([f.half_length, 0.0]), 0.0
+        lo, hi = max(gaps, key=lambda g: g[1] - g[0])
+        mid = 0.5 * (lo + hi)
+        dx = f.half_length - from_attack[0]
+        dist = dx / max(math.cos(mid), 1e-3)
+        return from_attack + dist * np.array([math.cos(mid), math.sin(mid)]), 0.5 * (hi - lo)
+
+    def _kick_spot(self, slots: dict[str, SlotView], ball_attack: np.ndarray) -> np.ndarray:
+        """Where to kick from (attack frame, ball position): the current ball position if it is within
+        the kick distance and clear of the defense areas and the lines, else the nearest such point
+        (task 3: on an arc that keeps the wider gap open)."""
+        p, f = self.params, self.params.field
+        kick_distance = p.kick_distance_defended if self.task == "defended_goal" else p.kick_distance_empty
+        goal = np.array([f.half_length, 0.0])
+        clearance = p.robot.radius + p.ball_offset + p.defense_margin + 0.1
+        rects = defense_rects(f, clearance)
+
+        def ok(q) -> bool:
+            if abs(q[0]) > f.half_length - 0.3 or abs(q[1]) > f.half_width - 0.3:
+                return False
+            return all(_point_rect_distance(q, r) > 0.0 for r in rects)
+
+        def score(q) -> float:
+            _, half = self._aim_point(slots, q)
+            move = float(np.hypot(*(q - ball_attack)))
+            return half - 0.05 * move
+
+        rel = ball_attack - goal
+        r = float(np.hypot(*rel))
+        if r <= kick_distance and ok(ball_attack):
+            _, half = self._aim_point(slots, ball_attack)
+            if half >= p.min_gap:
+                return ball_attack
+        angle0 = math.atan2(rel[1], rel[0])
+        candidates = []
+        for dist in (kick_distance, 0.8 * kick_distance):
+            for k in range(-6, 7):
+                a = angle0 + math.radians(10.0) * k
+                if abs(wrap(a - math.pi)) > math.radians(70.0):
+                    continue
+                q = goal + dist * np.array([math.cos(a), math.sin(a)])
+                if ok(q):
+                    candidates.append(q)
+        if not candidates:
+            return ball_attack
+        if self.task != "defended_goal":
+            return min(candidates, key=lambda q: float(np.hypot(*(q - ball_attack))))
+        return max(candidates, key=score)
+
+    def _carry(self, slots: dict[str, SlotView], proprio: Proprioception) -> RobotCommand:
+        p = self.params
+        pose = self._pose
+        if pose is None:
+            self._search_with_ball = True
+            self._go(State.SEARCH, "goal lost")
+            return self._orbit(0.0)
+        ball_attack = pose.to_parent((p.ball_offset, 0.0))
+        spot = self._kick_spot(slots, ball_attack)
+        aim, half = self._aim_point(slots, spot)
+        aim_local = pose.to_local(aim)
+        ball_local = np.array([p.ball_offset, 0.0])
+        aim_err = math.atan2(aim_local[1], aim_local[0] - p.ball_offset)
+        aim_dist = float(np.hypot(aim_local[0] - p.ball_offset, aim_local[1]))
+        to_spot = pose.to_local(spot) - ball_local
+        far = float(np.hypot(*to_spot))
+        self._aim = {"error": aim_err, "window": half, "distance": aim_dist, "to_spot": far}
+        speed = math.hypot(proprio.vx, proprio.vy)
+        tol = min(math.atan2(p.aim_tolerance, aim_dist), p.aim_window_fraction * half) if half > 0 else 0.0
+        tol = max(tol, math.radians(0.5))
+        if (far < 0.1 and half >= p.min_gap and abs(aim_err) < tol and abs(proprio.omega) < p.settle_omega
+                and speed < p.settle_speed):
+            self._go(State.KICK, f"aligned (error {math.degrees(aim_err):.1f} deg, window {math.degrees(half):.1f})")
+            self._kicks += 1
+            return RobotCommand(dribbler=True, kick_speed=p.kick_fraction * p.limits.max_kick_speed)
+        if far < 0.1:
+            omega = _clip(p.carry_heading_gain * aim_err, p.hold_omega)
+            if abs(aim_err) < 4 * tol:
+                omega = _clip(omega, 0.8)
+            return self._orbit(omega)
+        # Move the ball towards the kick spot, turning about it towards the aim.
+        v = min(p.hold_speed, math.sqrt(2 * p.hold_accel * far))
+        omega = _clip(p.carry_heading_gain * aim_err, p.hold_omega)
+        ux, uy = to_spot / far
+        return RobotCommand(vx=v * ux, vy=v * uy - omega * p.ball_offset, omega=omega, dribbler=True)
+
+
+def make_scripted_policy(task_name: str, params: ScriptedParams | None = None) -> ScriptedPolicy:
+    """The scripted policy for ``task_name`` (``grab_ball``, ``empty_goal``, ``defended_goal`` or an env id)."""
+    return ScriptedPolicy(task_name, params)

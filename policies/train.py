@@ -1,0 +1,350 @@
+"""Train a policy for one task with stable-baselines3 (PPO or SAC).
+
+``ssl-blackout train policy --task T --algo ppo|sac --timesteps N --seed S --out DIR``
+
+* Vectorised envs (``DummyVecEnv``, or ``SubprocVecEnv`` with ``--subproc``), each wrapped in ``Monitor``;
+  SB3's progress bar; ``EvalCallback`` (deterministic, separate seeds, best model kept) and
+  ``CheckpointCallback``; TensorBoard logs with ``--tensorboard DIR``; everything seeded from ``--seed``.
+* Observations enter the network raw; ``policies.features.ScaledObservation`` scales them inside it, so
+  the ONNX export takes the same vector the robot builds.
+* The env's dense shaped reward is used as is (its terms are documented in the env). The long-horizon
+  search-and-score tasks are hard to discover from scratch in a CPU budget, so an optional warm start
+  (``--bc-episodes K``, a curriculum by demonstration) first fits the actor (and the value function, to the
+  demonstrations' discounted returns) to K trials of the scripted policy, then lets RL improve on it.
+
+Outputs in ``--out``: ``<task>.zip`` (final), ``best/best_model.zip``, ``checkpoints/``, ``eval/``,
+``<task>.onnx`` (the exported deterministic actor of the best model), ``train.json`` (config and timings).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from policies.scripted import TASK_NAMES, canonical_task
+
+ALGOS = ("ppo", "sac")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Training settings; ``timesteps`` counts env steps over all envs."""
+
+    task: str
+    algo: str = "ppo"
+    timesteps: int = 1_000_000
+    seed: int = 0
+    out: str = "runs/policy"
+    n_envs: int = 8
+    tensorboard: str | None = None
+    obs_mode: str = "state"
+    field_name: str = "division_b"
+    eval_freq: int = 50_000
+    """Env steps (all envs together) between evaluations."""
+    eval_episodes: int = 10
+    checkpoint_freq: int = 100_000
+    bc_episodes: int = 0
+    """Scripted demonstrations for the warm start (0: learn from scratch)."""
+    bc_epochs: int = 30
+    init_log_std: float = -1.0
+    """Initial log std of PPO's Gaussian (after a warm start a small value keeps the demonstrated skill)."""
+    learning_rate: float = 3e-4
+    subproc: bool = False
+    progress_bar: bool = True
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "task", canonical_task(self.task))
+        if self.algo not in ALGOS:
+            raise ValueError(f"unknown algo {self.algo!r}; choose one of {list(ALGOS)}")
+        for name in ("timesteps", "n_envs", "eval_freq", "eval_episodes", "checkpoint_freq", "bc_epochs"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and v >= 1):
+                raise ValueError(f"TrainConfig.{name} must be a positive integer, got {v!r}")
+        if not (isinstance(self.bc_episodes, int) and self.bc_episodes >= 0):
+            raise ValueError(f"TrainConfig.bc_episodes must be a non-negative integer, got {self.bc_episodes!r}")
+        if not (isinstance(self.seed, int) and self.seed >= 0):
+            raise ValueError(f"TrainConfig.seed must be a non-negative integer, got {self.seed!r}")
+        if not (math.isfinite(self.learning_rate) and self.learning_rate > 0):
+            raise ValueError(f"TrainConfig.learning_rate must be positive, got {self.learning_rate!r}")
+        if not math.isfinite(self.init_log_std):
+            raise ValueError("TrainConfig.init_log_std must be finite")
+
+
+def _env_factory(task: str, obs_mode: str, field_name: str):
+    from policies.benchmark import make_env
+
+    def make():
+        return make_env(task, obs_mode, field_name)
+
+    return make
+
+
+def collect_demonstrations(config: TrainConfig, gamma: float) -> dict[str, np.ndarray]:
+    """Run the scripted policy for ``bc_episodes`` trials (seeds far from the benchmark's): observations,
+    actions, rewards, dones and discounted returns, as float32 arrays."""
+    from policies.benchmark import make_env
+    from policies.scripted import ScriptedParams, make_scripted_policy
+    from perception.field import get_field
+
+    env = make_env(config.task, config.obs_mode, config.field_name)
+    policy = make_scripted_policy(config.task, ScriptedParams(field=get_field(config.field_name)))
+    obs_l, act_l, rew_l, done_l, ret_l, next_l = [], [], [], [], [], []
+    for ep in range(config.bc_episodes):
+        obs, _ = env.reset(seed=1_000_000 + config.seed * 10_000 + ep)
+        policy.reset()
+        rewards = []
+        while True:
+            action = policy(obs)
+            next_obs, reward, terminated, truncated, _ = env.step(action)
+            obs_l.append(obs)
+            act_l.append(action)
+            next_l.append(next_obs)
+            rewards.append(float(reward))
+            done_l.append(bool(terminated))
+            obs = next_obs
+            if terminated or truncated:
+                break
+        g = 0.0
+        returns = np.zeros(len(rewards))
+        for i in range(len(rewards) - 1, -1, -1):
+            g = rewards[i] + gamma * g
+            returns[i] = g
+        rew_l.extend(rewards)
+        ret_l.extend(returns.tolist())
+    env.close()
+    return {
+        "obs": np.asarray(obs_l, dtype=np.float32),
+        "actions": np.clip(np.asarray(act_l, dtype=np.float32), -1, 1),
+        "rewards": np.asarray(rew_l, dtype=np.float32),
+        "dones": np.asarray(done_l, dtype=np.float32),
+        "returns": np.asarray(ret_l, dtype=np.float32),
+        "next_obs": np.asarray(next_l, dtype=np.float32),
+    }
+
+
+def pretrain(model, demos: dict[str, np.ndarray], config: TrainConfig) -> dict[str, float]:
+    """Fit the actor to the demonstrated actions (MSE of the deterministic action) and, for PPO, the value
+    function to the discounted returns; SAC also gets the demonstrations in its replay buffer."""
+    import torch
+    from stable_baselines3.common.policies import ActorCriticPolicy
+
+    from policies.export import _actor_module
+
+    policy = model.policy
+    policy.set_training_mode(True)
+    rng = np.random.default_rng(config.seed)
+    obs = torch.as_tensor(demos["obs"])
+    act = torch.as_tensor(demos["actions"])
+    ret = torch.as_tensor(demos["returns"])
+    actor = _actor_module(model)
+    is_ppo = isinstance(policy, ActorCriticPolicy)
+    params = list(policy.parameters()) if is_ppo else list(policy.actor.parameters())
+    opt = torch.optim.Adam(params, lr=1e-3)
+    n = len(obs)
+    batch = 512
+    # The kick and dribbler switches are rare events; weight the steps where they change.
+    weight = torch.ones(n)
+    weight[act[:, 4] > 0] = 20.0
+    last = {}
+    for _ in range(config.bc_epochs):
+        perm = torch.as_tensor(rng.permutation(n))
+        for start in range(0, n, batch):
+            idx = perm[start : start + batch]
+            pred = actor(obs[idx])
+            loss_pi = ((pred - act[idx]) ** 2).sum(dim=1).mul(weight[idx]).mean()
+            loss = loss_pi
+            if is_ppo:
+                values = policy.predict_values(obs[idx]).squeeze(-1)
+                loss_v = torch.nn.functional.mse_loss(values, ret[idx])
+                loss = loss + 0.5 * loss_v
+                last["value_loss"] = float(loss_v)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            last["actor_loss"] = float(loss_pi)
+    policy.set_training_mode(False)
+    if is_ppo:
+        with torch.no_grad():
+            policy.log_std.fill_(config.init_log_std)
+    else:
+        buffer = model.replay_buffer
+        for i in range(n):
+            buffer.add(
+                demos["obs"][i : i + 1],
+                demos["next_obs"][i : i + 1],
+                demos["actions"][i : i + 1],
+                demos["rewards"][i : i + 1],
+                demos["dones"][i : i + 1],
+                [{}],
+            )
+    last["samples"] = float(n)
+    return last
+
+
+def build_model(config: TrainConfig, env):
+    import torch
+    from stable_baselines3 import PPO, SAC
+
+    from policies.features import ScaledObservation
+
+    policy_kwargs: dict[str, Any] = {"features_extractor_class": ScaledObservation, "net_arch": [256, 256]}
+    common = {
+        "seed": config.seed,
+        "device": "cpu",
+        "verbose": 0,
+        "tensorboard_log": config.tensorboard,
+        "learning_rate": config.learning_rate,
+    }
+    if config.algo == "ppo":
+        policy_kwargs["log_std_init"] = config.init_log_std
+        policy_kwargs["activation_fn"] = torch.nn.Tanh
+        n_steps = max(64, 2048 // config.n_envs)
+        return PPO(
+            "MlpPolicy",
+            env,
+            n_steps=n_steps,
+            batch_size=256,
+            n_epochs=5,
+            gamma=0.99,
+            gae_lambda=0.95,
+            clip_range=0.2,
+            ent_coef=0.0,
+            policy_kwargs=policy_kwargs,
+            **common,
+        )
+    return SAC(
+        "MlpPolicy",
+        env,
+        buffer_size=300_000,
+        batch_size=256,
+        learning_starts=1_000 if config.bc_episodes else 5_000,
+        train_freq=(1, "step"),
+        gradient_steps=1,
+        gamma=0.99,
+        policy_kwargs=policy_kwargs,
+        **common,
+    )
+
+
+def train(config: TrainConfig) -> dict[str, Any]:
+    """Train, keep the best evaluated model, export it to ONNX; returns the run summary (also train.json)."""
+    import torch
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    from policies.export import export_onnx
+    from policies.sb3_policy import load_model
+
+    torch.set_num_threads(1)
+    out = Path(config.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t_start = time.time()
+    factory = _env_factory(config.task, config.obs_mode, config.field_name)
+    vec_cls = SubprocVecEnv if config.subproc else DummyVecEnv
+    env = make_vec_env(factory, n_envs=config.n_envs, seed=config.seed, vec_env_cls=vec_cls)
+    eval_env = make_vec_env(factory, n_envs=1, seed=config.seed + 10_000)
+    model = build_model(config, env)
+
+    summary: dict[str, Any] = {"config": asdict(config)}
+    if config.bc_episodes:
+        t0 = time.time()
+        demos = collect_demonstrations(config, gamma=float(model.gamma))
+        summary["pretrain"] = pretrain(model, demos, config)
+        summary["pretrain"]["seconds"] = time.time() - t0
+
+    per_env = lambda steps: max(1, steps // config.n_envs)  # noqa: E731
+    callbacks = CallbackList(
+        [
+            EvalCallback(
+                eval_env,
+                n_eval_episodes=config.eval_episodes,
+                eval_freq=per_env(config.eval_freq),
+                best_model_save_path=str(out / "best"),
+                log_path=str(out / "eval"),
+                deterministic=True,
+                verbose=0,
+            ),
+            CheckpointCallback(save_freq=per_env(config.checkpoint_freq), save_path=str(out / "checkpoints"),
+                               name_prefix=config.task),
+        ]
+    )
+    t_learn = time.time()
+    model.learn(total_timesteps=config.timesteps, callback=callbacks, progress_bar=config.progress_bar,
+                tb_log_name=f"{config.task}_{config.algo}")
+    summary["learn_seconds"] = time.time() - t_learn
+    final = out / f"{config.task}.zip"
+    model.save(str(final))
+    best_path = out / "best" / "best_model.zip"
+    best = load_model(best_path) if best_path.is_file() else model
+    onnx_path = export_onnx(best, out / f"{config.task}.onnx", {
+        "task": config.task,
+        "obs_mode": config.obs_mode,
+        "field": config.field_name,
+        "timesteps": config.timesteps,
+        "seed": config.seed,
+        "bc_episodes": config.bc_episodes,
+    })
+    summary.update(
+        final_model=str(final),
+        best_model=str(best_path) if best_path.is_file() else None,
+        onnx=str(onnx_path),
+        wall_seconds=time.time() - t_start,
+    )
+    (out / "train.json").write_text(json.dumps(summary, indent=2) + "\n")
+    env.close()
+    eval_env.close()
+    return summary
+
+
+def main_train_policy(args) -> int:
+    config = TrainConfig(
+        task=args.task,
+        algo=args.algo,
+        timesteps=args.timesteps,
+        seed=args.seed,
+        out=args.out,
+        n_envs=args.n_envs,
+        tensorboard=args.tensorboard,
+        obs_mode=args.obs_mode,
+        field_name=args.field,
+        eval_freq=args.eval_freq,
+        eval_episodes=args.eval_episodes,
+        checkpoint_freq=args.checkpoint_freq,
+        bc_episodes=args.bc_episodes,
+        init_log_std=args.init_log_std,
+        learning_rate=args.learning_rate,
+        subproc=args.subproc,
+        progress_bar=not args.no_progress,
+    )
+    summary = train(config)
+    print(f"trained {config.task} with {config.algo} for {config.timesteps} steps in {summary['wall_seconds']:.0f} s")
+    print(f"model: {summary['final_model']}  best: {summary['best_model']}  onnx: {summary['onnx']}")
+    return 0
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--task", required=True, choices=list(TASK_NAMES))
+    parser.add_argument("--algo", default="ppo", choices=list(ALGOS))
+    parser.add_argument("--timesteps", type=int, default=1_000_000)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", required=True, help="output directory")
+    parser.add_argument("--n-envs", type=int, default=8)
+    parser.add_argument("--tensorboard", default=None, help="TensorBoard log directory")
+    parser.add_argument("--obs-mode", default="state", choices=["state", "perception"])
+    parser.add_argument("--field", default="division_b")
+    parser.add_argument("--eval-freq", type=int, default=50_000)
+    parser.add_argument("--eval-episodes", type=int, default=10)
+    parser.add_argument("--checkpoint-freq", type=int, default=100_000)
+    parser.add_argument("--bc-episodes", type=int, default=0,
+                        help="warm start from this many scripted demonstrations (0: from scratch)")
+    parser.add_argument("--init-log-std", type=float, default=-1.0)
+    parser.add_argument("--learning-rate", type=float, default=3e-4)
+    parser.add_argument("--subproc", action="store_true", help="one process per env (SubprocVecEnv)")
+    parser.add_argument("--no-progress", action="store_true")

@@ -1,0 +1,125 @@
+"""Benchmark statistics, report files, the CLI and bad inputs."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from policies.benchmark import (
+    BenchmarkConfig,
+    TrialResult,
+    markdown_table,
+    rank,
+    run_benchmark,
+    summarise,
+    wilson_interval,
+    write_report,
+)
+from ssl_blackout_env.cli import main
+
+
+def test_wilson_interval_known_cases():
+    # Wilson score interval, z = 1.96: 8 of 10 -> [0.4902, 0.9433]; 0 of 10 -> [0, 0.2775].
+    lo, hi = wilson_interval(8, 10)
+    assert lo == pytest.approx(0.4902, abs=1e-4) and hi == pytest.approx(0.9433, abs=1e-4)
+    lo, hi = wilson_interval(0, 10)
+    assert lo == 0.0 and hi == pytest.approx(0.2775, abs=1e-4)
+    lo, hi = wilson_interval(10, 10)
+    assert hi == pytest.approx(1.0) and lo == pytest.approx(0.7225, abs=1e-4)
+    assert wilson_interval(0, 0) == (0.0, 1.0)
+    with pytest.raises(ValueError):
+        wilson_interval(3, 2)
+
+
+def _trial(seed, success, time_s, points, outcome=None):
+    return TrialResult("grab_ball", seed, success, time_s, points, outcome or ("success" if success else "timeout"), 10)
+
+
+def test_summary_statistics():
+    trials = [_trial(0, True, 2.0, 3), _trial(1, True, 4.0, 3), _trial(2, False, 60.0, 1),
+              _trial(3, False, 3.0, 0, "robot_left_field"), _trial(4, True, 10.0, 3)]
+    s = summarise(trials)
+    assert s["success_rate"] == pytest.approx(0.6)
+    assert s["ci95"] == pytest.approx(list(wilson_interval(3, 5)))
+    assert s["median_time_s"] == pytest.approx(4.0)  # over successful trials only
+    assert s["p90_time_s"] == pytest.approx(8.8)
+    assert s["mean_points"] == pytest.approx(2.0)
+    assert s["failure_reasons"] == {"robot_left_field": 1, "timeout": 1}
+
+
+def test_rank_by_points_then_time():
+    entries = [
+        {"policy": "a", "mean_points": 2.0, "median_time_s": 3.0},
+        {"policy": "b", "mean_points": 3.0, "median_time_s": 9.0},
+        {"policy": "c", "mean_points": 3.0, "median_time_s": 5.0},
+        {"policy": "d", "mean_points": 3.0, "median_time_s": None},
+    ]
+    assert [e["policy"] for e in rank(entries)] == ["c", "b", "d", "a"]
+
+
+def test_run_benchmark_report_and_files(tmp_path):
+    config = BenchmarkConfig(tasks=("grab_ball",), episodes=2, field_name="challenge_2021", workers=1)
+    report = run_benchmark(config, progress=False)
+    s = report["results"]["scripted"]["grab_ball"]
+    for key in ("success_rate", "ci95", "median_time_s", "p90_time_s", "mean_points", "failure_reasons", "episodes"):
+        assert key in s
+    assert s["episodes"] == 2 and s["seeds"] == [0, 1]
+    assert 0.0 <= s["ci95"][0] <= s["success_rate"] <= s["ci95"][1] <= 1.0
+    assert report["ranking"]["grab_ball"] == ["scripted"]
+    paths = write_report(report, tmp_path)
+    loaded = json.loads(paths["json"].read_text())
+    assert loaded["results"]["scripted"]["grab_ball"]["success_rate"] == s["success_rate"]
+    assert "| scripted | grab_ball | state |" in paths["markdown"].read_text()
+    assert paths["plot"].stat().st_size > 1000
+    assert markdown_table(report).count("\n") == 3
+
+
+def test_parallel_trials_match_serial_ones():
+    serial = run_benchmark(BenchmarkConfig(tasks=("grab_ball",), episodes=2, field_name="challenge_2021", workers=1),
+                           progress=False)
+    parallel = run_benchmark(BenchmarkConfig(tasks=("grab_ball",), episodes=2, field_name="challenge_2021", workers=2),
+                             progress=False)
+    assert serial["trials"] == parallel["trials"]
+
+
+def test_config_rejects_bad_input(tmp_path):
+    with pytest.raises(ValueError, match="unknown task"):
+        BenchmarkConfig(tasks=("juggle",))
+    with pytest.raises(ValueError, match="obs mode"):
+        BenchmarkConfig(obs_mode="telepathy")
+    with pytest.raises(ValueError, match="episodes"):
+        BenchmarkConfig(episodes=0)
+    with pytest.raises(ValueError, match="unknown field"):
+        BenchmarkConfig(field_name="moon")
+    with pytest.raises(FileNotFoundError, match="not found"):
+        BenchmarkConfig(policies=(str(tmp_path / "missing.onnx"),))
+    with pytest.raises(ValueError, match="policy must be"):
+        BenchmarkConfig(policies=("model.pkl",))
+    with pytest.raises(FileNotFoundError, match="no grab_ball.onnx"):
+        BenchmarkConfig(policies=(str(tmp_path),), tasks=("grab_ball",))
+
+
+def test_cli_benchmark_json(capsys, tmp_path):
+    code = main(["benchmark", "--policy", "scripted", "--task", "grab_ball", "--episodes", "2", "--workers", "1",
+                 "--field", "challenge_2021", "--json", "--out", str(tmp_path)])
+    assert code == 0
+    out = json.loads(capsys.readouterr().out)
+    assert set(out["results"]["scripted"]["grab_ball"]) >= {"success_rate", "ci95", "median_time_s", "mean_points"}
+    assert (tmp_path / "benchmark.json").is_file() and (tmp_path / "success_vs_time.png").is_file()
+
+
+def test_cli_benchmark_bad_inputs(capsys, tmp_path):
+    assert main(["benchmark", "--policy", str(tmp_path / "nope.onnx"), "--task", "grab_ball", "--episodes", "1"]) == 2
+    assert "not found" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["benchmark", "--task", "juggle"])
+    assert main(["benchmark", "--episodes", "0", "--task", "grab_ball"]) == 2
+
+
+def test_cli_train_policy_is_registered(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["train", "policy", "--help"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    assert "--algo" in out and "--timesteps" in out and "--bc-episodes" in out

@@ -1,0 +1,362 @@
+"""Scripted state machines (hand-made observations and seeded episodes), localisation, the ONNX runner and
+the SB3 -> ONNX export."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import ssl_blackout_env  # noqa: F401  (registers the env ids)
+from perception.field import CHALLENGE_2021, DIVISION_B
+from perception.observation import OBS_SIZE, Proprioception, encode
+from perception.percept import Percept
+from policies.benchmark import ENV_IDS
+from policies.scripted import (
+    Pose2D,
+    ScriptedParams,
+    State,
+    canonical_task,
+    localise,
+    make_scripted_policy,
+    open_gaps,
+)
+
+FIELD = DIVISION_B
+
+
+def _obs(time_left: float = 60.0, sensor: bool = False, omega: float = 0.0, **slots: tuple) -> np.ndarray:
+    """An observation with the given slots (name=(x, y) visible now, or (x, y, visible, age))."""
+    percepts = {}
+    for name, value in slots.items():
+        x, y = value[0], value[1]
+        visible = value[2] if len(value) > 2 else True
+        age = value[3] if len(value) > 3 else 0.0
+        percepts[name] = Percept(x, y, cov=np.eye(2) * 1e-6, visible=visible, age=age)
+    return encode(percepts, Proprioception(omega=omega, ball_sensor=sensor, time_left=time_left))
+
+
+def _goal_slots(pose: Pose2D, field=FIELD) -> dict[str, tuple[float, float]]:
+    """Target goal points (attack frame) seen from ``pose``."""
+    g = field.goal_width / 2
+    pts = {"goal_centre": (field.half_length, 0.0), "goal_post_left": (field.half_length, g),
+           "goal_post_right": (field.half_length, -g)}
+    return {k: tuple(pose.to_local(v)) for k, v in pts.items()}
+
+
+def _run(policy, observations):
+    action = None
+    for i, obs in enumerate(observations):
+        action = policy(obs)
+    return action
+
+
+# ------------------------------------------------------------------------------------------- tasks
+def test_canonical_task_names():
+    assert canonical_task("SSLBlackout/GrabBall-v0") == "grab_ball"
+    assert canonical_task("score_defended_goal") == "defended_goal"
+    with pytest.raises(ValueError, match="unknown task"):
+        canonical_task("juggle")
+
+
+def test_params_validation():
+    with pytest.raises(ValueError, match="kick_fraction"):
+        ScriptedParams(kick_fraction=0.0)
+    with pytest.raises(ValueError, match="hold_omega"):
+        ScriptedParams(hold_omega=10.0)
+    with pytest.raises(ValueError, match="non-negative"):
+        ScriptedParams(approach_speed=float("nan"))
+
+
+# ------------------------------------------------------------------------------------------- state machine
+def test_search_turns_in_place_when_nothing_is_known():
+    policy = make_scripted_policy("grab_ball")
+    action = policy(_obs())
+    assert policy.state is State.SEARCH
+    assert action.dtype == np.float32 and action.shape == (5,)
+    assert action[0] == 0 and action[1] == 0 and abs(action[2]) > 0.3
+
+
+def test_explores_after_a_full_turn_without_the_ball():
+    p = ScriptedParams()
+    policy = make_scripted_policy("grab_ball", p)
+    dt = 1 / 30
+    n = int(math.ceil(p.search_turn / (p.search_omega * dt))) + 2
+    for i in range(n):
+        action = policy(_obs(time_left=60 - i * dt, omega=p.search_omega))
+    assert policy.state is State.EXPLORE
+    assert policy.info["last_transition"][:2] == ("search", "explore")
+    assert action[0] > 0  # drives off (the first star leg is straight ahead)
+
+
+def test_approach_drives_at_a_visible_ball_and_slows_down_near_it():
+    far = make_scripted_policy("grab_ball")
+    a_far = _run(far, [_obs(ball=(2.0, 0.0))])
+    assert far.state is State.APPROACH
+    near = make_scripted_policy("grab_ball")
+    a_near = _run(near, [_obs(ball=(0.5, 0.0))])
+    assert a_far[0] > a_near[0] > 0
+    assert abs(a_far[1]) < 1e-6 and abs(a_far[2]) < 1e-6
+
+
+def test_approach_turns_towards_a_ball_on_the_left():
+    policy = make_scripted_policy("grab_ball")
+    action = policy(_obs(ball=(1.0, 1.0)))
+    assert action[2] > 0 and action[1] > 0
+
+
+def test_capture_with_the_dribbler_then_hold_still():
+    p = ScriptedParams()
+    policy = make_scripted_policy("grab_ball", p)
+    close = p.ball_offset + 0.5 * p.capture_distance
+    action = policy(_obs(ball=(close, 0.0)))
+    assert policy.state is State.CAPTURE
+    assert action[3] > 0 and action[0] > 0
+    dt = 1 / 30
+    t = 60.0
+    for _ in range(int(p.secure_time / dt) + 3):
+        t -= dt
+        action = policy(_obs(time_left=t, sensor=True, ball=(p.ball_offset, 0.0, False, 0.1)))
+    assert policy.state is State.HOLD
+    assert action[3] > 0 and np.allclose(action[:3], 0.0)
+    assert policy.info["last_transition"][:2] == ("capture", "hold")
+
+
+def test_losing_the_ball_goes_back_to_approach():
+    p = ScriptedParams()
+    policy = make_scripted_policy("grab_ball", p)
+    t = 60.0
+    for _ in range(12):
+        t -= 1 / 30
+        policy(_obs(time_left=t, sensor=True, ball=(p.ball_offset, 0.0, False, 0.1)))
+    assert policy.state is State.HOLD
+    policy(_obs(time_left=t - 1 / 30, sensor=False, ball=(0.4, 0.0)))
+    assert policy.state is State.APPROACH
+
+
+def _holding(policy, pose: Pose2D, steps: int = 12, field=FIELD, **extra):
+    p = policy.params
+    t = 60.0
+    action = None
+    for _ in range(steps):
+        t -= 1 / 30
+        action = policy(_obs(time_left=t, sensor=True, ball=(p.ball_offset, 0.0, False, 0.1),
+                             **_goal_slots(pose, field), **extra))
+    return action
+
+
+def test_kicks_when_aligned_with_the_goal():
+    policy = make_scripted_policy("empty_goal")
+    pose = Pose2D(FIELD.half_length - 2.0, 0.0, 0.0)  # 2 m in front of the goal, facing it
+    kicked = False
+    t = 60.0
+    p = policy.params
+    for _ in range(40):
+        t -= 1 / 30
+        action = policy(_obs(time_left=t, sensor=True, ball=(p.ball_offset, 0.0, False, 0.1), **_goal_slots(pose)))
+        if action[4] > 0:
+            kicked = True
+            break
+    assert kicked
+    assert policy.state is State.KICK
+    assert action[4] == pytest.approx(1.0)
+
+
+def test_turns_towards_a_goal_on_the_left_before_kicking():
+    policy = make_scripted_policy("empty_goal")
+    pose = Pose2D(FIELD.half_length - 2.0, -0.5, -math.pi / 2)  # goal to the robot's left
+    action = _holding(policy, pose)
+    assert policy.state is State.CARRY
+    assert action[2] > 0 and action[4] < 0
+    # Turning about the ball: the centre moves sideways opposite to the turn.
+    assert action[1] < 0
+
+
+def test_holding_without_the_goal_turns_in_place_to_look_for_it():
+    p = ScriptedParams()
+    policy = make_scripted_policy("empty_goal", p)
+    t = 60.0
+    for _ in range(12):
+        t -= 1 / 30
+        action = policy(_obs(time_left=t, sensor=True, ball=(p.ball_offset, 0.0, False, 0.1)))
+    assert policy.state is State.SEARCH
+    assert action[3] > 0 and abs(action[2]) > 0 and action[0] == 0 and action[1] == 0
+    assert abs(action[2]) * p.limits.max_angular_speed <= p.hold_omega + 1e-6
+
+
+def test_defended_goal_aims_at_the_wider_gap():
+    # Defender just right of the goal centre: the wider gap is on the left.
+    f = FIELD
+    pose = Pose2D(f.half_length - 2.0, 0.0, 0.0)
+    defender = (f.half_length - 0.5, -0.15)
+    policy = make_scripted_policy("defended_goal")
+    _holding(policy, pose, robot=tuple(pose.to_local(defender)))
+    assert policy.state is State.CARRY
+    aim = policy.info["aim"]
+    assert aim["error"] > 0  # the aim point is to the left of straight ahead (the goal centre)
+
+
+def test_defense_area_barrier_stops_the_robot_in_front_of_it():
+    # Localised 0.3 m in front of the target defense area, ball just inside it: the robot must not drive in.
+    f = FIELD
+    pose = Pose2D(f.half_length - f.defense_depth - 0.3, 0.0, 0.0)
+    policy = make_scripted_policy("empty_goal")
+    obs = _obs(ball=(0.6, 0.0), **_goal_slots(pose))
+    for _ in range(3):
+        action = policy(obs)
+    assert action[0] * policy.params.limits.max_speed <= policy.params.barrier_gain * 0.3 + 1e-6
+
+
+def test_rejects_wrong_observation_shape():
+    policy = make_scripted_policy("grab_ball")
+    with pytest.raises(ValueError, match="shape"):
+        policy(np.zeros(OBS_SIZE + 1, dtype=np.float32))
+
+
+def test_reset_clears_the_state():
+    policy = make_scripted_policy("grab_ball")
+    policy(_obs(ball=(1.0, 0.0)))
+    assert policy.state is State.APPROACH
+    policy.reset()
+    assert policy.state is State.SEARCH and policy.info["last_transition"] is None
+
+
+# ------------------------------------------------------------------------------------------- geometry
+@pytest.mark.parametrize("pose", [Pose2D(1.0, 0.5, 0.3), Pose2D(3.5, -1.0, -2.0), Pose2D(-1.0, 2.0, 3.0)])
+def test_localise_recovers_the_pose_from_the_goal_points(pose):
+    obs = _obs(**_goal_slots(pose))
+    from perception.observation import decode
+
+    slots, _ = decode(obs)
+    est = localise(slots, FIELD)
+    assert est is not None
+    assert est.x == pytest.approx(pose.x, abs=1e-3) and est.y == pytest.approx(pose.y, abs=1e-3)
+    assert math.cos(est.theta - pose.theta) == pytest.approx(1.0, abs=1e-6)
+    # One post hidden (by a defender): the centre and the other post suffice.
+    del_left = {k: v for k, v in _goal_slots(pose).items() if k != "goal_post_left"}
+    slots2, _ = decode(_obs(**del_left))
+    est2 = localise(slots2, FIELD)
+    assert est2 is not None and est2.x == pytest.approx(pose.x, abs=1e-3)
+
+
+def test_localise_needs_two_points():
+    from perception.observation import decode
+
+    slots, _ = decode(_obs(goal_centre=(2.0, 0.0)))
+    assert localise(slots, FIELD) is None
+
+
+def test_open_gaps_split_by_the_defender():
+    p = ScriptedParams()
+    posts = ((4.5, 0.5), (4.5, -0.5))
+    full = open_gaps(posts, None, (2.5, 0.0), p)
+    assert len(full) == 1 and full[0][0] < 0 < full[0][1]
+    split = open_gaps(posts, (4.0, -0.1), (2.5, 0.0), p)
+    assert len(split) == 2
+    widths = [b - a for a, b in split]
+    assert split[int(np.argmax(widths))][0] > 0  # the wider gap is on the left of the defender
+    assert open_gaps(posts, (4.0, 0.0), (-4.0, 0.0), ScriptedParams(defender_margin=0.6)) == []
+
+
+# ------------------------------------------------------------------------------------------- episodes
+@pytest.mark.parametrize("task", ["grab_ball", "empty_goal", "defended_goal"])
+def test_scripted_policy_succeeds_on_seeded_episodes(task):
+    env = gym.make(ENV_IDS[task], field="challenge_2021")
+    policy = make_scripted_policy(task, ScriptedParams(field=CHALLENGE_2021))
+    successes = 0
+    for seed in range(3):
+        obs, info = env.reset(seed=seed)
+        policy.reset()
+        while True:
+            obs, _, terminated, truncated, info = env.step(policy(obs))
+            if terminated or truncated:
+                break
+        successes += bool(info["success"])
+    assert successes == 3
+
+
+def test_scripted_policy_is_deterministic():
+    env = gym.make(ENV_IDS["empty_goal"], field="challenge_2021")
+    runs = []
+    for _ in range(2):
+        policy = make_scripted_policy("empty_goal", ScriptedParams(field=CHALLENGE_2021))
+        obs, _ = env.reset(seed=5)
+        actions = []
+        for _ in range(60):
+            a = policy(obs)
+            actions.append(a)
+            obs, *_ = env.step(a)
+        runs.append(np.array(actions))
+    np.testing.assert_array_equal(runs[0], runs[1])
+
+
+# ------------------------------------------------------------------------------------------- ONNX
+def test_onnx_policy_matches_sb3(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3 import PPO
+
+    from policies.export import export_onnx
+    from policies.features import ScaledObservation
+    from policies.onnx_policy import OnnxPolicy
+    from policies.sb3_policy import SB3Policy
+
+    env = gym.make(ENV_IDS["grab_ball"], field="challenge_2021")
+    model = PPO("MlpPolicy", env, n_steps=128, batch_size=64, n_epochs=1, seed=0, device="cpu",
+                policy_kwargs={"features_extractor_class": ScaledObservation, "net_arch": [32, 32]})
+    model.learn(256)
+    path = export_onnx(model, tmp_path / "grab_ball.onnx", {"task": "grab_ball"})
+    onnx_policy = OnnxPolicy(path)
+    assert onnx_policy.metadata["task"] == "grab_ball" and onnx_policy.metadata["obs_size"] == OBS_SIZE
+    rng = np.random.default_rng(0)
+    obs_batch = []
+    obs, _ = env.reset(seed=0)
+    for _ in range(50):
+        obs_batch.append(obs)
+        obs, *_ = env.step(rng.uniform(-1, 1, 5).astype(np.float32))
+    obs_batch = np.array(obs_batch, dtype=np.float32)
+    sb3_actions, _ = model.predict(obs_batch, deterministic=True)
+    np.testing.assert_allclose(onnx_policy.act_batch(obs_batch), sb3_actions, atol=1e-5)
+    model.save(tmp_path / "grab_ball.zip")
+    zp = SB3Policy(tmp_path / "grab_ball.zip")
+    np.testing.assert_allclose(zp(obs_batch[3]), onnx_policy(obs_batch[3]), atol=1e-5)
+
+
+def test_onnx_policy_errors(tmp_path):
+    from policies.onnx_policy import OnnxPolicy, PolicyFileError
+
+    with pytest.raises(FileNotFoundError, match="not found"):
+        OnnxPolicy(tmp_path / "missing.onnx")
+    bad = tmp_path / "bad.onnx"
+    bad.write_bytes(b"not a model")
+    with pytest.raises(PolicyFileError, match="cannot load"):
+        OnnxPolicy(bad)
+
+
+def test_onnx_policy_rejects_wrong_shapes(tmp_path):
+    onnx = pytest.importorskip("onnx")
+    from onnx import TensorProto, helper
+
+    from policies.onnx_policy import OnnxPolicy, PolicyFileError
+
+    def model(n_in: int, n_out: int):
+        x = helper.make_tensor_value_info("obs", TensorProto.FLOAT, ["batch", n_in])
+        y = helper.make_tensor_value_info("action", TensorProto.FLOAT, ["batch", n_out])
+        w = helper.make_tensor("w", TensorProto.FLOAT, [n_in, n_out], np.zeros(n_in * n_out, np.float32).tolist())
+        node = helper.make_node("MatMul", ["obs", "w"], ["action"])
+        graph = helper.make_graph([node], "g", [x], [y], [w])
+        return helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+
+    wrong_in = tmp_path / "wrong_in.onnx"
+    onnx.save(model(10, 5), wrong_in)
+    with pytest.raises(PolicyFileError, match="input shape"):
+        OnnxPolicy(wrong_in)
+    ok = tmp_path / "ok.onnx"
+    onnx.save(model(OBS_SIZE, 5), ok)
+    policy = OnnxPolicy(ok)
+    assert np.allclose(policy(np.zeros(OBS_SIZE, np.float32)), 0.0)
+    with pytest.raises(ValueError, match="shape"):
+        policy(np.zeros(7, np.float32))
+    with pytest.raises(ValueError, match="non-finite"):
+        policy(np.full(OBS_SIZE, np.nan, np.float32))
