@@ -137,7 +137,8 @@ class RenderConfig:
     ``goal_style`` is ``"white"`` (all goal walls white) or ``"white_inside_black_outside"`` (the 2023+
     rules: inner faces white, outer faces and tops black). ``distortion`` applies the camera's
     distortion coefficients (no effect when they are all zero). ``supersample`` renders at that many
-    times the resolution and area-averages down (anti-aliasing for small RL frames).
+    times the resolution and area-averages down (anti-aliasing for small RL frames); ``antialias``
+    smooths the edges of the field lines.
     ``min_visible_fraction`` drops ground-truth boxes of objects less visible than that.
     """
 
@@ -145,7 +146,7 @@ class RenderConfig:
     distortion: bool = True
     randomization: DomainRandomization | None = None
     supersample: int = 1
-    antialias: bool = False
+    antialias: bool = True
     min_visible_fraction: float = 0.0
     carpet_color: Color = (40.0, 118.0, 32.0)
     line_color: Color = (235.0, 238.0, 235.0)
@@ -160,6 +161,7 @@ class RenderConfig:
     room_wall_color: Color = (170.0, 188.0, 200.0)
     room_lower_color: Color = (80.0, 85.0, 95.0)
     ceiling_color: Color = (215.0, 215.0, 210.0)
+    clutter_colors: tuple[Color, ...] = ((70.0, 60.0, 150.0), (140.0, 100.0, 60.0), (45.0, 45.0, 50.0), (160.0, 165.0, 165.0))
     room_margin: float = 1.5
     room_height: float = 3.0
     circle_segments: int = 72
@@ -184,6 +186,10 @@ class RenderConfig:
             raise ValueError(f"{o}.marker_colors must hold at least one colour")
         for c in self.marker_colors:
             _check_color(o, "marker_colors", c)
+        if len(self.clutter_colors) == 0:
+            raise ValueError(f"{o}.clutter_colors must hold at least one colour")
+        for c in self.clutter_colors:
+            _check_color(o, "clutter_colors", c)
         for name in ("room_margin", "room_height"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
@@ -397,6 +403,7 @@ def _static_geometry(fg: FieldGeometry, cfg_key: tuple) -> _Static:
     wall_layers = [
         ("room_wall", room_hi, room_n),
         ("room_lower", room_lo, room_n),
+        *_clutter(room, room_height),
         ("boundary", bnd, bnd_n),
         ("boundary_top", tops, np.tile([0.0, 0.0, 1.0], (4, 1))),
     ]
@@ -424,6 +431,38 @@ def _static_geometry(fg: FieldGeometry, cfg_key: tuple) -> _Static:
             keys.append("goal_white" if (k in (0, 1) and nrm[0] * side < 0) else outside)
         goal_boxes.append((side, v, keys))
     return _Static(floor_layers, wall_layers, goal_boxes)
+
+
+N_CLUTTER_COLORS = 4
+
+
+def _clutter(room: np.ndarray, room_height: float) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """Panels of varied width, height and colour along the room's walls (furniture, people, banners), a
+    fixed pattern (golden-ratio sequence, no randomness) so the background is not a uniform band.
+    Returns one (colour key, quads, inward normals) layer per clutter colour."""
+    per_color: list[tuple[list, list]] = [([], []) for _ in range(N_CLUTTER_COLORS)]
+    k = 0
+    n = len(room)
+    for i in range(n):
+        a, b = room[i], room[(i + 1) % n]
+        length = float(np.linalg.norm(b - a))
+        d = (b - a) / length
+        inward = np.array([-d[1], d[0]])
+        s = 0.1
+        while True:
+            k += 1
+            width = 0.3 + 0.9 * ((k * 0.6180339887) % 1.0)
+            gap = 0.05 + 0.5 * ((k * 0.7548776662) % 1.0)
+            height = min(room_height, 0.25 + 1.2 * ((k * 0.5698402910) % 1.0))
+            if s + width > length - 0.1:
+                break
+            p0 = a + d * s + inward * 0.01
+            p1 = a + d * (s + width) + inward * 0.01
+            quads, normals = per_color[k % N_CLUTTER_COLORS]
+            quads.append([[p0[0], p0[1], 0.0], [p1[0], p1[1], 0.0], [p1[0], p1[1], height], [p0[0], p0[1], height]])
+            normals.append([inward[0], inward[1], 0.0])
+            s += width + gap
+    return [(f"clutter{c}", np.array(q, dtype=float), np.array(nn)) for c, (q, nn) in enumerate(per_color) if q]
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -628,6 +667,8 @@ class OnboardRenderer:
             "goal_black": np.array(c.goal_black), "robot": np.array(c.robot_color),
             "robot_front": np.array(c.robot_front_color),
         }
+        for i in range(N_CLUTTER_COLORS):
+            colors[f"clutter{i}"] = np.array(c.clutter_colors[i % len(c.clutter_colors)])
         light_az, light_el = math.radians(30.0), math.radians(70.0)
         ball = np.array(c.ball_color, dtype=float)
         post: dict = {}
@@ -640,7 +681,8 @@ class OnboardRenderer:
                    "room_wall": r.background_color_jitter, "room_lower": r.background_color_jitter,
                    "ceiling": r.background_color_jitter, "goal_white": r.wall_color_jitter / 2,
                    "goal_black": r.wall_color_jitter / 2, "robot": r.wall_color_jitter / 2,
-                   "robot_front": r.wall_color_jitter / 2}
+                   "robot_front": r.wall_color_jitter / 2,
+                   **{f"clutter{i}": r.background_color_jitter for i in range(N_CLUTTER_COLORS)}}
             for key in sorted(jit):
                 colors[key] = colors[key] + rng.uniform(-jit[key], jit[key], 3)
             light_az = math.radians(rng.uniform(*r.light_azimuth_deg))
@@ -706,8 +748,6 @@ class OnboardRenderer:
         frame = np.empty((h, w, 3), np.uint8)
         cv2.rectangle(frame, (0, 0), (w, h), look.colors["ceiling"], -1)
         ids = np.zeros((h, w), np.uint8)
-        line_type = cv2.LINE_AA if self.config.antialias else cv2.LINE_8
-        self._line_type = line_type
 
         fg = scene.field
         cfg = self.config
@@ -715,10 +755,12 @@ class OnboardRenderer:
 
         # enclosing walls, then the floor, then the boundary wall: none of them can hide the others wrongly
         wl = static.wall_layers
-        for key, quads, normals in wl[:2]:
+        n_room = len(wl) - 2  # room walls and clutter, then the boundary wall (inner faces and tops)
+        for key, quads, normals in wl[:n_room]:
             self._fill_quads(frame, quads, look.colors[key], normals, look.light)
         for key, quads in static.floor_layers:
-            self._fill_quads(frame, quads, look.colors[key])
+            aa = key == "line" and cfg.antialias  # thin far lines; solids stay aliased (no seams between faces)
+            self._fill_quads(frame, quads, look.colors[key], line_type=cv2.LINE_AA if aa else cv2.LINE_8)
         spec = scene.ball_spec
         if ball_xyz[2] < 1.0:  # contact shadow under the ball
             a = np.linspace(0, 2 * math.pi, 17)[:-1]
@@ -726,7 +768,7 @@ class OnboardRenderer:
             shadow = np.stack([ball_xyz[0] + rr * np.cos(a), ball_xyz[1] + rr * np.sin(a), np.full_like(a, 1e-4)], axis=1)
             shade = tuple(0.55 * v for v in look.colors["carpet"])
             self._fill_quads(frame, shadow[None], shade)
-        for key, quads, normals in wl[2:]:
+        for key, quads, normals in wl[n_room:]:
             self._fill_quads(frame, quads, look.colors[key], normals, look.light)
 
         # solids and their ground truth
@@ -760,7 +802,7 @@ class OnboardRenderer:
                 self._paint_ball(frame, ids, sd, look)
             else:
                 for poly, color in sd.draw:
-                    cv2.fillConvexPoly(frame, poly, color, line_type, _SHIFT)
+                    cv2.fillConvexPoly(frame, poly, color, cv2.LINE_8, _SHIFT)
                 cv2.fillConvexPoly(ids, np.round(sd.silhouette * _SCALE).astype(np.int32), sd.gt + 1, cv2.LINE_8, _SHIFT)
 
         boxes = self._ground_truth(gts, ids, ego)
@@ -805,7 +847,7 @@ class OnboardRenderer:
             return None
         return np.round(np.clip(uv[keep], -1e7, 1e7) * _SCALE).astype(np.int32)
 
-    def _fill_quads(self, img, quads, color, normals=None, light=None) -> None:
+    def _fill_quads(self, img, quads, color, normals=None, light=None, line_type=cv2.LINE_8) -> None:
         if normals is not None:  # cull faces turned away from the camera
             facing = np.einsum("qj,qj->q", normals, self._cam_f - quads[:, 0]) > 0
             if not facing.any():
@@ -813,7 +855,7 @@ class OnboardRenderer:
             quads = quads[facing]
         pts = self._pixel_polys(self._to_cam(quads))
         if pts is not None:
-            cv2.fillPoly(img, pts, color, self._line_type, _SHIFT)
+            cv2.fillPoly(img, pts, color, line_type, _SHIFT)
 
     def _robot_solid(self, gt, pose, spec, look, marker) -> _Solid:
         outline, faces, normals_local, front_face = _robot_template(spec)
@@ -860,7 +902,7 @@ class OnboardRenderer:
         if sd.radius == 0:
             first = np.array([f[0] for f in sd.faces])
             facing = np.einsum("fj,fj->f", sd.normals, cam - sd.vertices[first]) > 0
-            shade = 0.72 + 0.38 * np.maximum(sd.normals @ light, 0.0)
+            shade = 0.88 + 0.25 * (sd.normals @ light)  # vertical faces near 0.9, tops brighter, away-facing darker
             if uv_all is not None:
                 ipts = np.round(uv_all * _SCALE).astype(np.int32)
                 polys = [(ipts[sd.faces[k]], k) for k in np.flatnonzero(facing)]
@@ -1005,7 +1047,9 @@ class OnboardRenderer:
             if not boxes:
                 continue
             b = np.array(boxes)
-            box = (float(b[:, 0].min()), float(b[:, 1].min()), float(b[:, 2].max()), float(b[:, 3].max()))
+            x0, x1 = (min(max(v, -0.5), W - 0.5) for v in (b[:, 0].min(), b[:, 2].max()))
+            y0, y1 = (min(max(v, -0.5), H - 0.5) for v in (b[:, 1].min(), b[:, 3].max()))
+            box = (float(x0), float(y0), float(x1), float(y1))  # clamped: clipping leaves 1e-15 overshoots
             allp = np.concatenate(parts)
             cx0, cy0 = np.floor(allp.min(axis=0)).astype(int)
             cx1, cy1 = np.ceil(allp.max(axis=0)).astype(int)

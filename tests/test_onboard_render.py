@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import cv2
 import numpy as np
@@ -28,9 +29,17 @@ def _scene(ball_xy, robots=(), ego=(0.0, 0.0, 0.0), z=R) -> Scene:
     return Scene(ego=np.array(ego, dtype=float), ball=np.array([ball_xy[0], ball_xy[1], z]), robots=tuple(np.array(r, dtype=float) for r in robots))
 
 
-def _orange(frame: np.ndarray) -> np.ndarray:
+def _orange(frame: np.ndarray, scene: Scene | None = None, renderer: OnboardRenderer | None = None) -> np.ndarray:
+    """Orange pixels; with ``scene``, only those that change when the ball is taken out of the scene
+    (the background has reddish clutter)."""
     b, g, r = (frame[..., i].astype(int) for i in range(3))
-    return (r > g + 35) & (r > b + 60) & (r > 80)
+    mask = (r > g + 35) & (r > b + 60) & (r > 80)
+    if scene is not None:
+        ego = np.asarray(scene.ego, dtype=float)
+        away = ego[:2] - 1.0 * np.array([math.cos(ego[2]), math.sin(ego[2])])  # behind the camera
+        empty, _ = renderer.render(replace(scene, ball=np.array([away[0], away[1], R])))
+        mask &= (frame != empty).any(axis=2)
+    return mask
 
 
 def _ball_box(boxes: list[GroundTruthBox]) -> GroundTruthBox | None:
@@ -56,9 +65,10 @@ BALL_AT_1M = [(1.0, 0.0), (0.94, 0.34), (0.96, -0.28), (0.90, 0.20)]
 
 @pytest.mark.parametrize("xy", BALL_AT_1M)
 def test_ball_appears_at_its_projection(renderer, xy):
-    frame, boxes = renderer.render(_scene(xy))
+    scene = _scene(xy)
+    frame, boxes = renderer.render(scene)
     assert frame.shape == (480, 640, 3) and frame.dtype == np.uint8
-    mask = _orange(frame)
+    mask = _orange(frame, scene, renderer)
     assert mask.sum() > 300  # about pi * 14^2 px at 1 m
     vv, uu = np.nonzero(mask)
     centroid = np.array([uu.mean(), vv.mean()])
@@ -72,12 +82,13 @@ def test_ball_appears_at_its_projection(renderer, xy):
 
 @pytest.mark.parametrize("xy", [(1.0, 0.0), (0.5, 0.15), (2.0, -0.6), (0.35, -0.05)])
 def test_ball_box_is_the_projected_sphere_silhouette(renderer, xy):
-    frame, boxes = renderer.render(_scene(xy))
+    scene = _scene(xy)
+    frame, boxes = renderer.render(scene)
     box = np.array(_ball_box(boxes).box)
     ref = _silhouette_box(DEFAULT_CAMERA, np.array([xy[0], xy[1], R]))
     np.testing.assert_allclose(box, ref, atol=0.05)
     # and the drawn pixels fill that box
-    vv, uu = np.nonzero(_orange(frame))
+    vv, uu = np.nonzero(_orange(frame, scene, renderer))
     drawn = np.array([uu.min(), vv.min(), uu.max(), vv.max()])
     np.testing.assert_allclose(drawn, box, atol=1.5)  # edge pixels are blended with the carpet
 
@@ -86,12 +97,13 @@ def test_ball_box_with_lens_distortion():
     cam = CameraModel(dist=DIST)
     r = OnboardRenderer(cam)
     for xy in [(0.8, 0.35), (1.0, 0.0), (0.8, -0.3), (0.5, 0.2)]:
-        frame, boxes = r.render(_scene(xy))
+        scene = _scene(xy)
+        frame, boxes = r.render(scene)
         box = np.array(_ball_box(boxes).box)
         np.testing.assert_allclose(box, _silhouette_box(cam, np.array([xy[0], xy[1], R])), atol=0.1)
         if box[0] < 0 or box[2] > cam.width - 1:
             continue
-        vv, uu = np.nonzero(_orange(frame))
+        vv, uu = np.nonzero(_orange(frame, scene, r))
         centroid = np.array([uu.mean(), vv.mean()])
         assert np.linalg.norm(centroid - cam.project(np.array([xy[0], xy[1], R]))) < 1.0
     assert OnboardRenderer(cam, RenderConfig(distortion=False)).render(_scene((1.0, 0.3)))[0].shape == (480, 640, 3)
@@ -101,18 +113,21 @@ def test_robot_between_camera_and_ball_hides_it(renderer):
     ball = (1.6, 0.0)
     _, free = renderer.render(_scene(ball))
     assert _ball_box(free).visible_fraction > 0.97
-    hidden_frame, hidden = renderer.render(_scene(ball, robots=[(0.8, 0.0, 0.3)]))
+    hidden_scene = _scene(ball, robots=[(0.8, 0.0, 0.3)])
+    hidden_frame, hidden = renderer.render(hidden_scene)
     assert _ball_box(hidden) is None
-    assert not _orange(hidden_frame).any()
+    assert not _orange(hidden_frame, hidden_scene, renderer).any()
     robot = [b for b in hidden if b.cls == ObjectClass.ROBOT]
     assert len(robot) == 1 and robot[0].visible_fraction > 0.97
     # half behind the robot's edge: part of the ball shows and the fraction drops
-    part_frame, part = renderer.render(_scene(ball, robots=[(0.8, 0.09, 0.0)]))
+    part_scene = _scene(ball, robots=[(0.8, 0.09, 0.0)])
+    part_frame, part = renderer.render(part_scene)
     b = _ball_box(part)
     assert b is not None and 0.05 < b.visible_fraction < 0.9
-    full_pixels = _orange(renderer.render(_scene(ball))[0]).sum()
-    assert 0 < _orange(part_frame).sum() < full_pixels
-    assert b.visible_fraction == pytest.approx(_orange(part_frame).sum() / full_pixels, abs=0.15)
+    full_pixels = _orange(renderer.render(_scene(ball))[0], _scene(ball), renderer).sum()
+    part_pixels = _orange(part_frame, part_scene, renderer).sum()
+    assert 0 < part_pixels < full_pixels
+    assert b.visible_fraction == pytest.approx(part_pixels / full_pixels, abs=0.15)
 
 
 def test_ball_in_front_of_robot_is_drawn_over_it(renderer):
@@ -226,3 +241,28 @@ def test_bad_configuration_is_refused():
         OnboardRenderer(DEFAULT_CAMERA).render(Scene(ego=np.zeros(3), ball=np.array([np.nan, 0, 0])))
     with pytest.raises(TypeError):
         OnboardRenderer("camera.yaml")
+
+
+def test_random_scenes_give_valid_frames_and_boxes():
+    """Robots anywhere, also hugging the camera (faces cut by the near plane), with distortion and
+    randomisation: frames have the right shape and every box is inside the image."""
+    rng = np.random.default_rng(0)
+    renderers = [
+        OnboardRenderer(DEFAULT_CAMERA),
+        OnboardRenderer(CameraModel(dist=DIST), RenderConfig(randomization=DomainRandomization())),
+    ]
+    scenes = []
+    for _ in range(25):
+        ego = np.array([rng.uniform(-4.5, 4.5), rng.uniform(-3, 3), rng.uniform(-math.pi, math.pi)])
+        robots = [ego + np.array([*rng.uniform(-3, 3, 2), rng.uniform(-3, 3)]) for _ in range(6)]
+        scenes.append(Scene(ego=ego, ball=np.array([*(ego[:2] + rng.uniform(-2, 2, 2)), R]), robots=tuple(robots)))
+    for dy in (-0.15, -0.05, 0.0, 0.08, 0.2):
+        scenes.append(_scene((0.6, 0.0), robots=[(0.19, dy, 0.4)]))
+    for scene in scenes:
+        for r in renderers:
+            frame, boxes = r.render(scene, rng)
+            assert frame.shape == (480, 640, 3) and frame.dtype == np.uint8
+            for b in boxes:
+                x0, y0, x1, y1 = b.box
+                assert -0.5 <= x0 <= x1 <= 639.5 and -0.5 <= y0 <= y1 <= 479.5
+                assert 0.0 < b.visible_fraction <= 1.0
