@@ -140,6 +140,7 @@ class SSLBlackoutEnv(gym.Env):
         self.elapsed = 0.0
         self.step_count = 0
         self.odometry_floats = (0.0, 0.0, 0.0)
+        self.sensor.reset()
         self._measure()
         self.observation_type.reset()
         obs = self.observation_type.observe()
