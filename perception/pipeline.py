@@ -56,8 +56,9 @@ class PipelineConfig:
     robot: RobotSpec = ROBOT
     min_score: float = 0.3
     """Detections scoring below this are dropped."""
-    max_range: float = 5.0
-    """Floor points farther than this from the robot (m) are dropped; the detector works to about 3.5 m."""
+    max_range: float = 4.0
+    """Floor points farther than this from the robot (m) are dropped; the detector works to about 3.5 m
+    (the state mode's detection range) and the error grows with the square of the distance."""
     horizon_margin_px: float = 2.0
     """A box whose bottom edge is less than this many pixels below the horizon is dropped."""
     size_ratio_min: float = 0.4
@@ -72,6 +73,9 @@ class PipelineConfig:
     """Model error std of a goal post (m per metre of distance): the box corner is not exactly the post."""
     goal_min_sigma: float = 0.02
     """Floor on a goal post's position std (m)."""
+    pitch_sigma: float = math.radians(0.5)
+    """Std (rad) of the camera's pitch about its calibrated value (the robot rocks when it accelerates):
+    adds ``(d^2 + h^2) / h * pitch_sigma`` along the line of sight to every floor position's std."""
 
     def __post_init__(self) -> None:
         for name in ("field", "ball", "robot"):
@@ -79,7 +83,7 @@ class PipelineConfig:
             if not isinstance(getattr(self, name), expected):
                 raise ValueError(f"PipelineConfig.{name} must be a {expected.__name__}, got {getattr(self, name)!r}")
         for name in ("min_score", "horizon_margin_px", "border_margin_px", "goal_pixel_sigma",
-                     "goal_sigma_per_metre", "goal_min_sigma"):
+                     "goal_sigma_per_metre", "goal_min_sigma", "pitch_sigma"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"PipelineConfig.{name} must be a finite number >= 0, got {v!r}")
@@ -339,7 +343,22 @@ class PerceptionPipeline:
             reason = self._size_reason(det, det.width, expected, "robot width", left or right)
         if reason:
             return None, reason
-        return LocatedObject(det, p), ""
+        plane = c.ball.radius if det.cls == ObjectClass.BALL else 0.0
+        return LocatedObject(det, p.moved(cov=self._with_pitch(p.xy, p.cov, plane))), ""
+
+    def _with_pitch(self, xy: np.ndarray, cov: np.ndarray, plane_z: float = 0.0) -> np.ndarray:
+        """``cov`` plus the along-ray variance that a pitch error of ``pitch_sigma`` causes at ``xy``."""
+        s = self.config.pitch_sigma
+        if s == 0.0:
+            return cov
+        ray = np.asarray(xy, dtype=float) - self.camera.center_robot[:2]
+        d = float(np.hypot(*ray))
+        h = max(float(self.camera.center_robot[2]) - plane_z, 1e-3)
+        if d < 1e-9:
+            return cov
+        u = ray / d
+        sr = (d * d + h * h) / h * s
+        return cov + np.outer(u, u) * sr * sr
 
     def _post(self, pixel: np.ndarray) -> Percept | None:
         c = self.config
@@ -355,7 +374,7 @@ class PerceptionPipeline:
         if not np.all(np.isfinite(jac)):
             return None
         model = max(c.goal_min_sigma, c.goal_sigma_per_metre * float(np.hypot(*xy)))
-        cov = c.goal_pixel_sigma**2 * (jac @ jac.T) + np.eye(2) * model**2
+        cov = self._with_pitch(xy, c.goal_pixel_sigma**2 * (jac @ jac.T) + np.eye(2) * model**2)
         return Percept(float(xy[0]), float(xy[1]), cov=0.5 * (cov + cov.T))
 
     def _width_constrained(self, outer_l: Percept, outer_r: Percept, near_left: bool) -> tuple[Percept, Percept] | None:
