@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import replace
 
@@ -56,7 +57,8 @@ class SSLBlackoutEnv(gym.Env):
         ball_spec: BallSpec = BALL,
     ) -> None:
         super().__init__()
-        self.task: Task = make_task(task)
+        # A copy: a Task holds the state of one trial, and one kwargs dict may build several envs.
+        self.task: Task = copy.deepcopy(make_task(task))
         self.field: FieldGeometry = get_field(field)
         self.control_hz = _positive("control_hz", control_hz)
         self.dt = 1.0 / self.control_hz
@@ -366,7 +368,8 @@ _DOC = """
     ball in the target goal; ScoreDefendedGoal: the ball in the goal by a flat kick) or on a failure
     (``info["failure"]``: ``ball_left_field``, ``robot_left_field``, ``robot_in_defense_area`` in the
     scoring tasks, ``goal_not_kicked`` in ScoreDefendedGoal). Truncated by the registration's
-    ``max_episode_steps`` = 60 s x control rate (1800 at 30 Hz).
+    ``max_episode_steps`` = 60 s x control rate (1800 at 30 Hz); with another ``control_hz`` pass
+    ``max_episode_steps=round(trial_time * control_hz)`` to ``gymnasium.make``.
 
     ## Info
     ``points`` (the rules' points so far), ``success``, ``failure`` (None or a reason), ``elapsed`` (s),

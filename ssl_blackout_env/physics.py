@@ -70,10 +70,13 @@ class PhysicsConfig:
     max_ball_travel: float = 0.02
     """Largest ball travel (m) in one substep; faster balls get extra substeps."""
     ball_elasticity: float = 0.6
-    """Restitution of ball-wall and ball-robot contacts."""
+    """Restitution of the ball on the walls (pymunk multiplies the two shapes' values; walls have 1)."""
     robot_elasticity: float = 0.1
+    """Restitution of robots on the walls; ball on robot: the product with ``ball_elasticity``."""
     ball_friction: float = 0.2
+    """Friction coefficient of the ball on the walls; on robots: the product with ``robot_friction``."""
     robot_friction: float = 0.3
+    """Friction coefficient of robots on the walls."""
     iterations: int = 10
     """Constraint-solver iterations per substep."""
 
@@ -205,7 +208,7 @@ class World:
         self._held_filter = pymunk.ShapeFilter(group=_HELD_GROUP)
 
     def _add_walls(self, space: pymunk.Space, static: pymunk.Body) -> None:
-        f, cfg = self.field, self.config
+        f = self.field
         # Boundary: four thick boxes whose inner faces are the boundary wall's inner face.
         hx, hy = f.half_length + f.boundary_width, f.half_width + f.boundary_width
         t = 0.5
@@ -221,14 +224,14 @@ class World:
                 ax, ay, bx, by = float(a[0]), float(a[1]), float(b[0]), float(b[1])
                 seg = pymunk.Segment(static, (ax, ay), (bx, by), r)
                 seg.collision_type = WALL_TYPE
-                seg.elasticity = cfg.ball_elasticity
-                seg.friction = cfg.ball_friction
+                seg.elasticity = 1.0
+                seg.friction = 1.0
                 space.add(seg)
         for verts in boxes:
             shape = pymunk.Poly(static, verts)
             shape.collision_type = WALL_TYPE
-            shape.elasticity = cfg.ball_elasticity
-            shape.friction = cfg.ball_friction
+            shape.elasticity = 1.0
+            shape.friction = 1.0
             space.add(shape)
 
     def _on_robot_ball(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data) -> None:
