@@ -353,6 +353,25 @@ class _Static:
     floor_layers: list[tuple[str, np.ndarray]]  # (colour key, quads (Q, 4, 3)), drawn in order
     wall_layers: list[tuple[str, np.ndarray, np.ndarray]]  # (colour key, quads, outward normals (Q, 3))
     goal_boxes: list[tuple[int, np.ndarray, list[str]]]  # (goal side, vertices (8, 3), colour key per face)
+    # the layers above as one batch, in drawing order, for a single transform per frame
+    quads: np.ndarray = field(init=False)  # (Q, 4, 3)
+    normals: np.ndarray = field(init=False)  # (Q, 3); zero for floor quads (never culled)
+    layer: np.ndarray = field(init=False)  # (Q,) index into keys
+    keys: list[str] = field(init=False)
+    shadow_after: int = field(init=False)  # the ball's shadow is drawn after this layer (the lines)
+    floor: np.ndarray = field(init=False)  # (Q,) floor quads, never culled
+
+    def __post_init__(self) -> None:
+        n_room = len(self.wall_layers) - 2  # room walls and clutter, then the boundary wall and its top
+        ordered = [(k, q, n) for k, q, n in self.wall_layers[:n_room]]
+        ordered += [(k, q, np.zeros((len(q), 3))) for k, q in self.floor_layers]
+        self.shadow_after = len(ordered) - 1
+        ordered += [(k, q, n) for k, q, n in self.wall_layers[n_room:]]
+        self.keys = [k for k, _, _ in ordered]
+        self.quads = np.concatenate([q for _, q, _ in ordered])
+        self.normals = np.concatenate([n for _, _, n in ordered])
+        self.layer = np.concatenate([np.full(len(q), i) for i, (_, q, _) in enumerate(ordered)])
+        self.floor = ~np.any(self.normals != 0, axis=1)
 
 
 @lru_cache(maxsize=16)
@@ -620,6 +639,17 @@ class OnboardRenderer:
         self._canvas_cam = CameraModel(K=K, dist=np.zeros(5), width=w, height=h, mount=camera.mount)
         self._Kc = K
         self._Kc_inv = np.linalg.inv(K)
+        # inward normals of the canvas frustum's side planes (through the camera centre), camera frame
+        corners = self._Kc_inv @ np.array([[-1.0, -1.0, 1.0], [w, -1.0, 1.0], [w, h, 1.0], [-1.0, h, 1.0]]).T
+        planes = []
+        for i in range(4):
+            a, b = corners[:, i], corners[:, (i + 1) % 4]
+            n = np.cross(b, a)
+            planes.append(n / np.linalg.norm(n))
+        planes.append(np.array([0.0, 0.0, 1.0]))
+        self._frustum = np.array(planes)
+        if np.any(self._frustum[:4] @ np.array([0.0, 0.0, 1.0]) <= 0):  # normals must face the optical axis
+            self._frustum[:4] *= np.sign(self._frustum[:4] @ np.array([0.0, 0.0, 1.0]))[:, None]
 
     # --- setup -------------------------------------------------------------------------------------
     def _build_distortion_maps(self) -> None:
@@ -754,22 +784,7 @@ class OnboardRenderer:
         static = _static_geometry(fg, (cfg.room_margin, cfg.room_height, cfg.circle_segments, cfg.goal_style))
 
         # enclosing walls, then the floor, then the boundary wall: none of them can hide the others wrongly
-        wl = static.wall_layers
-        n_room = len(wl) - 2  # room walls and clutter, then the boundary wall (inner faces and tops)
-        for key, quads, normals in wl[:n_room]:
-            self._fill_quads(frame, quads, look.colors[key], normals, look.light)
-        for key, quads in static.floor_layers:
-            aa = key == "line" and cfg.antialias  # thin far lines; solids stay aliased (no seams between faces)
-            self._fill_quads(frame, quads, look.colors[key], line_type=cv2.LINE_AA if aa else cv2.LINE_8)
-        spec = scene.ball_spec
-        if ball_xyz[2] < 1.0:  # contact shadow under the ball
-            a = np.linspace(0, 2 * math.pi, 17)[:-1]
-            rr = spec.radius * 0.85
-            shadow = np.stack([ball_xyz[0] + rr * np.cos(a), ball_xyz[1] + rr * np.sin(a), np.full_like(a, 1e-4)], axis=1)
-            shade = tuple(0.55 * v for v in look.colors["carpet"])
-            self._fill_quads(frame, shadow[None], shade)
-        for key, quads, normals in wl[n_room:]:
-            self._fill_quads(frame, quads, look.colors[key], normals, look.light)
+        self._draw_static(frame, static, look, scene, ball_xyz)
 
         # solids and their ground truth
         gts: list[dict] = []
@@ -779,7 +794,7 @@ class OnboardRenderer:
             gts.append({"cls": ObjectClass.GOAL, "ground": gc, "parts": []})
             gi = len(gts) - 1
             for gside, verts, keys in static.goal_boxes:
-                if gside != side:
+                if gside != side or not self._maybe_visible(verts):
                     continue
                 solids.append(
                     _Solid(gi, verts, _BOX_FACE_IDX, _BOX_NORMALS, [look.colors[k] for k in keys], axes=(_X, _Y))
@@ -787,9 +802,11 @@ class OnboardRenderer:
         rs = scene.robot_spec
         for i, p in enumerate(robots):
             gts.append({"cls": ObjectClass.ROBOT, "ground": p[:2], "parts": []})
+            if not self._sphere_maybe_visible(np.array([p[0], p[1], rs.height / 2]), math.hypot(rs.radius, rs.height / 2)):
+                continue
             solids.append(self._robot_solid(len(gts) - 1, p, rs, look, cfg.marker_colors[i % len(cfg.marker_colors)]))
         gts.append({"cls": ObjectClass.BALL, "ground": ball_xyz[:2], "parts": []})
-        ball_solid = _Solid(len(gts) - 1, ball_xyz[None].copy(), radius=spec.radius)
+        ball_solid = _Solid(len(gts) - 1, ball_xyz[None].copy(), radius=scene.ball_spec.radius)
         solids.append(ball_solid)
 
         visible = []
@@ -810,6 +827,15 @@ class OnboardRenderer:
         return frame, boxes
 
     # --- drawing helpers ---------------------------------------------------------------------------
+    def _sphere_maybe_visible(self, centre_f: np.ndarray, radius: float) -> bool:
+        """Conservative test: False only when the sphere lies wholly outside the canvas frustum."""
+        pc = self._R @ centre_f + self._t
+        return bool(np.all(self._frustum @ pc >= -radius))
+
+    def _maybe_visible(self, verts_f: np.ndarray) -> bool:
+        lo, hi = verts_f.min(axis=0), verts_f.max(axis=0)
+        return self._sphere_maybe_visible(0.5 * (lo + hi), 0.5 * float(np.linalg.norm(hi - lo)))
+
     def _to_cam(self, pts: np.ndarray) -> np.ndarray:
         return pts @ self._R.T + self._t
 
@@ -820,32 +846,48 @@ class OnboardRenderer:
         x, y = pc[..., 0] / z, pc[..., 1] / z
         return np.stack([K[0, 0] * x + K[0, 1] * y + K[0, 2], K[1, 1] * y + K[1, 2]], axis=-1)
 
-    def _pixel_polys(self, pc: np.ndarray) -> np.ndarray | None:
-        """Camera-frame polygons (Q, n, 3) -> canvas pixel polygons (Q', m, 2) in 1/16 px (int32),
-        near-clipped and with polygons wholly outside the canvas dropped; None if nothing is left."""
+    def _pixel_polys(self, pc: np.ndarray, tags: np.ndarray | None = None) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """Camera-frame polygons (Q, n, 3) -> canvas pixel polygons (Q', 2n, 2) in 1/16 px (int32),
+        near-clipped, with polygons wholly outside the canvas dropped, and the ``tags`` of those kept.
+        (None, None) if nothing is left."""
         w, h = self._canvas_size
-        z = pc[..., 2]
-        inside = z >= _NEAR
+        inside = pc[..., 2] >= _NEAR
         front = inside.all(axis=1)
         straddle = ~front & inside.any(axis=1)
-        n = pc.shape[1]
+        keep = front | straddle
+        if not keep.any():
+            return None, None
+        out = np.repeat(pc, 2, axis=1)
         if straddle.any():
-            clipped = _clip_near_batch(pc[straddle])
-            if front.any():
-                pc = np.concatenate([np.repeat(pc[front], 2, axis=1), clipped])
-            else:
-                pc = clipped
-        elif front.any():
-            pc = pc[front]
-        else:
-            return None
-        uv = self._project(pc)
-        keep = ~(
+            out[straddle] = _clip_near_batch(pc[straddle])
+        out = out[keep]
+        uv = self._project(out)
+        tags = tags[keep] if tags is not None else None
+        seen = ~(
             (uv[..., 0] < -1).all(axis=1) | (uv[..., 0] > w).all(axis=1) | (uv[..., 1] < -1).all(axis=1) | (uv[..., 1] > h).all(axis=1)
         )
-        if not keep.any():
-            return None
-        return np.round(np.clip(uv[keep], -1e7, 1e7) * _SCALE).astype(np.int32)
+        if not seen.any():
+            return None, None
+        pts = np.round(np.clip(uv[seen], -1e7, 1e7) * _SCALE).astype(np.int32)
+        return pts, (tags[seen] if tags is not None else None)
+
+    def _draw_static(self, frame, static: _Static, look: _Look, scene: Scene, ball_xyz: np.ndarray) -> None:
+        """Room, floor, lines and boundary wall: one transform and clip for all quads, one fill per layer."""
+        quads = static.quads
+        facing = (np.einsum("qj,qj->q", static.normals, self._cam_f - quads[:, 0]) > 0) | static.floor
+        pts, layer = self._pixel_polys(self._to_cam(quads[facing]), static.layer[facing])
+        antialias = self.config.antialias
+        for i, key in enumerate(static.keys):
+            if pts is not None:
+                sel = layer == i
+                if sel.any():
+                    aa = antialias and key == "line"  # thin far lines; solids stay aliased (no seams)
+                    cv2.fillPoly(frame, pts[sel], look.colors[key], cv2.LINE_AA if aa else cv2.LINE_8, _SHIFT)
+            if i == static.shadow_after and ball_xyz[2] < 1.0:  # contact shadow under the ball
+                a = np.linspace(0, 2 * math.pi, 17)[:-1]
+                rr = scene.ball_spec.radius * 0.85
+                shadow = np.stack([ball_xyz[0] + rr * np.cos(a), ball_xyz[1] + rr * np.sin(a), np.full_like(a, 1e-4)], axis=1)
+                self._fill_quads(frame, shadow[None], tuple(0.55 * v for v in look.colors["carpet"]))
 
     def _fill_quads(self, img, quads, color, normals=None, light=None, line_type=cv2.LINE_8) -> None:
         if normals is not None:  # cull faces turned away from the camera
@@ -853,7 +895,7 @@ class OnboardRenderer:
             if not facing.any():
                 return
             quads = quads[facing]
-        pts = self._pixel_polys(self._to_cam(quads))
+        pts, _ = self._pixel_polys(self._to_cam(quads))
         if pts is not None:
             cv2.fillPoly(img, pts, color, line_type, _SHIFT)
 
@@ -863,7 +905,10 @@ class OnboardRenderer:
         rot = np.array([[c, s], [-s, c]])
         xy = outline @ rot + pose[:2]
         n = len(xy)
-        verts = np.concatenate([np.c_[xy, np.zeros(n)], np.c_[xy, np.full(n, spec.height)]])
+        verts = np.zeros((2 * n, 3))
+        verts[:n, :2] = xy
+        verts[n:, :2] = xy
+        verts[n:, 2] = spec.height
         normals = normals_local.copy()
         normals[:, :2] = normals_local[:, :2] @ rot
         colors = [look.colors["robot"]] * len(faces)
