@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -104,7 +105,7 @@ def test_occlusion_by_robots():
 
 
 def test_noise_grows_with_distance_and_matches_its_covariance():
-    noise = NoiseModel()
+    noise = NoiseModel.unfitted()  # perfect detection: every draw is a measurement
     s = IdealSensor(DEFAULT_CAMERA, noise)
     rng_stream = stream(3)
     for dist in (1.0, 3.0):
@@ -124,7 +125,9 @@ def test_noise_grows_with_distance_and_matches_its_covariance():
 
 
 def test_noise_covariance_is_rotated_with_the_bearing():
-    s = IdealSensor(DEFAULT_CAMERA, NoiseModel(radial_base=0.1, radial_per_m=0.0, radial_per_m2=0.0, lateral_base=0.01, lateral_per_m=0.0))
+    noise = replace(NoiseModel.unfitted(), radial_base=0.1, radial_per_m=0.0, radial_per_m2=0.0, lateral_base=0.01,
+                    lateral_per_m=0.0)
+    s = IdealSensor(DEFAULT_CAMERA, noise)
     out = s.measure((0.0, 0.0, 0.0), (2.0, 0.8), GOAL, (), stream())
     _, _, cxx, cxy, cyy, _ = out["ball"]
     cov = np.array([[cxx, cxy], [cxy, cyy]])
