@@ -612,7 +612,8 @@ class OnboardRenderer:
     ``render(scene, rng)`` returns ``(frame, boxes)``: ``frame`` is BGR uint8 of shape
     (camera.height, camera.width, 3) and ``boxes`` the :class:`GroundTruthBox` of every object with a
     visible part. With ``config.randomization`` set, ``rng`` is required and is the only source of
-    randomness; without it the frame is a deterministic function of the scene.
+    randomness; without it the frame is a deterministic function of the scene. A scene with
+    ``ball_in_play`` False is drawn without the ball.
     """
 
     def __init__(self, camera: CameraModel, config: RenderConfig | None = None) -> None:
@@ -805,9 +806,9 @@ class OnboardRenderer:
             if not self._sphere_maybe_visible(np.array([p[0], p[1], rs.height / 2]), math.hypot(rs.radius, rs.height / 2)):
                 continue
             solids.append(self._robot_solid(len(gts) - 1, p, rs, look, cfg.marker_colors[i % len(cfg.marker_colors)]))
-        gts.append({"cls": ObjectClass.BALL, "ground": ball_xyz[:2], "parts": []})
-        ball_solid = _Solid(len(gts) - 1, ball_xyz[None].copy(), radius=scene.ball_spec.radius)
-        solids.append(ball_solid)
+        if scene.ball_in_play:  # a ball out of play has been taken off the field
+            gts.append({"cls": ObjectClass.BALL, "ground": ball_xyz[:2], "parts": []})
+            solids.append(_Solid(len(gts) - 1, ball_xyz[None].copy(), radius=scene.ball_spec.radius))
 
         visible = []
         for sd in solids:
@@ -883,7 +884,7 @@ class OnboardRenderer:
                 if sel.any():
                     aa = antialias and key == "line"  # thin far lines; solids stay aliased (no seams)
                     cv2.fillPoly(frame, pts[sel], look.colors[key], cv2.LINE_AA if aa else cv2.LINE_8, _SHIFT)
-            if i == static.shadow_after and ball_xyz[2] < 1.0:  # contact shadow under the ball
+            if i == static.shadow_after and scene.ball_in_play and ball_xyz[2] < 1.0:  # contact shadow under the ball
                 a = np.linspace(0, 2 * math.pi, 17)[:-1]
                 rr = scene.ball_spec.radius * 0.85
                 shadow = np.stack([ball_xyz[0] + rr * np.cos(a), ball_xyz[1] + rr * np.sin(a), np.full_like(a, 1e-4)], axis=1)

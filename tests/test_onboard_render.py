@@ -266,3 +266,10 @@ def test_random_scenes_give_valid_frames_and_boxes():
                 x0, y0, x1, y1 = b.box
                 assert -0.5 <= x0 <= x1 <= 639.5 and -0.5 <= y0 <= y1 <= 479.5
                 assert 0.0 < b.visible_fraction <= 1.0
+
+
+def test_ball_out_of_play_is_not_drawn(renderer):
+    scene = _scene((1.0, 0.0))
+    frame, boxes = renderer.render(replace(scene, ball_in_play=False))
+    assert _ball_box(boxes) is None
+    assert not _orange(frame, scene, renderer).any()
