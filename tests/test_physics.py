@@ -91,6 +91,43 @@ def test_fast_ball_never_passes_through_walls(field):
             prev = now
 
 
+def test_ball_kicked_by_the_robot_never_passes_through_walls():
+    """Property test with real kicks: the robot catches the ball at random poses facing a random wall
+    point (goal walls included) and kicks at 6.5 m/s."""
+    f = DIVISION_B
+    rng = np.random.default_rng(2)
+    lines = wall_lines(f)
+    goal_lines = lines[:6]
+    w = World(f)
+    kicks = 0
+    for _ in range(40):
+        a, b = goal_lines[rng.integers(len(goal_lines))] if rng.random() < 0.6 else lines[rng.integers(len(lines))]
+        target = np.array(a) + rng.uniform(0.1, 0.9) * (np.array(b) - np.array(a))
+        start = np.array([rng.uniform(-f.half_length + 0.3, f.half_length - 0.3), rng.uniform(-f.half_width + 0.3, f.half_width - 0.3)])
+        d = target - start
+        if np.linalg.norm(d) < 0.5:
+            continue
+        th = math.atan2(d[1], d[0])
+        front = ROBOT.front_distance + 0.0215 + 0.002
+        w.reset((start[0], start[1], th), (start[0] + front * math.cos(th), start[1] + front * math.sin(th)))
+        for _ in range(10):
+            w.step(RobotCommand(0.2, 0.0, 0.0, True), DT)
+            if w.ball_held:
+                break
+        assert w.ball_held
+        w.step(RobotCommand(0.0, 0.0, 0.0, True, 6.5), 1 / 120)
+        assert w.kicked_step
+        kicks += 1
+        prev = (w.ball_x, w.ball_y)
+        for _ in range(120):
+            w.step(RobotCommand(), 1 / 120)
+            now = (w.ball_x, w.ball_y)
+            for p, q in lines:
+                assert not segments_cross(prev, now, p, q), f"ball crossed wall {p}-{q}"
+            prev = now
+    assert kicks >= 30
+
+
 def test_kicked_ball_bounces_off_the_goal_back_wall():
     w = World(DIVISION_B)
     w.reset((3.9, 0.0, 0.0), (4.2, 0.0))
