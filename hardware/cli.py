@@ -24,6 +24,10 @@ from pathlib import Path
 from typing import Any
 
 TASKS = ("grab_ball", "empty_goal", "defended_goal")
+SIM_WATCHDOG_TIMEOUT = 1.0
+"""--sim: frame / percept deadline (s) unless --watchdog-timeout is given (the world waits for the program)."""
+SIM_REPLY_TIMEOUT = 1.5
+"""--sim: seconds without a reply from the simulator peer before the watchdog stops the robot."""
 
 
 def register(groups: dict) -> None:
@@ -86,6 +90,12 @@ def _load(args: argparse.Namespace):
             raise ValueError(f"the config's policy is {policy.spec!r} but --task is {trial.task!r}")
         policy = replace(policy, spec=f"scripted:{trial.task}")
     safety = cfg.safety
+    link = cfg.link
+    if args.sim and args.watchdog_timeout is None:
+        # The simulated world is lock-stepped: it does not move while the program thinks, so the real robot's
+        # 100 ms deadline would only measure this computer's speed (a CPU detector takes ~70 ms here).
+        safety = replace(safety, watchdog_timeout=max(safety.watchdog_timeout, SIM_WATCHDOG_TIMEOUT))
+        link = replace(link, reply_timeout=max(link.reply_timeout, SIM_REPLY_TIMEOUT))
     if args.watchdog_timeout is not None:
         if not 0.01 <= args.watchdog_timeout <= 2.0:
             raise ValueError(f"--watchdog-timeout must be in [0.01, 2] s, got {args.watchdog_timeout}")
@@ -98,7 +108,8 @@ def _load(args: argparse.Namespace):
     recording = cfg.recording
     if args.record is not None:
         recording = replace(recording, dir=args.record.resolve())
-    return replace(cfg, trial=trial, policy=policy, safety=safety, perception=perception, recording=recording), recording_dir
+    return replace(cfg, trial=trial, policy=policy, safety=safety, link=link, perception=perception,
+                   recording=recording), recording_dir
 
 
 def _recording_dir(path: Path) -> Path | None:
@@ -200,6 +211,8 @@ def run(args: argparse.Namespace, log=_log):
                 raise FileNotFoundError(f"detector model not found: {detector} (train one or pass --detector)")
             cfg = replace(cfg, camera=replace(cfg.camera, calibration=camera_yaml, kind="sim"),
                           perception=replace(cfg.perception, detector=Path(detector)))
+            log(f"sim: lock-stepped world; watchdog deadline {cfg.safety.watchdog_timeout:.2f} s, "
+                f"robot-silent deadline {cfg.link.reply_timeout:.2f} s")
             if goal_hint is None and cfg.trial.task != "grab_ball":
                 goal_hint = tuple(float(v) for v in peer.goal_hint())
             peer.start()
