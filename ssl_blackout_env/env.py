@@ -149,10 +149,9 @@ class SSLBlackoutEnv(gym.Env):
         return obs, self._info(False, None, {})
 
     def step(self, action):
-        command = self._command(action)
         w = self.world
         x0, y0, t0 = w.robot_x, w.robot_y, w.robot_theta
-        w.step(command, self.dt)
+        w.step_values(*self._command_values(action), self.dt)
         self.elapsed += self.dt
         self.step_count += 1
         # Odometry: true motion in the previous robot frame, with noise proportional to it.
@@ -180,23 +179,28 @@ class SSLBlackoutEnv(gym.Env):
         return obs, reward, result.terminated, False, self._info(result.success, result.failure, terms)
 
     def _command(self, action) -> RobotCommand:
+        """The ``RobotCommand`` of ``action`` (as ``action_to_command``)."""
+        return RobotCommand(*self._command_values(action))
+
+    def _command_values(self, action) -> tuple[float, float, float, bool, float]:
         """``action_to_command`` without numpy in the hot path (same values; a test checks it)."""
         if type(action) is np.ndarray and action.shape == (ACTION_SIZE,):
-            a = action.tolist()
+            a0, a1, a2, a3, a4 = action.tolist()
         else:
-            a = validate_action(action).tolist()
-        for v in a:
-            if not math.isfinite(v):
-                validate_action(action)  # raises the ValueError naming the bad components
+            a0, a1, a2, a3, a4 = validate_action(action).tolist()
+        if not (math.isfinite(a0) and math.isfinite(a1) and math.isfinite(a2) and math.isfinite(a3) and math.isfinite(a4)):
+            validate_action(action)  # raises the ValueError naming the bad components
         lim = self.limits
-        a0, a1, a2 = (min(max(v, -1.0), 1.0) for v in a[:3])
-        vx, vy = a0 * lim.max_speed, a1 * lim.max_speed
+        speed_max = lim.max_speed
+        vx = (1.0 if a0 > 1.0 else -1.0 if a0 < -1.0 else a0) * speed_max
+        vy = (1.0 if a1 > 1.0 else -1.0 if a1 < -1.0 else a1) * speed_max
+        omega = (1.0 if a2 > 1.0 else -1.0 if a2 < -1.0 else a2) * lim.max_angular_speed
         speed = math.hypot(vx, vy)
-        if speed > lim.max_speed:
-            k = lim.max_speed / speed
+        if speed > speed_max:
+            k = speed_max / speed
             vx, vy = vx * k, vy * k
-        kick = min(max(a[4], 0.0), 1.0) * lim.max_kick_speed
-        return RobotCommand(vx, vy, a2 * lim.max_angular_speed, a[3] > 0, min(kick, lim.max_kick_speed))
+        kick = (1.0 if a4 > 1.0 else a4 if a4 > 0.0 else 0.0) * lim.max_kick_speed
+        return vx, vy, omega, a3 > 0.0, kick
 
     def _measure(self) -> None:
         w = self.world

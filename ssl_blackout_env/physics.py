@@ -273,15 +273,19 @@ class World:
 
     def step(self, command: RobotCommand, dt: float) -> None:
         """Advance by one control period ``dt`` (s) under ``command`` (robot frame, already clamped)."""
+        self.step_values(command.vx, command.vy, command.omega, bool(command.dribbler), command.kick_speed, dt)
+
+    def step_values(self, cvx: float, cvy: float, com: float, dribbler: bool, kick_speed: float, dt: float) -> None:
+        """``step`` with the command's fields as plain values (m/s, m/s, rad/s, on/off, m/s)."""
         cfg = self.config
         rb, bb, cb, sp = self._robot._body, self._ball._body, self._control._body, self.space._space
         self.touched_step = self.captured_step = self.kicked_step = False
-        self.dribbler_on = bool(command.dribbler)
+        self.dribbler_on = dribbler
         bvx, bvy = self.ball_vx, self.ball_vy
-        if self.ball_held and (not self.dribbler_on or command.kick_speed > 0.0):
+        if self.ball_held and (not dribbler or kick_speed > 0.0):
             self._release()
-            if command.kick_speed > 0.0:
-                speed = min(command.kick_speed, cfg.max_kick_speed)
+            if kick_speed > 0.0:
+                speed = min(kick_speed, cfg.max_kick_speed)
                 th = self.robot_theta
                 bvx, bvy = speed * math.cos(th), speed * math.sin(th)
                 _cp.cpBodySetVelocity(bb, (bvx, bvy))
@@ -296,15 +300,14 @@ class World:
         # bound its speed by what a hit from the robot could add.
         vb = math.hypot(bvx, bvy)
         if not held:
-            reach = self.robot_spec.radius * max(abs(self.robot_omega), abs(command.omega))
-            vr = max(math.hypot(self.robot_vx, self.robot_vy), math.hypot(command.vx, command.vy)) + reach
+            reach = self.robot_spec.radius * max(abs(self.robot_omega), abs(com))
+            vr = max(math.hypot(self.robot_vx, self.robot_vy), math.hypot(cvx, cvy)) + reach
             gap = math.hypot(self.ball_x - self.robot_x, self.ball_y - self.robot_y) - self._contact_dist
             if gap < (vr + vb) * dt + 0.01:
                 vb += (1.0 + cfg.ball_elasticity) * vr
         if vb * h > cfg.max_ball_travel:
             n *= math.ceil(vb * h / cfg.max_ball_travel)
             h = dt / n
-        cvx, cvy, com = command.vx, command.vy, command.omega
         dv_max = cfg.max_acceleration * h
         dw_max = cfg.max_angular_acceleration * h
         release_omega = cfg.dribbler_release_omega
