@@ -45,6 +45,10 @@ class Frame:
 
 class FrameSource(ABC):
     name: str = "source"
+    last_frame_at: float | None = None
+    """``time.monotonic()`` when the newest frame arrived from the device (live sources set it from their
+    grabber thread, so the watchdog sees a stalled camera even while the main loop is busy); None: the
+    source has no such clock and the watchdog uses the time frames were read."""
 
     @abstractmethod
     def read(self, timeout: float) -> Frame | None:
@@ -138,6 +142,7 @@ class _ThreadedSource(FrameSource):
                     return
                 image, stamp = got
                 self._box.put(Frame(_as_bgr(image, self.name), stamp, self.frames_grabbed))
+                self.last_frame_at = time.monotonic()
                 self.frames_grabbed += 1
         except BaseException as exc:  # reported to the reader, which stops the robot
             if self._running.is_set():

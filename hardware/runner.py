@@ -388,6 +388,7 @@ class Runner:
         last_report = time.monotonic()
         outcome, reason = "error", "loop ended unexpectedly"
         wd.send_stop()
+        wd.watch_source(self.source)
         wd.arm()
         while True:
             trip = wd.tripped

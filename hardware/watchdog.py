@@ -1,8 +1,8 @@
 """The safety gate between the robot program and the robot link.
 
 Every command of the runner goes through ``Watchdog.send``. A monitor thread checks, every
-``period`` seconds, that a new frame and a new percept arrived within ``timeout`` (100 ms by default)
-and that the robot answered within ``reply_timeout``. When a check fails, when the runner reports an
+``period`` seconds, that a new frame arrived from the camera and a new percept from the pipeline within
+``timeout`` (100 ms by default) and that the robot answered within ``reply_timeout``. When a check fails, when the runner reports an
 exception (``trip``), or when SIGINT/SIGTERM arrives (``install_signal_handlers``), the stop command
 goes out at once from whichever thread noticed, and the gate latches: no motion command is sent again,
 and the stop command is repeated every ``stop_interval`` seconds until ``close()``.
@@ -60,6 +60,7 @@ class Watchdog:
         self._trip: Trip | None = None
         self._last_frame = self._last_percept = self._armed_at = math.nan
         self._armed = False
+        self._source = None
         self._last_stop = -math.inf
         self.stops_sent = 0
         self.errors: list[str] = []
@@ -81,6 +82,11 @@ class Watchdog:
 
     def feed_frame(self) -> None:
         self._last_frame = self.clock()
+
+    def watch_source(self, source) -> None:
+        """Also take the source's own ``last_frame_at`` (set by a live camera's grabber thread) as a frame
+        arrival, so the frame deadline measures the camera, not the main loop's pace."""
+        self._source = source
 
     def feed_percept(self) -> None:
         self._last_percept = self.clock()
@@ -138,8 +144,12 @@ class Watchdog:
             if not self._armed:
                 return None
             now = self.clock()
-            if now - self._last_frame > self.timeout:
-                return self._trip_locked(f"no new frame for {1000 * (now - self._last_frame):.0f} ms", True)
+            last_frame = self._last_frame
+            grabbed = getattr(self._source, "last_frame_at", None)
+            if grabbed is not None and grabbed > last_frame:
+                last_frame = grabbed
+            if now - last_frame > self.timeout:
+                return self._trip_locked(f"no new frame for {1000 * (now - last_frame):.0f} ms", True)
             if now - self._last_percept > self.timeout:
                 return self._trip_locked(f"no new percept for {1000 * (now - self._last_percept):.0f} ms", True)
             if self.reply_timeout is not None:

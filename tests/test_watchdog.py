@@ -79,6 +79,32 @@ def test_percept_deadline_is_separate_from_frames():
         wd.close()
 
 
+def test_frame_deadline_follows_the_cameras_own_clock():
+    """A live source's grabber thread stamps each frame's arrival: the frame deadline measures the camera,
+    while the percept deadline measures the loop."""
+    clock = FakeClock()
+    link, wd = gated(clock)
+
+    class Live:
+        last_frame_at = None
+
+    cam = Live()
+    try:
+        wd.watch_source(cam)
+        wd.arm()
+        for _ in range(5):
+            clock.t += 0.06
+            cam.last_frame_at = clock.t  # the camera delivers, the loop does not read (busy)
+            wd.feed_percept()
+            assert wd.check() is None
+        clock.t += 0.11  # the camera stops delivering
+        wd.feed_percept()
+        trip = wd.check()
+        assert trip is not None and "no new frame for 110 ms" in trip.reason
+    finally:
+        wd.close()
+
+
 def test_not_armed_means_no_deadline_and_first_reason_kept():
     clock = FakeClock()
     link, wd = gated(clock)
