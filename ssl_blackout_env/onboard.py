@@ -637,7 +637,6 @@ class OnboardRenderer:
         K[0, 2] += px
         K[1, 2] += py
         w, h = self._canvas_size
-        self._canvas_cam = CameraModel(K=K, dist=np.zeros(5), width=w, height=h, mount=camera.mount)
         self._Kc = K
         self._Kc_inv = np.linalg.inv(K)
         # inward normals of the canvas frustum's side planes (through the camera centre), camera frame
@@ -674,7 +673,6 @@ class OnboardRenderer:
         mapx = np.where(ok, mu + px, -1.0).astype(np.float32)
         mapy = np.where(ok, mv + py, -1.0).astype(np.float32)
         self._map1, self._map2 = cv2.convertMaps(mapx, mapy, cv2.CV_16SC2)
-        self._map_nearest = (mapx, mapy)
         # canvas pixels that land inside the output frame
         cu, cv = np.meshgrid(np.arange(cw, dtype=float) - px, np.arange(ch, dtype=float) - py)
         xn = (cu - cx - s * (cv - cy) / fy) / fx
@@ -890,15 +888,11 @@ class OnboardRenderer:
                 shadow = np.stack([ball_xyz[0] + rr * np.cos(a), ball_xyz[1] + rr * np.sin(a), np.full_like(a, 1e-4)], axis=1)
                 self._fill_quads(frame, shadow[None], tuple(0.55 * v for v in look.colors["carpet"]))
 
-    def _fill_quads(self, img, quads, color, normals=None, light=None, line_type=cv2.LINE_8) -> None:
-        if normals is not None:  # cull faces turned away from the camera
-            facing = np.einsum("qj,qj->q", normals, self._cam_f - quads[:, 0]) > 0
-            if not facing.any():
-                return
-            quads = quads[facing]
-        pts, _ = self._pixel_polys(self._to_cam(quads))
+    def _fill_quads(self, img, polys: np.ndarray, color) -> None:
+        """Fill field-frame polygons (Q, n, 3) (no culling) in one colour."""
+        pts, _ = self._pixel_polys(self._to_cam(polys))
         if pts is not None:
-            cv2.fillPoly(img, pts, color, line_type, _SHIFT)
+            cv2.fillPoly(img, pts, color, cv2.LINE_8, _SHIFT)
 
     def _robot_solid(self, gt, pose, spec, look, marker) -> _Solid:
         outline, faces, normals_local, front_face = _robot_template(spec)
