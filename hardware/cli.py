@@ -24,6 +24,8 @@ from pathlib import Path
 from typing import Any
 
 TASKS = ("grab_ball", "empty_goal", "defended_goal")
+DESCRIPTION = "Run the robot program (camera -> perception -> policy -> robot link) for one trial.\n\n" + "\n\n".join(
+    __doc__.split("\n\n")[1:3])
 SIM_WATCHDOG_TIMEOUT = 1.0
 """--sim: frame / percept deadline (s) unless --watchdog-timeout is given (the world waits for the program)."""
 SIM_REPLY_TIMEOUT = 1.5
@@ -34,7 +36,8 @@ def register(groups: dict) -> None:
     p = groups[None].add_parser(
         "run",
         help="run the robot program: camera -> perception -> policy -> robot link (or --sim / --replay)",
-        description=__doc__.split("\n\n")[0],
+        description=DESCRIPTION,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     add_arguments(p)
     p.set_defaults(func=run_command)
@@ -337,7 +340,8 @@ def _recorded_run(directory: Path, link, start, read_log, RobotState) -> tuple[A
 
 def main(argv: list[str] | None = None) -> int:
     """``python hardware/run_on_robot.py ...``: the same arguments and exit codes as ``ssl-blackout run``."""
-    parser = argparse.ArgumentParser(prog="run_on_robot.py", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(prog="run_on_robot.py", description=DESCRIPTION,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     add_arguments(parser)
     args = parser.parse_args(argv)
     try:
