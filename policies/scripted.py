@@ -106,7 +106,10 @@ class ScriptedParams:
     line_margin: float = 0.5
     """Localised: keep the robot this far inside the field lines."""
     defense_margin: float = 0.06
-    pose_blend: float = 0.1
+    pose_sigma_per_m2: float = 0.05
+    heading_sigma_per_m: float = 0.05
+    odometry_drift: float = 0.05
+    """Std of the odometry per metre travelled (and per radian turned)."""
     pose_settle_measurements: int = 20
     pose_settle_omega: float = 0.8
     """Scoring tasks: the search turn slows to this while the goal is in view and the pose has fewer than
@@ -116,6 +119,12 @@ class ScriptedParams:
     """Localised: speed (m/s) allowed towards a field line or defense area per metre of clearance."""
     barrier_margin: float = 0.08
     line_margin_hard: float = 0.15
+    max_uncertainty_margin: float = 0.2
+    stuck_time: float = 1.0
+    """After this long held still by the barriers while wanting to move, the uncertainty margin is dropped
+    and the barrier margin shrinks to ``relaxed_margin`` (until the next capture)."""
+    relaxed_margin: float = 0.02
+    """Localised: the pose's std (up to this) is added to the margins of the barriers."""
     """Localised: the barrier keeps the robot centre this far inside (field line + robot radius)."""
     """Localised: keep the robot's footprint this far from the defense areas."""
 
@@ -371,7 +380,13 @@ class ScriptedPolicy:
         self._waypoint: tuple[str, np.ndarray, bool] | None = None  # (frame, point, turn there)
         self._pose: Pose2D | None = None
         self._pose_measurements = 0
+        self._blocked_for = 0.0
+        self._relaxed = False
+        self._dt = 0.0
+        self._pose_var = 0.0
+        self._heading_var = 0.0
         self._approach_dir: np.ndarray | None = None
+        self._approach_plan: dict | None = None
         self._aim: dict[str, float] | None = None
         self._kicks = 0
         self._search_dir = 1.0
@@ -405,29 +420,31 @@ class ScriptedPolicy:
             raise ValueError(f"observation must have shape ({OBS_SIZE},), got {obs.shape}")
         slots, proprio = decode(obs)
         dt = self._advance_clock(proprio)
+        self._dt = dt
         self._update_pose(slots, proprio, dt)
         self._update_ball_memory(slots, dt)
-        cmd = self._safe(self._step(slots, proprio))
+        cmd = self._step(slots, proprio)
+        if not (self._state is State.CAPTURE and proprio.ball_sensor):
+            # (The last few centimetres onto a ball at the dribbler are safe by geometry: the ball lies in
+            # the field and outside the defense areas, the robot centre stays behind it.)
+            cmd = self._safe(cmd)
         return command_to_action(cmd, self.params.limits)
 
-    def _safe(self, cmd: RobotCommand) -> RobotCommand:
-        """Localised: limit the velocity towards the field lines and (scoring tasks) the defense areas so
-        that the robot slows to a stop before its footprint crosses them: the speed towards a boundary is
-        at most ``barrier_gain`` x (distance - ``barrier_margin``)."""
-        pose = self._pose
-        if pose is None:
-            return cmd
+    def _barriers(self, here: np.ndarray) -> list[tuple[np.ndarray, float]]:
+        """(outward normal, clearance m) of each boundary the robot centre at attack-frame ``here`` must not
+        cross: the field lines (+ robot radius - ``line_margin_hard``) and, in the scoring tasks, both
+        defense areas grown by the robot radius; all moved in by the pose uncertainty."""
         p, f = self.params, self.params.field
-        c, s = math.cos(pose.theta), math.sin(pose.theta)
-        v = np.array([c * cmd.vx - s * cmd.vy, s * cmd.vx + c * cmd.vy])  # attack frame
-        here = np.array([pose.x, pose.y])
         r = p.robot.radius
-        barriers: list[tuple[np.ndarray, float]] = []  # (outward normal, clearance in m)
-        lim_x, lim_y = f.half_length + r - p.line_margin_hard, f.half_width + r - p.line_margin_hard
-        barriers += [(np.array([-1.0, 0.0]), lim_x - here[0]), (np.array([1.0, 0.0]), here[0] + lim_x),
-                     (np.array([0.0, -1.0]), lim_y - here[1]), (np.array([0.0, 1.0]), here[1] + lim_y)]
+        extra = min(self.pose_sigma, p.max_uncertainty_margin)  # a less certain pose keeps farther off
+        if self._relaxed:
+            extra = 0.0  # was blocked for a while (a ball in a tight corner): accept the risk
+        lim_x = f.half_length + r - p.line_margin_hard - extra
+        lim_y = f.half_width + r - p.line_margin_hard - extra
+        barriers = [(np.array([-1.0, 0.0]), lim_x - here[0]), (np.array([1.0, 0.0]), here[0] + lim_x),
+                    (np.array([0.0, -1.0]), lim_y - here[1]), (np.array([0.0, 1.0]), here[1] + lim_y)]
         if self.task != "grab_ball":
-            for rect in defense_rects(f, r):
+            for rect in defense_rects(f, r + extra):
                 x_lo, x_hi, y_lo, y_hi = rect
                 nearest = np.array([min(max(here[0], x_lo), x_hi), min(max(here[1], y_lo), y_hi)])
                 d = here - nearest
@@ -439,39 +456,84 @@ class ScriptedPolicy:
                             (here[1] - y_lo, np.array([0.0, -1.0])), (y_hi - here[1], np.array([0.0, 1.0]))]
                     depth, n = min(gaps, key=lambda g: g[0])
                     barriers.append((n, -depth))
+        return barriers
+
+    def _margins(self) -> tuple[float, float]:
+        """(barrier margin, extra margin of a standing spot), m; smaller once the robot got stuck."""
+        p = self.params
+        return (p.relaxed_margin, 0.0) if self._relaxed else (p.barrier_margin, p.defense_margin)
+
+    def _safe(self, cmd: RobotCommand) -> RobotCommand:
+        """Localised: limit the velocity towards each barrier (``_barriers``) to ``barrier_gain`` x
+        (clearance - ``barrier_margin``), so that the robot stops before its footprint crosses it."""
+        pose = self._pose
+        if pose is None:
+            return cmd
+        p = self.params
+        c, s = math.cos(pose.theta), math.sin(pose.theta)
+        v = np.array([c * cmd.vx - s * cmd.vy, s * cmd.vx + c * cmd.vy])  # attack frame
         changed = False
-        for n, clearance in barriers:
+        for n, clearance in self._barriers(np.array([pose.x, pose.y])):
             if clearance > 1.0:
                 continue
             towards = -float(v @ n)
-            allowed = p.barrier_gain * (clearance - p.barrier_margin)
+            allowed = p.barrier_gain * (clearance - self._margins()[0])
             if towards > allowed:
                 v = v + (towards - allowed) * n
                 changed = True
+        wanted = math.hypot(cmd.vx, cmd.vy)
+        got = float(np.hypot(*v))
+        if changed and wanted > 0.2 and got < 0.1 and self._state in (State.APPROACH, State.CAPTURE, State.EXPLORE):
+            self._blocked_for += self._dt
+            if self._blocked_for > p.stuck_time:
+                self._relaxed = True
+        elif got > 0.2:
+            self._blocked_for = 0.0
         if not changed:
             return cmd
         return RobotCommand(vx=float(c * v[0] + s * v[1]), vy=float(-s * v[0] + c * v[1]), omega=cmd.omega,
                             dribbler=cmd.dribbler, kick_speed=cmd.kick_speed)
 
     def _update_pose(self, slots: dict[str, SlotView], proprio: Proprioception, dt: float) -> None:
-        """Attack-frame pose: predicted with the odometry velocities, blended towards each new measurement
-        from the visible goal points (``pose_blend``, a constant-gain filter that averages the noise)."""
+        """Attack-frame pose: predicted with the odometry velocities, corrected by each pose measured from
+        the visible goal points, with Kalman gains from scalar variances (position, heading). A pose
+        measured from ``d`` metres has std ``pose_sigma_per_m2 * d^2`` (m) and ``heading_sigma_per_m * d``
+        (rad) plus small floors: the posts' range noise grows with distance and the goal is narrow."""
+        p = self.params
         pose = self._pose
         if pose is not None:
             c, s = math.cos(pose.theta), math.sin(pose.theta)
+            step = math.hypot(proprio.vx, proprio.vy) * dt
+            turn = abs(proprio.omega) * dt
             pose = Pose2D(pose.x + (c * proprio.vx - s * proprio.vy) * dt,
                           pose.y + (s * proprio.vx + c * proprio.vy) * dt,
                           wrap(pose.theta + proprio.omega * dt))
-        meas = localise(slots, self.params.field, visible_only=True)
+            self._pose_var += (p.odometry_drift * step) ** 2
+            self._heading_var += (p.odometry_drift * turn) ** 2
+        meas = localise(slots, p.field, visible_only=True)
         if meas is not None:
+            d = math.hypot(p.field.half_length - meas.x, meas.y)
+            r_pos = (p.pose_sigma_per_m2 * d * d + 0.02) ** 2
+            r_th = (p.heading_sigma_per_m * d + 0.01) ** 2
             self._pose_measurements += 1
             if pose is None:
                 pose = meas
+                self._pose_var, self._heading_var = r_pos, r_th
             else:
-                k = max(self.params.pose_blend, 1.0 / self._pose_measurements)  # a running mean at first
-                pose = Pose2D(pose.x + k * (meas.x - pose.x), pose.y + k * (meas.y - pose.y),
-                              wrap(pose.theta + k * wrap(meas.theta - pose.theta)))
+                kp = self._pose_var / (self._pose_var + r_pos)
+                kt = self._heading_var / (self._heading_var + r_th)
+                pose = Pose2D(pose.x + kp * (meas.x - pose.x), pose.y + kp * (meas.y - pose.y),
+                              wrap(pose.theta + kt * wrap(meas.theta - pose.theta)))
+                self._pose_var *= 1 - kp
+                self._heading_var *= 1 - kt
         self._pose = pose
+
+    @property
+    def pose_sigma(self) -> float:
+        """Std (m) of the localised position, including the heading error carried over 2 m; inf if none."""
+        if self._pose is None:
+            return float("inf")
+        return math.sqrt(self._pose_var + 4.0 * self._heading_var)
 
     # ------------------------------------------------------------------ bookkeeping
     def _advance_clock(self, proprio: Proprioception) -> float:
@@ -497,8 +559,13 @@ class ScriptedPolicy:
         self._last_transition = (self._state.value, state.value, reason, round(self._t, 3))
         self._state = state
         self._state_since = self._t
+        if state not in (State.APPROACH, State.CAPTURE):
+            self._relaxed = False
+            self._blocked_for = 0.0
         self._turned = 0.0
         self._approach_dir = None
+        if state is not State.CAPTURE:
+            self._approach_plan = None
         if state is not State.CARRY:
             self._aim = None
 
@@ -735,19 +802,15 @@ class ScriptedPolicy:
 
     # ------------------------------------------------------------------ approach and capture
     def _allowed_robot_spot(self, q) -> bool:
-        """Localised: whether the robot centre at attack-frame ``q`` keeps clear of the defense areas (for
-        the scoring tasks, where entering one fails) and of the field lines."""
-        p, f = self.params, self.params.field
-        if abs(q[0]) > f.half_length + 0.05 or abs(q[1]) > f.half_width + 0.05:
-            return False
-        if self.task == "grab_ball":
-            return True
-        grow = p.robot.radius + p.defense_margin
-        return all(_point_rect_distance(q, r) > 0.0 for r in defense_rects(f, grow))
+        """Localised: whether the robot centre may stand at attack-frame ``q``: every barrier at least
+        ``barrier_margin + defense_margin`` away."""
+        need = sum(self._margins())
+        return all(clearance >= need for _, clearance in self._barriers(np.asarray(q, dtype=float)))
 
-    def _approach_direction(self, slots: dict[str, SlotView]) -> np.ndarray | None:
-        """Localised: a unit approach direction (robot frame) for which the capture spot and the standoff
-        point behind the ball are allowed, nearest to the direct one; None for the direct approach."""
+    def _approach_direction(self, slots: dict[str, SlotView]) -> tuple[np.ndarray, float] | None:
+        """Localised: (unit approach direction in the robot frame, standoff distance) for which the capture
+        spot and the standoff point behind the ball are allowed, nearest to the direct approach (longest
+        standoff first); None for the direct approach (also when nothing is allowed)."""
         pose = self._pose
         if pose is None:
             return None
@@ -759,12 +822,43 @@ class ScriptedPolicy:
             for sign in ((1,) if k == 0 else (1, -1)):
                 a = direct + sign * k * math.radians(15.0)
                 u = np.array([math.cos(a), math.sin(a)])
-                spots = [b - u * p.ball_offset, b - u * (p.ball_offset + p.standoff)]
-                if all(self._allowed_robot_spot(q) for q in spots):
-                    if k == 0:
-                        return None
-                    return pose.vector_to_local(u)
+                if not self._allowed_robot_spot(b - u * p.ball_offset):
+                    continue
+                for standoff in (p.standoff, 0.6 * p.standoff, 0.3 * p.standoff):
+                    if self._allowed_robot_spot(b - u * (p.ball_offset + standoff)):
+                        return None if k == 0 else (pose.vector_to_local(u), standoff)
         return None
+
+    def _standoff_target(self, slots: dict[str, SlotView]) -> np.ndarray | None:
+        """The standoff point (robot frame) to reach before the final approach, or None to approach the ball
+        directly. A plan (attack frame) is kept until it is reached or the ball moves, so that the choice
+        does not flip from step to step."""
+        pose = self._pose
+        if pose is None:
+            self._approach_plan = None
+            return None
+        ball = slots["ball"]
+        b = pose.to_parent((ball.x, ball.y))
+        plan = self._approach_plan
+        if plan is not None and float(np.hypot(*(plan["ball"] - b))) > 0.15:
+            plan = None
+        if plan is None:
+            choice = self._approach_direction(slots)
+            if choice is None:
+                plan = {"ball": b, "point": None}
+            else:
+                u_local, distance = choice
+                u = np.array([math.cos(pose.theta) * u_local[0] - math.sin(pose.theta) * u_local[1],
+                              math.sin(pose.theta) * u_local[0] + math.cos(pose.theta) * u_local[1]])
+                plan = {"ball": b, "point": b - u * (self.params.ball_offset + distance)}
+            self._approach_plan = plan
+        if plan["point"] is None:
+            return None
+        target = pose.to_local(plan["point"])
+        if float(np.hypot(*target)) < 0.08:
+            plan["point"] = None  # reached: the final approach is direct
+            return None
+        return target
 
     def _approach(self, slots: dict[str, SlotView]) -> RobotCommand:
         p = self.params
@@ -772,13 +866,10 @@ class ScriptedPolicy:
         bearing = ball.bearing
         gap = ball.distance - p.ball_offset  # how far the ball centre is beyond its held position
         if self._state is State.APPROACH:
-            u = self._approach_direction(slots)
-            if u is not None and gap > 0.1:
+            standoff = self._standoff_target(slots)
+            if standoff is not None and gap > 0.1:
                 # Go round to the standoff point first, facing the ball.
-                b = np.array([ball.x, ball.y])
-                standoff = b - u * (p.ball_offset + p.standoff)
-                if float(np.hypot(*standoff)) > 0.1:
-                    return self._drive(standoff, p.approach_speed, face=bearing, with_ball=False)
+                return self._drive(standoff, p.approach_speed, face=bearing, with_ball=False)
             if gap < p.capture_distance and abs(bearing) < p.capture_bearing:
                 self._go(State.CAPTURE, "close and facing the ball")
         elif gap > 2.5 * p.capture_distance or abs(bearing) > 3.0 * p.capture_bearing:

@@ -163,11 +163,11 @@ def pretrain(model, demos: dict[str, np.ndarray], config: TrainConfig) -> dict[s
                 values = policy.predict_values(obs[idx]).squeeze(-1)
                 loss_v = torch.nn.functional.mse_loss(values, ret[idx])
                 loss = loss + 0.5 * loss_v
-                last["value_loss"] = float(loss_v)
+                last["value_loss"] = float(loss_v.item())
             opt.zero_grad()
             loss.backward()
             opt.step()
-            last["actor_loss"] = float(loss_pi)
+            last["actor_loss"] = float(loss_pi.item())
     policy.set_training_mode(False)
     if is_ppo:
         with torch.no_grad():
