@@ -65,6 +65,7 @@ class StateObservation:
         if memory is not None and not isinstance(memory, MemoryConfig):
             raise ValueError(f"StateObservation memory must be a MemoryConfig, got {type(memory).__name__}")
         self.env = env
+        self._env = env.unwrapped
         self.config = memory or MemoryConfig()
         self.reference = bool(reference)
         self._space = observation_box()
@@ -82,7 +83,7 @@ class StateObservation:
         self._update(first=True)
 
     def _update(self, first: bool = False) -> None:
-        env = self.env.unwrapped
+        env = self._env
         if env.step_count == self._updated_at:
             return
         self._updated_at = env.step_count
@@ -126,7 +127,7 @@ class StateObservation:
 
     def observe(self) -> np.ndarray:
         self._update()
-        env = self.env.unwrapped
+        env = self._env
         if self.reference:
             return layout.encode(self._items, env.proprioception())
         r, amax, smax = layout.MAX_RANGE, layout.MAX_AGE, layout.MAX_SIGMA
