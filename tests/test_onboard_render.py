@@ -273,3 +273,18 @@ def test_ball_out_of_play_is_not_drawn(renderer):
     frame, boxes = renderer.render(replace(scene, ball_in_play=False))
     assert _ball_box(boxes) is None
     assert not _orange(frame, scene, renderer).any()
+
+
+@pytest.mark.parametrize("dist", [None, DIST], ids=["pinhole", "distorted"])
+def test_robot_box_matches_its_pixels(dist):
+    """The robot's box is the extent of the pixels it changes (with and without lens distortion)."""
+    cam = DEFAULT_CAMERA if dist is None else CameraModel(dist=dist)
+    r = OnboardRenderer(cam)
+    for pose in [(1.2, 0.2, 0.5), (0.8, -0.2, 2.0), (2.0, 0.6, -1.0)]:
+        scene = _scene((-1.0, 0.0), robots=[pose])
+        frame, boxes = r.render(scene)
+        empty, _ = r.render(replace(scene, robots=()))
+        vv, uu = np.nonzero((frame != empty).any(axis=2))
+        robot = [b for b in boxes if b.cls == ObjectClass.ROBOT][0]
+        assert robot.visible_fraction > 0.97
+        np.testing.assert_allclose([uu.min(), vv.min(), uu.max(), vv.max()], robot.box, atol=1.0)
