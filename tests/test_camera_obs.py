@@ -103,3 +103,17 @@ def test_class_is_what_the_registry_loads():
     from ssl_blackout_env.obs_modes import load_obs_mode
 
     assert load_obs_mode("camera") is CameraObservation
+
+
+def test_pickles_and_vectorises():
+    import pickle
+
+    env = _make(randomize=True)
+    env.reset(seed=4)
+    copy = pickle.loads(pickle.dumps(env.unwrapped))
+    act = np.zeros(5, np.float32)
+    np.testing.assert_array_equal(env.unwrapped.step(act)[0], copy.step(act)[0])
+    vec = gym.vector.SyncVectorEnv([lambda: _make(resolution=(64, 48)) for _ in range(2)])
+    obs, _ = vec.reset(seed=[1, 2])
+    assert obs.shape == (2, 48, 64, 3) and obs.dtype == np.uint8
+    vec.close()
