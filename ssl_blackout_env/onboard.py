@@ -26,6 +26,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
+from statistics import NormalDist
 
 import cv2
 import numpy as np
@@ -37,6 +38,7 @@ from perception.percept import ObjectClass
 from ssl_blackout_env.scene import Scene
 
 _SHIFT = 4  # cv2 fixed-point bits: vertices at 1/16 px
+_NORMAL_QUANTILES = np.array([NormalDist().inv_cdf((k + 0.5) / 256) for k in range(256)])
 _SCALE = float(1 << _SHIFT)
 _NEAR = 0.02  # m, near clipping plane in the camera frame
 
@@ -725,7 +727,7 @@ class OnboardRenderer:
             blur = rng.uniform(*r.blur_sigma)
             post["blur"] = blur if rng.random() < r.blur_probability else 0.0
             post["noise"] = rng.uniform(*r.noise_sigma)
-            post["noise_seed"] = int(rng.integers(0, 2**31 - 1))
+            post["rng"] = rng  # the noise bytes are drawn last, in _finish
             q = rng.uniform(*r.jpeg_quality)
             post["jpeg"] = int(round(q)) if rng.random() < r.jpeg_probability else 0
             post["jitter"] = (
@@ -1129,10 +1131,13 @@ class OnboardRenderer:
         lut = np.clip(np.arange(256)[:, None] * gain[None, :] + bias, 0, 255).astype(np.uint8).reshape(256, 1, 3)
         frame = cv2.LUT(frame, lut)
         if post["noise"] > 0:
-            noise = np.empty(frame.shape, np.int16)
-            cv2.setRNGSeed(post["noise_seed"])
-            cv2.randn(noise, 0.0, post["noise"])
-            frame = cv2.add(frame, noise, dtype=cv2.CV_8U)
+            # Gaussian noise by inverse-CDF lookup of uniform random bytes from the generator (256 levels,
+            # tails cut at 2.66 sigma): two LUTs give the positive and negative parts, added with saturation
+            u = np.frombuffer(post["rng"].bytes(frame.size), np.uint8).reshape(frame.shape)
+            levels = np.round(_NORMAL_QUANTILES * post["noise"])
+            pos = np.clip(levels, 0, 255).astype(np.uint8)
+            neg = np.clip(-levels, 0, 255).astype(np.uint8)
+            frame = cv2.subtract(cv2.add(frame, cv2.LUT(u, pos)), cv2.LUT(u, neg))
         if post["jpeg"] > 0:
             ok, buf = cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, post["jpeg"]])
             if ok:
