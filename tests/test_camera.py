@@ -255,6 +255,8 @@ _GOOD = {
         ({"distortion_coefficients": np.zeros((3, 3))}, "distortion_coefficients"),
         ({"camera_matrix": np.where(np.eye(3) > 0, np.nan, 0.0)}, "camera_matrix"),
         ({"distortion_coefficients": np.array([[0.1], [np.inf], [0.0], [0.0], [0.0]])}, "distortion_coefficients"),
+        ({"camera_matrix": PAPER_K * np.array([[-1.0], [1.0], [1.0]])}, "camera_matrix"),
+        ({"mount_yaw_deg": float("inf")}, "mount_yaw_deg"),
         ({"mount_height": float("nan")}, "mount_height"),
         ({"mount_height": -0.05}, "mount_height"),
         ({"mount_height": 0.0}, "mount_height"),
