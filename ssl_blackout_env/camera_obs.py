@@ -19,9 +19,9 @@ Without ``include_proprio`` the observation is the ``image`` Box alone.
 Options (``obs_options`` of the env), validated by :class:`CameraObsConfig`: ``resolution`` (width, height)
 in pixels, default (160, 120); ``randomize`` (domain randomisation drawn from ``env.np_random``, default
 False); ``include_proprio`` (default False); ``supersample`` (render at k times the resolution and
-area-average, default 1); ``channel_order`` (``"rgb"`` or ``"bgr"``); ``render_config`` (a ``RenderConfig``
-for the look; its ``randomization`` is replaced according to ``randomize``, its ``supersample`` by
-``supersample``).
+area-average; default 2, so thin far lines stay visible at 160x120 instead of flickering);
+``channel_order`` (``"rgb"`` or ``"bgr"``); ``render_config`` (a ``RenderConfig`` for the look; its
+``randomization`` is replaced according to ``randomize``, its ``supersample`` by ``supersample``).
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ class CameraObsConfig:
     resolution: tuple[int, int] = (160, 120)
     randomize: bool = False
     include_proprio: bool = False
-    supersample: int = 1
+    supersample: int = 2
     channel_order: str = "rgb"
     render_config: RenderConfig | None = None
 
