@@ -699,8 +699,8 @@ class ScriptedPolicy:
         assert pose is not None
         mx = f.half_length - p.line_margin
         my = f.half_width - p.line_margin
-        nx = max(1, round(2 * mx / p.grid_spacing))
-        ny = max(1, round(2 * my / p.grid_spacing))
+        nx = max(2, math.ceil(2 * mx / p.grid_spacing))
+        ny = max(2, math.ceil(2 * my / p.grid_spacing))
         xs = np.linspace(-mx, mx, nx + 1)
         ys = np.linspace(-my, my, ny + 1)
         rects = defense_rects(f, p.robot.radius + p.defense_margin + 0.3)
@@ -726,6 +726,8 @@ class ScriptedPolicy:
                 if q is None:
                     self._scanned.clear()
                     q = self._grid_waypoint()
+                if q is None:  # a field too small for the grid's margins: its centre
+                    q = np.zeros(2)
                 self._waypoint = ("attack", q, True)
             target = self._pose.to_local(self._waypoint[1])
         else:

@@ -52,6 +52,8 @@ class TrainConfig:
     bc_episodes: int = 0
     """Scripted demonstrations for the warm start (0: learn from scratch)."""
     bc_epochs: int = 30
+    dagger_rounds: int = 0
+    """After behaviour cloning, rounds of DAgger: the learner acts, the scripted policy labels."""
     init_log_std: float = -1.0
     """Initial log std of PPO's Gaussian (after a warm start a small value keeps the demonstrated skill)."""
     learning_rate: float = 3e-4
@@ -62,6 +64,8 @@ class TrainConfig:
         object.__setattr__(self, "task", canonical_task(self.task))
         if self.algo not in ALGOS:
             raise ValueError(f"unknown algo {self.algo!r}; choose one of {list(ALGOS)}")
+        if not (isinstance(self.dagger_rounds, int) and self.dagger_rounds >= 0):
+            raise ValueError(f"TrainConfig.dagger_rounds must be a non-negative integer, got {self.dagger_rounds!r}")
         for name in ("timesteps", "n_envs", "eval_freq", "eval_episodes", "checkpoint_freq", "bc_epochs"):
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 1):
@@ -77,17 +81,33 @@ class TrainConfig:
 
 
 def _env_factory(task: str, obs_mode: str, field_name: str):
+    import gymnasium as gym
+
     from policies.benchmark import make_env
 
+    class SuccessInfo(gym.Wrapper):
+        """Copies the env's ``success`` to ``is_success`` (what SB3's EvalCallback and Monitor log)."""
+
+        def step(self, action):
+            obs, reward, terminated, truncated, info = self.env.step(action)
+            if terminated or truncated:
+                info["is_success"] = bool(info.get("success", False))
+            return obs, reward, terminated, truncated, info
+
     def make():
-        return make_env(task, obs_mode, field_name)
+        return SuccessInfo(make_env(task, obs_mode, field_name))
 
     return make
 
 
-def collect_demonstrations(config: TrainConfig, gamma: float) -> dict[str, np.ndarray]:
-    """Run the scripted policy for ``bc_episodes`` trials (seeds far from the benchmark's): observations,
-    actions, rewards, dones and discounted returns, as float32 arrays."""
+def collect_demonstrations(config: TrainConfig, gamma: float, learner=None, episodes: int | None = None,
+                           seed_offset: int = 0) -> dict[str, np.ndarray]:
+    """Run trials (seeds far from the benchmark's) labelled by the scripted policy: observations, the
+    scripted actions, rewards, dones and discounted returns, as float32 arrays.
+
+    Without ``learner`` the scripted policy acts (behaviour cloning data). With ``learner`` (obs -> action)
+    the learner acts and the scripted policy only shadows it, labelling the states the learner visits
+    (DAgger): its state machine follows the same observation stream, so its labels fit those states."""
     from policies.benchmark import make_env
     from policies.scripted import ScriptedParams, make_scripted_policy
     from perception.field import get_field
@@ -95,13 +115,14 @@ def collect_demonstrations(config: TrainConfig, gamma: float) -> dict[str, np.nd
     env = make_env(config.task, config.obs_mode, config.field_name)
     policy = make_scripted_policy(config.task, ScriptedParams(field=get_field(config.field_name)))
     obs_l, act_l, rew_l, done_l, ret_l, next_l = [], [], [], [], [], []
-    for ep in range(config.bc_episodes):
-        obs, _ = env.reset(seed=1_000_000 + config.seed * 10_000 + ep)
+    for ep in range(config.bc_episodes if episodes is None else episodes):
+        obs, _ = env.reset(seed=1_000_000 + config.seed * 10_000 + seed_offset + ep)
         policy.reset()
         rewards = []
         while True:
             action = policy(obs)
-            next_obs, reward, terminated, truncated, _ = env.step(action)
+            executed = action if learner is None else learner(obs)
+            next_obs, reward, terminated, truncated, _ = env.step(executed)
             obs_l.append(obs)
             act_l.append(action)
             next_l.append(next_obs)
@@ -213,7 +234,8 @@ def build_model(config: TrainConfig, env):
             n_epochs=5,
             gamma=0.99,
             gae_lambda=0.95,
-            clip_range=0.2,
+            clip_range=0.1 if config.bc_episodes else 0.2,
+            target_kl=0.02 if config.bc_episodes else None,
             ent_coef=0.0,
             policy_kwargs=policy_kwargs,
             **common,
@@ -257,7 +279,14 @@ def train(config: TrainConfig) -> dict[str, Any]:
         t0 = time.time()
         demos = collect_demonstrations(config, gamma=float(model.gamma))
         summary["pretrain"] = pretrain(model, demos, config)
+        for i in range(config.dagger_rounds):
+            learner = lambda o: model.predict(o, deterministic=True)[0]  # noqa: E731
+            more = collect_demonstrations(config, float(model.gamma), learner=learner,
+                                          episodes=max(1, config.bc_episodes // 2), seed_offset=5_000 * (i + 1))
+            demos = {k: np.concatenate([demos[k], more[k]]) for k in demos}
+            summary["pretrain"] = pretrain(model, demos, config)
         summary["pretrain"]["seconds"] = time.time() - t0
+        summary["pretrain"]["dagger_rounds"] = config.dagger_rounds
 
     per_env = lambda steps: max(1, steps // config.n_envs)  # noqa: E731
     callbacks = CallbackList(
@@ -275,6 +304,15 @@ def train(config: TrainConfig) -> dict[str, Any]:
                                name_prefix=config.task),
         ]
     )
+    if config.bc_episodes:
+        # The warm-started model is the first candidate for the best model: RL has to beat it.
+        from stable_baselines3.common.evaluation import evaluate_policy
+
+        mean, _ = evaluate_policy(model, eval_env, n_eval_episodes=config.eval_episodes, deterministic=True)
+        (out / "best").mkdir(exist_ok=True)
+        model.save(str(out / "best" / "best_model.zip"))
+        callbacks.callbacks[0].best_mean_reward = float(mean)
+        summary["pretrain"]["eval_mean_reward"] = float(mean)
     t_learn = time.time()
     model.learn(total_timesteps=config.timesteps, callback=callbacks, progress_bar=config.progress_bar,
                 tb_log_name=f"{config.task}_{config.algo}")
@@ -318,6 +356,8 @@ def main_train_policy(args) -> int:
         eval_episodes=args.eval_episodes,
         checkpoint_freq=args.checkpoint_freq,
         bc_episodes=args.bc_episodes,
+        bc_epochs=args.bc_epochs,
+        dagger_rounds=args.dagger_rounds,
         init_log_std=args.init_log_std,
         learning_rate=args.learning_rate,
         subproc=args.subproc,
@@ -344,6 +384,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--checkpoint-freq", type=int, default=100_000)
     parser.add_argument("--bc-episodes", type=int, default=0,
                         help="warm start from this many scripted demonstrations (0: from scratch)")
+    parser.add_argument("--bc-epochs", type=int, default=30)
+    parser.add_argument("--dagger-rounds", type=int, default=0,
+                        help="after the warm start, DAgger rounds (the learner acts, the scripted policy labels)")
     parser.add_argument("--init-log-std", type=float, default=-1.0)
     parser.add_argument("--learning-rate", type=float, default=3e-4)
     parser.add_argument("--subproc", action="store_true", help="one process per env (SubprocVecEnv)")
