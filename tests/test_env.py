@@ -295,3 +295,49 @@ def test_docstring_documents_every_observation_element():
         row = next((line for line in doc.splitlines() if line.strip().startswith(f"| {idx:>5} |")), None)
         assert row is not None, f"index {idx} missing"
         assert unit in row and f"{hi:g}" in row
+
+
+def test_top_down_view_draws_the_simulated_geometry():
+    from ssl_blackout_env.render_topdown import BALL_COLOR, GOAL_COLOR, TopDownRenderer
+
+    env = gym.make("SSLBlackout/GrabBall-v0", field="challenge_2021").unwrapped
+    env.reset(seed=0, options={"start": StartState(robot=(-1.0, 0.0, 0.0), ball=(0.5, 0.4))})
+    r = TopDownRenderer(env.field, env.camera)
+    img = r.render(env.scene())
+    assert img.shape == (r.height, r.width, 3)
+
+    def pixel(x, y):
+        u, v = r.to_px(np.array([x, y])) / 16.0
+        return img[int(round(v)), int(round(u))]
+
+    np.testing.assert_array_equal(pixel(0.5, 0.4), BALL_COLOR)
+    f = env.field
+    back_x = f.half_length + f.goal_depth + f.wall_thickness / 2
+    np.testing.assert_array_equal(pixel(-back_x, 0.2), GOAL_COLOR)  # the goal that is not the target
+    assert r.width == pytest.approx(2 * (f.half_length + f.boundary_width) * r.px_per_m, abs=1)
+
+
+def test_video_and_png_strip(tmp_path):
+    from ssl_blackout_env.video import png_strip, write_video
+
+    frames = [np.full((20, 30, 3), i * 10, dtype=np.uint8) for i in range(8)]
+    gif = write_video(frames, tmp_path / "a.gif", fps=10)
+    png = png_strip(frames, tmp_path / "a.png", count=4, scale=1.0)
+    import imageio.v2 as imageio
+
+    assert imageio.imread(png).shape == (20, 4 * 30 + 3 * 4, 3)
+    assert len(imageio.mimread(gif)) == 8
+    with pytest.raises(ValueError, match="RGB uint8"):
+        write_video([np.zeros((4, 4), dtype=np.uint8)], tmp_path / "b.gif")
+    with pytest.raises(ValueError, match="no frames"):
+        png_strip([], tmp_path / "c.png")
+
+
+def test_demo_command(tmp_path, capsys):
+    from ssl_blackout_env.cli import main
+
+    assert main(["demo", "--task", "grab_ball", "--format", "png", "--out", str(tmp_path), "--seed", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "SSLBlackout/GrabBall-v0" in out and "success" in out
+    assert (tmp_path / "grab_ball.png").is_file()
+    assert main(["demo", "--task", "juggle", "--out", str(tmp_path)]) == 2
