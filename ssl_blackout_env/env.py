@@ -310,20 +310,30 @@ def _side_by_side(left: np.ndarray, right: np.ndarray) -> np.ndarray:
 
 
 def _observation_table() -> str:
-    rows = [f"    | {'index':>5} | {'element':<24} | {'unit':<5} | {'low':>7} | {'high':>7} |",
-            f"    |{'-' * 7}|{'-' * 26}|{'-' * 7}|{'-' * 9}|{'-' * 9}|"]
     meanings = {
         "visible": "visible now (flag)",
         "known": "ever seen (flag)",
         "x": "x forward (robot frame)",
         "y": "y left (robot frame)",
-        "age": "time since seen",
+        "age": "time since last seen",
         "sigma": "largest position std",
     }
+    proprio = {
+        "odom_vx": "odometry vx, forward (robot frame)",
+        "odom_vy": "odometry vy, left (robot frame)",
+        "odom_omega": "odometry angular velocity (CCW)",
+        "ball_sensor": "dribbler break-beam sees the ball",
+        "time_left": "time left in the trial",
+    }
+    items = []
     for idx, name, unit, lo, hi in layout.describe():
         slot, _, field = name.partition(".")
-        text = f"{slot} {meanings[field]}" if field else name
-        rows.append(f"    | {idx:>5} | {text:<24} | {unit:<5} | {lo:>7g} | {hi:>7g} |")
+        items.append((idx, f"{slot} {meanings[field]}" if field else proprio.get(name, name), unit, lo, hi))
+    w = max(len(t) for _, t, *_ in items)
+    rows = [f"    | index | {'element':<{w}} | unit  |     low |    high |",
+            f"    |-------|-{'-' * w}-|-------|---------|---------|"]
+    for idx, text, unit, lo, hi in items:
+        rows.append(f"    | {idx:>5} | {text:<{w}} | {unit:<5} | {lo:>7g} | {hi:>7g} |")
     return "\n".join(rows)
 
 
