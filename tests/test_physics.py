@@ -306,3 +306,21 @@ def test_physics_config_validation(kwargs):
 def test_reset_validates_input():
     with pytest.raises(ValueError, match="finite"):
         World(DIVISION_B).reset((0.0, float("nan"), 0.0), (1.0, 0.0))
+
+
+def test_world_pickles_with_the_ball_held():
+    import pickle
+
+    w = World(DIVISION_B)
+    w.reset((0.0, 0.0, 0.0), (0.3, 0.0))
+    for _ in range(20):
+        w.step(RobotCommand(0.5, 0.0, 0.0, True), DT)
+    assert w.ball_held
+    clone = pickle.loads(pickle.dumps(w))
+    assert clone.ball_held
+    for cmd in [RobotCommand(0.5, 0.2, 1.0, True)] * 10 + [RobotCommand(0.0, 0.0, 0.0, True, 4.0)] + [RobotCommand()] * 10:
+        w.step(cmd, DT)
+        clone.step(cmd, DT)
+        assert (clone.robot_x, clone.robot_y, clone.ball_x, clone.ball_y, clone.ball_held) == pytest.approx(
+            (w.robot_x, w.robot_y, w.ball_x, w.ball_y, w.ball_held), abs=1e-9)
+    assert not w.ball_held and w.ball_speed > 3.0
