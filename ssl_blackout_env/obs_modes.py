@@ -69,6 +69,7 @@ class StateObservation:
         self.config = memory or MemoryConfig()
         self.reference = bool(reference)
         self._space = observation_box()
+        self._low, self._high = layout.bounds()
         self._ref = OdometryMemory(self.config)
         self._mem: dict[str, tuple[float, float, float, float, float, float, bool]] = {}
         self._updated_at = -1
@@ -130,7 +131,6 @@ class StateObservation:
         env = self._env
         if self.reference:
             return layout.encode(self._items, env.proprioception())
-        r, amax, smax = layout.MAX_RANGE, layout.MAX_AGE, layout.MAX_SIGMA
         values: list[float] = []
         for slot in layout.SLOTS:
             item = self._mem.get(slot)
@@ -140,25 +140,14 @@ class StateObservation:
             x, y, a, b, d, age, visible = item
             half = 0.5 * (a - d)
             lam = 0.5 * (a + d) + math.sqrt(half * half + b * b)
-            sigma = math.sqrt(lam) if lam > 0.0 else 0.0
-            values += (
-                1.0 if visible else 0.0,
-                1.0,
-                min(max(x, -r), r),
-                min(max(y, -r), r),
-                min(max(age, 0.0), amax),
-                min(sigma, smax),
-            )
+            values += (1.0 if visible else 0.0, 1.0, x, y, age, math.sqrt(lam) if lam > 0.0 else 0.0)
         vx, vy, om, sensor, left = env.proprio_floats
-        sp, w, tm = layout.MAX_SPEED, layout.MAX_OMEGA, layout.MAX_TIME
-        values += (
-            min(max(vx, -sp), sp),
-            min(max(vy, -sp), sp),
-            min(max(om, -w), w),
-            1.0 if sensor else 0.0,
-            min(max(left, 0.0), tm),
-        )
-        return np.array(values, dtype=np.float32)
+        values += (vx, vy, om, 1.0 if sensor else 0.0, left)
+        obs = np.array(values, dtype=np.float32)
+        # encode's clipping limits are the space's bounds (exact in float32, so clipping after the cast is the same).
+        np.maximum(obs, self._low, out=obs)
+        np.minimum(obs, self._high, out=obs)
+        return obs
 
 
 __all__ = ["OBS_MODES", "load_obs_mode", "observation_box", "StateObservation"]
