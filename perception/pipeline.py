@@ -73,7 +73,7 @@ class PipelineConfig:
     """Model error std of a goal post (m per metre of distance): the box corner is not exactly the post."""
     goal_min_sigma: float = 0.02
     """Floor on a goal post's position std (m)."""
-    pitch_sigma: float = math.radians(0.5)
+    pitch_sigma: float = math.radians(0.3)
     """Std (rad) of the camera's pitch about its calibrated value (the robot rocks when it accelerates):
     adds ``(d^2 + h^2) / h * pitch_sigma`` along the line of sight to every floor position's std."""
 

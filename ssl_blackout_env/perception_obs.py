@@ -14,7 +14,10 @@ Options (``gymnasium.make(..., obs_mode="perception", obs_options={...})`` or ho
 - ``regression``: optional ground-regression file (``calibrate ground-regression``) for the localiser;
 - ``domain_randomize``: randomise lighting, colours and noise of the rendered frames (default False);
 - ``renderer_config``: a ``RenderConfig`` (default: the renderer's own; with ``domain_randomize`` and no
-  ``randomization`` in it, the default ``DomainRandomization`` is added);
+  ``randomization`` in it, the default ``DomainRandomization`` is added with its camera pose jitter scaled
+  by ``pose_jitter``);
+- ``pose_jitter``: scale of that per-frame camera pose jitter (default 0.5: pitch +-0.5 degrees, what
+  ``scripts/fit_noise_model.py`` fits the state mode's noise to; 1 is the detector's training range);
 - ``pipeline_config`` / ``tracker_config``: ``PipelineConfig`` (default: for the env's field) /
   ``TrackerConfig`` (default: its odometry drift set from the env's ``NoiseModel``, which is what the
   odometry really does);
@@ -67,6 +70,14 @@ class _GroundTruthDetector:
         return [b.to_detection() for b in self.boxes]
 
 
+def scaled_pose_jitter(dr, k: float):
+    """``dr`` with its per-frame camera pose jitter (pitch, roll, yaw, height) multiplied by ``k``."""
+    from dataclasses import replace
+
+    return replace(dr, pitch_jitter_deg=dr.pitch_jitter_deg * k, roll_jitter_deg=dr.roll_jitter_deg * k,
+                   yaw_jitter_deg=dr.yaw_jitter_deg * k, height_jitter=dr.height_jitter * k)
+
+
 def tracker_config_for(noise) -> TrackerConfig:
     """A ``TrackerConfig`` whose odometry drift matches the env's ``NoiseModel`` (a floor of 1 % keeps the
     filter from trusting odometry blindly when noise is off)."""
@@ -95,6 +106,7 @@ class PerceptionObservation:
         threads: int | None = 1,
         goal_hint: bool = True,
         hint_sigma: float = 0.5,
+        pose_jitter: float = 0.5,
     ) -> None:
         from dataclasses import replace
 
@@ -116,8 +128,10 @@ class PerceptionObservation:
         if renderer_config is not None and not isinstance(renderer_config, RenderConfig):
             raise ValueError(f"renderer_config must be a RenderConfig, got {type(renderer_config).__name__}")
         rcfg = renderer_config or RenderConfig()
+        if not (isinstance(pose_jitter, (int, float)) and np.isfinite(pose_jitter) and pose_jitter >= 0):
+            raise ValueError(f"pose_jitter must be a finite number >= 0, got {pose_jitter!r}")
         if domain_randomize and rcfg.randomization is None:
-            rcfg = replace(rcfg, randomization=DomainRandomization())
+            rcfg = replace(rcfg, randomization=scaled_pose_jitter(DomainRandomization(), pose_jitter))
         if not domain_randomize and rcfg.randomization is not None:
             rcfg = replace(rcfg, randomization=None)
         self.renderer = OnboardRenderer(camera, rcfg)
@@ -201,4 +215,4 @@ class PerceptionObservation:
         return observation.encode(self.last_output.percepts_by_slot, env.proprioception())
 
 
-__all__ = ["PerceptionObservation", "GROUND_TRUTH", "shared_detector", "tracker_config_for"]
+__all__ = ["PerceptionObservation", "GROUND_TRUTH", "shared_detector", "tracker_config_for", "scaled_pose_jitter"]

@@ -52,8 +52,9 @@ class DetectionModel:
     ``persistence`` in [0, 1): lag-1 correlation of misses (after a miss the probability is
     ``p (1 - persistence)``, after a hit ``p + persistence (1 - p)``, so ``p`` stays the marginal).
     ``false_positive_rate``: probability per frame that an object not in view is reported anyway, at a
-    random spot in view. ``radial_scale`` and ``lateral_scale`` multiply ``NoiseModel.sigmas`` for this kind.
-    The defaults mean perfect detection.
+    random spot in view. Position noise of this kind: radial std ``sqrt((radial_scale * r(d))^2 +
+    radial_floor^2)`` with ``r(d)`` the radial std of ``NoiseModel.sigmas``, and the same for lateral. The
+    defaults mean perfect detection and the ``NoiseModel`` curves unchanged.
     """
 
     p_max: float = 1.0
@@ -67,6 +68,8 @@ class DetectionModel:
     false_positive_rate: float = 0.0
     radial_scale: float = 1.0
     lateral_scale: float = 1.0
+    radial_floor: float = 0.0
+    lateral_floor: float = 0.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -81,8 +84,9 @@ class DetectionModel:
             raise ValueError(f"DetectionModel.persistence must be in [0, 1), got {self.persistence}")
         if not 0.0 <= self.false_positive_rate <= 1.0:
             raise ValueError(f"DetectionModel.false_positive_rate must be in [0, 1], got {self.false_positive_rate}")
-        if self.radial_scale < 0 or self.lateral_scale < 0:
-            raise ValueError("DetectionModel.radial_scale and lateral_scale must be >= 0")
+        for name in ("radial_scale", "lateral_scale", "radial_floor", "lateral_floor"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"DetectionModel.{name} must be >= 0, got {getattr(self, name)}")
         object.__setattr__(self, "_perfect", self.p_max >= 1.0 and self.d50 >= 50.0 and self.edge50 >= 50.0
                            and self.near50 <= -50.0)
 
@@ -319,10 +323,10 @@ class IdealSensor:
         self.slots: dict[str, tuple[float, float, float, float, float, float]] = {}
         self._z = {"ball": ball_spec.radius, "goal": 0.0, "robot": robot_spec.height / 2}
         n = self.noise
-        self._scale = {
-            "ball": (n.ball.radial_scale, n.ball.lateral_scale), "robot": (n.robot.radial_scale, n.robot.lateral_scale),
-            **{s: (n.goal.radial_scale, n.goal.lateral_scale) for s in _GOAL_SLOTS},
-        }
+        def scales(d: DetectionModel) -> tuple[float, float, float, float]:
+            return d.radial_scale, d.lateral_scale, d.radial_floor, d.lateral_floor
+
+        self._scale = {"ball": scales(n.ball), "robot": scales(n.robot), **{s: scales(n.goal) for s in _GOAL_SLOTS}}
         self._detection_on = n.enabled and not all(
             d.perfect and d.false_positive_rate == 0.0 for d in (n.ball, n.goal, n.robot))
         self._half_fov = camera.hfov / 2
@@ -408,8 +412,10 @@ class IdealSensor:
         if sr == 0.0 and sl == 0.0:
             out[slot] = (x, y, 0.0, 0.0, 0.0, 0.0)
             return
-        kr, kl = self._scale[slot]
+        kr, kl, fr, fl = self._scale[slot]
         sr, sl = sr * kr, sl * kl
+        if fr or fl:
+            sr, sl = math.sqrt(sr * sr + fr * fr), math.sqrt(sl * sl + fl * fl)
         ux, uy = (x / d, y / d) if d > 1e-9 else (1.0, 0.0)
         nr, nl = normals.next() * sr, normals.next() * sl
         mx = x + ux * nr - uy * nl
