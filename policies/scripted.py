@@ -106,8 +106,19 @@ class ScriptedParams:
     line_margin: float = 0.5
     """Localised: keep the robot this far inside the field lines."""
     defense_margin: float = 0.06
-    pose_sigma_per_m2: float = 0.05
-    heading_sigma_per_m: float = 0.05
+    pose_sigma_per_m2: float = 0.2
+    heading_sigma_per_m: float = 0.15
+    pose_gate: float = 4.0
+    """Pose measurements farther than this many stds from the estimate are rejected (false detections)
+    once ``pose_gate_after`` measurements are in."""
+    pose_gate_after: int = 6
+    pose_reset_after: int = 6
+    max_localise_distance: float = 2.5
+    """Goal points farther than this give no pose measurement."""
+    max_pose_sigma: float = 0.35
+    """The pose is used (barriers, planning, kicking) only while its std is below this."""
+    ball_confirm_frames: int = 2
+    """A newly seen ball is trusted after this many consecutive detections (false positives are single)."""
     odometry_drift: float = 0.05
     """Std of the odometry per metre travelled (and per radian turned)."""
     pose_settle_measurements: int = 20
@@ -163,6 +174,9 @@ class ScriptedParams:
     defender_margin: float = 0.03
     min_gap: float = math.radians(3.0)
     follow_time: float = 1.2
+    raw_goal_max_age: float = 15.0
+    raw_stop_distance: float = 1.8
+    """Not localised: dribble towards the seen goal until this close to it (m), then wait for the pose."""
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -231,7 +245,7 @@ def localise(
     slots: dict[str, SlotView],
     field_geometry: FieldGeometry,
     visible_only: bool = False,
-    lateral_ratio: float = 0.3,
+    lateral_ratio: float = 1.0,
 ) -> Pose2D | None:
     """The robot's pose in the attack frame from the known (or, with ``visible_only``, the visible)
     points of the target goal, or None when fewer than two are known.
@@ -374,11 +388,15 @@ class ScriptedPolicy:
         self._odom = Pose2D(0.0, 0.0, 0.0)  # start frame
         self._turned = 0.0
         self._ball_unseen_in_view = 0.0
-        self._ball_forgotten = False
+        self._ball_track: np.ndarray | None = None
+        self._ball_age = 0.0
+        self._ball_hits = 0
+        self._ball_candidate: np.ndarray | None = None
         self._star: list[tuple[float, float, bool]] = self._star_plan()
         self._scanned: list[np.ndarray] = []  # attack-frame points where a search turn was made
         self._waypoint: tuple[str, np.ndarray, bool] | None = None  # (frame, point, turn there)
         self._pose: Pose2D | None = None
+        self._pose_est: Pose2D | None = None
         self._pose_measurements = 0
         self._blocked_for = 0.0
         self._relaxed = False
@@ -422,7 +440,7 @@ class ScriptedPolicy:
         dt = self._advance_clock(proprio)
         self._dt = dt
         self._update_pose(slots, proprio, dt)
-        self._update_ball_memory(slots, dt)
+        self._update_ball_memory(slots, proprio, dt)
         cmd = self._step(slots, proprio)
         if not (self._state is State.CAPTURE and proprio.ball_sensor):
             # (The last few centimetres onto a ball at the dribbler are safe by geometry: the ball lies in
@@ -500,7 +518,7 @@ class ScriptedPolicy:
         measured from ``d`` metres has std ``pose_sigma_per_m2 * d^2`` (m) and ``heading_sigma_per_m * d``
         (rad) plus small floors: the posts' range noise grows with distance and the goal is narrow."""
         p = self.params
-        pose = self._pose
+        pose = self._pose_est
         if pose is not None:
             c, s = math.cos(pose.theta), math.sin(pose.theta)
             step = math.hypot(proprio.vx, proprio.vy) * dt
@@ -513,8 +531,22 @@ class ScriptedPolicy:
         meas = localise(slots, p.field, visible_only=True)
         if meas is not None:
             d = math.hypot(p.field.half_length - meas.x, meas.y)
+            if d > p.max_localise_distance:
+                meas = None  # too far: the posts' range noise makes the pose worthless
+        if meas is not None:
             r_pos = (p.pose_sigma_per_m2 * d * d + 0.02) ** 2
             r_th = (p.heading_sigma_per_m * d + 0.01) ** 2
+            if pose is not None and self._pose_measurements >= p.pose_gate_after:
+                innovation = math.hypot(meas.x - pose.x, meas.y - pose.y)
+                if innovation > p.pose_gate * math.sqrt(self._pose_var + r_pos):
+                    meas = None  # an outlier (a false goal detection): ignore it
+                    self._pose_rejections += 1
+                    if self._pose_rejections >= p.pose_reset_after:
+                        # Many in a row: the estimate itself is wrong. Start again.
+                        pose, self._pose_measurements, self._pose_rejections = None, 0, 0
+                else:
+                    self._pose_rejections = 0
+        if meas is not None:
             self._pose_measurements += 1
             if pose is None:
                 pose = meas
@@ -526,12 +558,13 @@ class ScriptedPolicy:
                               wrap(pose.theta + kt * wrap(meas.theta - pose.theta)))
                 self._pose_var *= 1 - kp
                 self._heading_var *= 1 - kt
-        self._pose = pose
+        self._pose_est = pose
+        self._pose = pose if pose is not None and self.pose_sigma <= p.max_pose_sigma else None
 
     @property
     def pose_sigma(self) -> float:
         """Std (m) of the localised position, including the heading error carried over 2 m; inf if none."""
-        if self._pose is None:
+        if self._pose_est is None:
             return float("inf")
         return math.sqrt(self._pose_var + 4.0 * self._heading_var)
 
@@ -569,26 +602,63 @@ class ScriptedPolicy:
         if state is not State.CARRY:
             self._aim = None
 
-    def _update_ball_memory(self, slots: dict[str, SlotView], dt: float) -> None:
-        """Forget a remembered ball that should be in view but is not seen (it moved, or memory drifted)."""
+    def _update_ball_memory(self, slots: dict[str, SlotView], proprio: Proprioception, dt: float) -> None:
+        """Keep the policy's own estimate of the ball (robot frame, carried by odometry) and put it in
+        ``slots["ball"]``. A detection is accepted when it agrees with the current estimate, or after
+        ``ball_confirm_frames`` consecutive agreeing detections (a false positive is a single frame at a
+        random spot, and it would otherwise replace the remembered ball); localised, a ball outside the
+        field is rejected. An estimate that should be in view but is not seen for ``stale_time`` is
+        forgotten (the ball moved, or the estimate drifted)."""
         ball = slots["ball"]
         p = self.params
+        track = self._ball_track
+        if track is not None:  # move with the robot: previous robot frame -> current
+            dx, dy, dth = proprio.vx * dt, proprio.vy * dt, proprio.omega * dt
+            c, s_ = math.cos(dth), math.sin(dth)
+            px, py = track[0] - dx, track[1] - dy
+            track = np.array([c * px + s_ * py, -s_ * px + c * py])
+            self._ball_age += dt
+        visible_now = False
         if ball.visible:
-            self._ball_unseen_in_view = 0.0
-            self._ball_forgotten = False
-            return
-        if not ball.known or self._ball_forgotten:
-            return
-        in_view = abs(ball.bearing) < 0.4 * p.camera_hfov and 0.6 < ball.distance < 0.85 * p.detection_range
-        self._ball_unseen_in_view = self._ball_unseen_in_view + dt if in_view else 0.0
-        if self._ball_unseen_in_view > p.stale_time:
-            self._ball_forgotten = True
+            xy = np.array([ball.x, ball.y])
+            tol = 0.2 + 0.15 * ball.distance
+            prev = self._ball_candidate
+            agree_prev = prev is not None and float(np.hypot(*(xy - prev))) < tol
+            self._ball_hits = self._ball_hits + 1 if agree_prev else 1
+            self._ball_candidate = xy
+            inside = True
+            if self._pose is not None and self.pose_sigma < 0.5:
+                b = self._pose.to_parent(xy)
+                f = p.field
+                inside = abs(b[0]) < f.half_length + 0.3 and abs(b[1]) < f.half_width + 0.3
+            agree_track = track is not None and float(np.hypot(*(xy - track))) < tol
+            if inside and (agree_track or self._ball_hits >= p.ball_confirm_frames):
+                track = xy
+                self._ball_age = 0.0
+                visible_now = True
+                self._ball_unseen_in_view = 0.0
+        else:
+            self._ball_hits = 0
+            self._ball_candidate = None
+        if track is not None and not visible_now:
+            d = float(np.hypot(*track))
+            bearing = math.atan2(track[1], track[0])
+            in_view = abs(bearing) < 0.4 * p.camera_hfov and 0.6 < d < 0.85 * p.detection_range
+            self._ball_unseen_in_view = self._ball_unseen_in_view + dt if in_view else 0.0
+            if self._ball_unseen_in_view > p.stale_time:
+                track = None  # forgotten
+                self._ball_unseen_in_view = 0.0
+        self._ball_track = track
+        if track is None:
+            slots["ball"] = SlotView(False, False, 0.0, 0.0, 60.0, 5.0)
+        else:
+            slots["ball"] = SlotView(visible_now, True, float(track[0]), float(track[1]), self._ball_age, ball.sigma)
 
     def _ball_known(self, slots: dict[str, SlotView]) -> bool:
-        return slots["ball"].known and not self._ball_forgotten
+        return slots["ball"].known
 
     def _goal_known(self, slots: dict[str, SlotView]) -> bool:
-        return self._pose is not None
+        return self._pose is not None or self._raw_goal(slots) is not None
 
     # ------------------------------------------------------------------ the machine
     def _step(self, slots: dict[str, SlotView], proprio: Proprioception) -> RobotCommand:
@@ -952,13 +1022,40 @@ class ScriptedPolicy:
             return min(candidates, key=lambda q: float(np.hypot(*(q - ball_attack))))
         return max(candidates, key=score)
 
+    def _raw_goal(self, slots: dict[str, SlotView]) -> np.ndarray | None:
+        """The target goal centre in the robot frame from the goal slots themselves (no localisation): the
+        centre if known, else the mean of the known posts; None if none is known or all are stale."""
+        pts = [np.array([slots[n].x, slots[n].y]) for n in ("goal_centre",)
+               if slots[n].known and slots[n].age < self.params.raw_goal_max_age]
+        if not pts:
+            pts = [np.array([slots[n].x, slots[n].y]) for n in ("goal_post_left", "goal_post_right")
+                   if slots[n].known and slots[n].age < self.params.raw_goal_max_age]
+        return None if not pts else np.mean(pts, axis=0)
+
+    def _carry_towards(self, goal: np.ndarray, proprio: Proprioception) -> RobotCommand:
+        """Not localised but the goal seen: dribble the ball towards it (turning about the ball to face it)
+        until the robot is near enough to localise itself; the localised carry then takes over."""
+        p = self.params
+        to_goal = goal - np.array([p.ball_offset, 0.0])
+        dist = float(np.hypot(*to_goal))
+        aim_err = math.atan2(to_goal[1], to_goal[0])
+        self._aim = {"error": aim_err, "window": 0.0, "distance": dist, "to_spot": max(dist - p.raw_stop_distance, 0.0)}
+        omega = _clip(p.carry_heading_gain * aim_err, p.hold_omega)
+        v = 0.0
+        if dist > p.raw_stop_distance:
+            v = min(p.hold_speed, math.sqrt(2 * p.hold_accel * (dist - p.raw_stop_distance))) * max(0.0, math.cos(aim_err)) ** 2
+        return RobotCommand(vx=v, vy=-omega * p.ball_offset, omega=omega, dribbler=True)
+
     def _carry(self, slots: dict[str, SlotView], proprio: Proprioception) -> RobotCommand:
         p = self.params
         pose = self._pose
         if pose is None:
-            self._search_with_ball = True
-            self._go(State.SEARCH, "goal lost")
-            return self._orbit(0.0)
+            goal = self._raw_goal(slots)
+            if goal is None:
+                self._search_with_ball = True
+                self._go(State.SEARCH, "goal lost")
+                return self._orbit(0.0)
+            return self._carry_towards(goal, proprio)
         ball_attack = pose.to_parent((p.ball_offset, 0.0))
         spot = self._kick_spot(slots, ball_attack)
         aim, half = self._aim_point(slots, spot)

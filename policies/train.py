@@ -54,6 +54,8 @@ class TrainConfig:
     bc_epochs: int = 30
     dagger_rounds: int = 0
     """After behaviour cloning, rounds of DAgger: the learner acts, the scripted policy labels."""
+    dagger_max_steps: int = 450
+    """Length cap of a DAgger rollout (control steps): a lost learner would otherwise fill the data."""
     init_log_std: float = -1.0
     """Initial log std of PPO's Gaussian (after a warm start a small value keeps the demonstrated skill)."""
     learning_rate: float = 3e-4
@@ -101,7 +103,7 @@ def _env_factory(task: str, obs_mode: str, field_name: str):
 
 
 def collect_demonstrations(config: TrainConfig, gamma: float, learner=None, episodes: int | None = None,
-                           seed_offset: int = 0) -> dict[str, np.ndarray]:
+                           seed_offset: int = 0, max_steps: int | None = None) -> dict[str, np.ndarray]:
     """Run trials (seeds far from the benchmark's) labelled by the scripted policy: observations, the
     scripted actions, rewards, dones and discounted returns, as float32 arrays.
 
@@ -129,7 +131,7 @@ def collect_demonstrations(config: TrainConfig, gamma: float, learner=None, epis
             rewards.append(float(reward))
             done_l.append(bool(terminated))
             obs = next_obs
-            if terminated or truncated:
+            if terminated or truncated or (max_steps is not None and len(rewards) >= max_steps):
                 break
         g = 0.0
         returns = np.zeros(len(rewards))
@@ -282,7 +284,8 @@ def train(config: TrainConfig) -> dict[str, Any]:
         for i in range(config.dagger_rounds):
             learner = lambda o: model.predict(o, deterministic=True)[0]  # noqa: E731
             more = collect_demonstrations(config, float(model.gamma), learner=learner,
-                                          episodes=max(1, config.bc_episodes // 2), seed_offset=5_000 * (i + 1))
+                                          episodes=max(1, config.bc_episodes // 2), seed_offset=5_000 * (i + 1),
+                                          max_steps=config.dagger_max_steps)
             demos = {k: np.concatenate([demos[k], more[k]]) for k in demos}
             summary["pretrain"] = pretrain(model, demos, config)
         summary["pretrain"]["seconds"] = time.time() - t0

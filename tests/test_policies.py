@@ -53,6 +53,11 @@ def _run(policy, observations):
     return action
 
 
+def _see(policy, obs, frames: int = 2):
+    """Feed the same observation ``frames`` times (a new ball counts after two agreeing detections)."""
+    return _run(policy, [obs] * frames)
+
+
 # ------------------------------------------------------------------------------------------- tasks
 def test_canonical_task_names():
     assert canonical_task("SSLBlackout/GrabBall-v0") == "grab_ball"
@@ -93,17 +98,17 @@ def test_explores_after_a_full_turn_without_the_ball():
 
 def test_approach_drives_at_a_visible_ball_and_slows_down_near_it():
     far = make_scripted_policy("grab_ball")
-    a_far = _run(far, [_obs(ball=(2.0, 0.0))])
+    a_far = _see(far, _obs(ball=(2.0, 0.0)))
     assert far.state is State.APPROACH
     near = make_scripted_policy("grab_ball")
-    a_near = _run(near, [_obs(ball=(0.5, 0.0))])
+    a_near = _see(near, _obs(ball=(0.5, 0.0)))
     assert a_far[0] > a_near[0] > 0
     assert abs(a_far[1]) < 1e-6 and abs(a_far[2]) < 1e-6
 
 
 def test_approach_turns_towards_a_ball_on_the_left():
     policy = make_scripted_policy("grab_ball")
-    action = policy(_obs(ball=(1.0, 1.0)))
+    action = _see(policy, _obs(ball=(1.0, 1.0)))
     assert action[2] > 0 and action[1] > 0
 
 
@@ -111,7 +116,7 @@ def test_capture_with_the_dribbler_then_hold_still():
     p = ScriptedParams()
     policy = make_scripted_policy("grab_ball", p)
     close = p.ball_offset + 0.5 * p.capture_distance
-    action = policy(_obs(ball=(close, 0.0)))
+    action = _see(policy, _obs(ball=(close, 0.0)))
     assert policy.state is State.CAPTURE
     assert action[3] > 0 and action[0] > 0
     dt = 1 / 30
@@ -132,7 +137,7 @@ def test_losing_the_ball_goes_back_to_approach():
         t -= 1 / 30
         policy(_obs(time_left=t, sensor=True, ball=(p.ball_offset, 0.0, False, 0.1)))
     assert policy.state is State.HOLD
-    policy(_obs(time_left=t - 1 / 30, sensor=False, ball=(0.4, 0.0)))
+    _see(policy, _obs(time_left=t - 1 / 30, sensor=False, ball=(0.4, 0.0)))
     assert policy.state is State.APPROACH
 
 
@@ -215,9 +220,18 @@ def test_rejects_wrong_observation_shape():
         policy(np.zeros(OBS_SIZE + 1, dtype=np.float32))
 
 
+def test_a_single_detection_is_not_trusted():
+    # A false positive is one frame at a random spot: the robot keeps searching.
+    policy = make_scripted_policy("grab_ball")
+    policy(_obs(ball=(1.5, 0.3)))
+    assert policy.state is State.SEARCH
+    policy(_obs(time_left=60 - 1 / 30))
+    assert policy.state is State.SEARCH
+
+
 def test_reset_clears_the_state():
     policy = make_scripted_policy("grab_ball")
-    policy(_obs(ball=(1.0, 0.0)))
+    _see(policy, _obs(ball=(1.0, 0.0)))
     assert policy.state is State.APPROACH
     policy.reset()
     assert policy.state is State.SEARCH and policy.info["last_transition"] is None
