@@ -299,6 +299,8 @@ def nonneg_poly_fit_matrix(A, y, w):
 
 
 def fit(data: dict, edges) -> tuple[dict, dict]:
+    from ssl_blackout_env.sensor import NoiseModel
+
     a = data["rows"]
     kind, slot, scene, frame, iv, pv, d, e, er, el = (a[:, i] for i in range(10))
     iv, pv = iv.astype(bool), pv.astype(bool)
@@ -325,7 +327,11 @@ def fit(data: dict, edges) -> tuple[dict, dict]:
         # Detection, per frame and object (goal: the centre slot stands for the goal).
         dsel = sel & iv & ((slot == 1) if name == "goal" else True)
         y = pv[dsel].astype(float)
-        det = fit_detection(d[dsel], e[dsel], y, near=name == "goal") if dsel.sum() >= 20 else {}
+        if dsel.sum() >= 20:
+            det = fit_detection(d[dsel], e[dsel], y, near=name == "goal")
+        else:  # too few visible objects of this kind to say anything: perfect detection
+            det = {k: v for k, v in NoiseModel.unfitted().to_dict()[name].items()
+                   if k in ("p_max", "d50", "d_scale", "edge50", "edge_scale", "near50", "near_scale")}
         # Persistence: correlation of the hit indicator between consecutive frames of one scene.
         idx = np.flatnonzero(dsel)
         key = {(int(scene[i]), int(frame[i])): pv[i] for i in idx}
