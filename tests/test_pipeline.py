@@ -205,3 +205,52 @@ def test_truncated_ball_box_completed():
         assert np.hypot(*(located[0].percept.xy - xy)) < 0.005
         # The clipped box as it is would be off by more than 1 cm.
         assert np.hypot(*(GroundLocalizer(CAM).locate(det(ObjectClass.BALL, full)).xy - xy)) > 0.01
+
+
+def _rendered(seed=3):
+    from ssl_blackout_env.onboard import OnboardRenderer
+    from ssl_blackout_env.scene import Scene
+
+    scene = Scene(ego=np.array([1.0, -0.5, 0.3]), ball=np.array([2.3, 0.1, BALL.radius]),
+                  robots=(np.array([3.4, 0.8, 2.0]),))
+    frame, boxes = OnboardRenderer(CAM).render(scene)
+    return scene, frame, boxes
+
+
+def test_rendered_frame_ground_truth_boxes_give_the_ball():
+    scene, frame, boxes = _rendered()
+    truth = field_to_robot(scene.ball[:2], scene.ego)
+    p = PerceptionPipeline(CAM, None, GroundLocalizer(CAM))
+    out = p.process_detections([b.to_detection() for b in boxes], OdometryDelta(), DT)
+    ball = out.percepts_by_slot["ball"]
+    assert ball.visible and np.hypot(*(ball.xy - truth)) < 0.02
+    robot = out.percepts_by_slot["robot"]
+    assert np.hypot(*(robot.xy - field_to_robot(scene.robots[0][:2], scene.ego))) < 0.06
+
+
+@pytest.mark.skipif(not MODEL.is_file(), reason="models/detector.onnx not shipped in this checkout")
+def test_rendered_frame_with_shipped_detector_finds_the_ball(tmp_path):
+    from perception.camera import save_camera
+
+    scene, frame, _ = _rendered()
+    truth = field_to_robot(scene.ball[:2], scene.ego)
+    save_camera(CAM, tmp_path / "cam.yaml")
+    p = PerceptionPipeline.from_files(tmp_path / "cam.yaml", MODEL, threads=1)
+    out = p.process(frame, OdometryDelta(), DT)
+    ball = out.percepts_by_slot["ball"]
+    assert ball.visible
+    assert np.hypot(*(ball.xy - truth)) < 0.05 * np.hypot(*truth) + 0.02
+    assert out.timings["detect"] > 0 and out.timings["total"] >= out.timings["detect"]
+
+
+def test_from_files_refuses_bad_inputs(tmp_path):
+    from perception.camera import CameraFileError, save_camera
+
+    with pytest.raises(CameraFileError):
+        PerceptionPipeline.from_files(tmp_path / "missing.yaml", MODEL)
+    save_camera(CAM, tmp_path / "nomount.yaml", include_mount=False)
+    with pytest.raises(CameraFileError, match="mount"):
+        PerceptionPipeline.from_files(tmp_path / "nomount.yaml", MODEL)
+    save_camera(CAM, tmp_path / "cam.yaml")
+    with pytest.raises(FileNotFoundError, match="detector model"):
+        PerceptionPipeline.from_files(tmp_path / "cam.yaml", tmp_path / "none.onnx")
