@@ -106,8 +106,6 @@ class ScriptedParams:
     line_margin: float = 0.5
     """Localised: keep the robot this far inside the field lines."""
     defense_margin: float = 0.06
-    pose_sigma_per_m2: float = 0.2
-    heading_sigma_per_m: float = 0.15
     pose_gate: float = 4.0
     """Pose measurements farther than this many stds from the estimate are rejected (false detections)
     once ``pose_gate_after`` measurements are in."""
@@ -514,9 +512,9 @@ class ScriptedPolicy:
 
     def _update_pose(self, slots: dict[str, SlotView], proprio: Proprioception, dt: float) -> None:
         """Attack-frame pose: predicted with the odometry velocities, corrected by each pose measured from
-        the visible goal points, with Kalman gains from scalar variances (position, heading). A pose
-        measured from ``d`` metres has std ``pose_sigma_per_m2 * d^2`` (m) and ``heading_sigma_per_m * d``
-        (rad) plus small floors: the posts' range noise grows with distance and the goal is narrow."""
+        the visible goal points, with Kalman gains from scalar variances (position, heading). The
+        measurement variances follow from the points' reported sigmas: heading std ~ sqrt(2) sigma / goal
+        width, position std ~ sigma plus distance x heading std. Outliers (false detections) are gated."""
         p = self.params
         pose = self._pose_est
         if pose is not None:
@@ -534,8 +532,14 @@ class ScriptedPolicy:
             if d > p.max_localise_distance:
                 meas = None  # too far: the posts' range noise makes the pose worthless
         if meas is not None:
-            r_pos = (p.pose_sigma_per_m2 * d * d + 0.02) ** 2
-            r_th = (p.heading_sigma_per_m * d + 0.01) ** 2
+            # Measurement variances from the reported point sigmas: the heading comes from the spread of
+            # two points across the goal (baseline b), the position from the points and the heading lever.
+            used = [slots[n] for n in ("goal_post_left", "goal_post_right", "goal_centre") if slots[n].visible]
+            sig = max(float(np.mean([u.sigma for u in used])), 0.005)
+            both_posts = slots["goal_post_left"].visible and slots["goal_post_right"].visible
+            baseline = p.field.goal_width if both_posts else p.field.goal_width / 2
+            r_th = min((math.sqrt(2.0) * sig / baseline) ** 2 / max(len(used) - 1, 1), 1.0)
+            r_pos = sig**2 / len(used) + d * d * r_th
             if pose is not None and self._pose_measurements >= p.pose_gate_after:
                 innovation = math.hypot(meas.x - pose.x, meas.y - pose.y)
                 if innovation > p.pose_gate * math.sqrt(self._pose_var + r_pos):
