@@ -73,6 +73,9 @@ class PipelineConfig:
     """Model error std of a goal post (m per metre of distance): the box corner is not exactly the post."""
     goal_min_sigma: float = 0.02
     """Floor on a goal post's position std (m)."""
+    goal_single_post_sigma: float = 0.5
+    """Extra std (m) along the line of sight of a goal post measured with the other post cut off by the image
+    border (its distance is unreliable then, its bearing is not)."""
     pitch_sigma: float = math.radians(0.3)
     """Std (rad) of the camera's pitch about its calibrated value (the robot rocks when it accelerates):
     adds ``(d^2 + h^2) / h * pitch_sigma`` along the line of sight to every floor position's std."""
@@ -83,7 +86,7 @@ class PipelineConfig:
             if not isinstance(getattr(self, name), expected):
                 raise ValueError(f"PipelineConfig.{name} must be a {expected.__name__}, got {getattr(self, name)!r}")
         for name in ("min_score", "horizon_margin_px", "border_margin_px", "goal_pixel_sigma",
-                     "goal_sigma_per_metre", "goal_min_sigma", "pitch_sigma"):
+                     "goal_sigma_per_metre", "goal_min_sigma", "pitch_sigma", "goal_single_post_sigma"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"PipelineConfig.{name} must be a finite number >= 0, got {v!r}")
@@ -346,6 +349,15 @@ class PerceptionPipeline:
         plane = c.ball.radius if det.cls == ObjectClass.BALL else 0.0
         return LocatedObject(det, p.moved(cov=self._with_pitch(p.xy, p.cov, plane))), ""
 
+    def _along_ray(self, xy: np.ndarray, cov: np.ndarray, sigma: float) -> np.ndarray:
+        """``cov`` plus variance ``sigma^2`` along the camera's line of sight to the floor point ``xy``."""
+        ray = np.asarray(xy, dtype=float) - self.camera.center_robot[:2]
+        n = float(np.hypot(*ray))
+        if n < 1e-9 or sigma == 0.0:
+            return cov
+        u = ray / n
+        return cov + np.outer(u, u) * sigma * sigma
+
     def _with_pitch(self, xy: np.ndarray, cov: np.ndarray, plane_z: float = 0.0) -> np.ndarray:
         """``cov`` plus the along-ray variance that a pitch error of ``pitch_sigma`` causes at ``xy``."""
         s = self.config.pitch_sigma
@@ -449,6 +461,12 @@ class PerceptionPipeline:
             a, b = hyps[0]
             centre = Percept(*((a.xy + b.xy) / 2), cov=(a.cov + b.cov) / 4, confidence=score)
         else:
+            # With the goal cut off, the box's lowest row may belong to the cut-off part, so the visible
+            # post's distance is unreliable; its bearing is not. Make it nearly a bearing-only measurement.
+            if pl is not None:
+                pl = pl.moved(cov=self._along_ray(pl.xy, pl.cov, c.goal_single_post_sigma))
+            else:
+                pr = pr.moved(cov=self._along_ray(pr.xy, pr.cov, c.goal_single_post_sigma))
             centre = (pl or pr).moved(confidence=score)
             g = GoalMeasurement(
                 post_left=None if pl is None else pl.moved(confidence=score),

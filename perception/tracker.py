@@ -33,8 +33,9 @@ field, 4.5 m: nearer to the target goal's estimate than the other goal can be) o
 the target goal's centre. The estimate is the tracked goal once seen, else the hint given to ``reset``
 (e.g. "the target goal is about 3 m ahead"); with neither, the first goal seen becomes the target goal.
 Measurements of the other goal are ignored. A goal box seen obliquely has two readings (which post is nearer,
-``GoalMeasurement.alternative``): the one nearer the estimate is used; with no estimate the track starts
-only once both readings agree (a view from in front of the goal).
+``GoalMeasurement.alternative``): with a goal track the one whose posts lie nearer the tracked posts is used;
+without one the track starts from the reading whose centre is nearer the hint, or with no hint once both
+readings agree (a view from in front of the goal).
 """
 
 from __future__ import annotations
@@ -382,26 +383,44 @@ class Tracker:
         return g.post_right.xy + (est_c - self._goal.x[2:])
 
     def _resolve(self, g: GoalMeasurement, ref: tuple[np.ndarray, np.ndarray] | None) -> GoalMeasurement | None:
-        """Pick one reading of an ambiguous goal measurement (see ``GoalMeasurement.alternative``)."""
+        """Pick one reading of an ambiguous goal measurement (see ``GoalMeasurement.alternative``).
+
+        With a goal track: the reading whose posts lie nearer the tracked posts. Without one: the mean when
+        the readings' posts agree within ``goal_ambiguity``; else the reading whose centre is nearer the hint;
+        with no hint None (wait for a clearer view). A wrong pick is corrected by later frontal views, whose
+        readings agree."""
         if g.alternative is None:
             return g
         a, b = replace(g, alternative=None), g.alternative
-        ca, cb = self._goal_measurement_centre(a), self._goal_measurement_centre(b)
-        if ref is not None:
-            return a if np.hypot(*(ca - ref[0])) <= np.hypot(*(cb - ref[0])) else b
+        if self._goal is not None:
+            return a if self._post_distance(a) <= self._post_distance(b) else b
         if a.post_left is None or a.post_right is None or b.post_left is None or b.post_right is None:
             return None
         spread = max(float(np.hypot(*(a.post_left.xy - b.post_left.xy))),
                      float(np.hypot(*(a.post_right.xy - b.post_right.xy))))
-        if spread > self.config.goal_ambiguity:
+        if spread <= self.config.goal_ambiguity:
+
+            def mean(p: Percept, q: Percept) -> Percept:
+                diff = p.xy - q.xy
+                return Percept(*((p.xy + q.xy) / 2), cov=(p.cov + q.cov) / 2 + np.outer(diff, diff) / 4,
+                               confidence=p.confidence)
+
+            return GoalMeasurement(mean(a.post_left, b.post_left), mean(a.post_right, b.post_right), g.confidence)
+        if ref is None:
             return None
+        da = float(np.hypot(*(self._goal_measurement_centre(a) - ref[0])))
+        db = float(np.hypot(*(self._goal_measurement_centre(b) - ref[0])))
+        return a if da <= db else b
 
-        def mean(p: Percept, q: Percept) -> Percept:
-            diff = p.xy - q.xy
-            return Percept(*((p.xy + q.xy) / 2), cov=(p.cov + q.cov) / 2 + np.outer(diff, diff) / 4,
-                           confidence=p.confidence)
-
-        return GoalMeasurement(mean(a.post_left, b.post_left), mean(a.post_right, b.post_right), g.confidence)
+    def _post_distance(self, g: GoalMeasurement) -> float:
+        """Summed distance of ``g``'s posts to the tracked posts (m)."""
+        t = self._goal
+        total = 0.0
+        if g.post_left is not None:
+            total += float(np.hypot(*(g.post_left.xy - t.x[:2])))
+        if g.post_right is not None:
+            total += float(np.hypot(*(g.post_right.xy - t.x[2:])))
+        return total
 
     def _update_goal(self, goals: tuple[GoalMeasurement, ...]) -> None:
         if not goals:
