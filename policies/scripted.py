@@ -171,6 +171,8 @@ class ScriptedParams:
     post_margin: float = 0.04
     defender_margin: float = 0.03
     min_gap: float = math.radians(3.0)
+    narrow_gap_wait: float = 0.5
+    """Settled at the kick spot with an open window narrower than ``min_gap``: kick anyway after this long."""
     follow_time: float = 1.2
     raw_goal_max_age: float = 15.0
     raw_stop_distance: float = 1.8
@@ -397,6 +399,7 @@ class ScriptedPolicy:
         self._pose_est: Pose2D | None = None
         self._pose_measurements = 0
         self._blocked_for = 0.0
+        self._narrow_for = 0.0
         self._relaxed = False
         self._dt = 0.0
         self._pose_var = 0.0
@@ -1012,7 +1015,7 @@ class ScriptedPolicy:
                 return ball_attack
         angle0 = math.atan2(rel[1], rel[0])
         candidates = []
-        for dist in (kick_distance, 0.8 * kick_distance):
+        for dist in (kick_distance, 0.8 * kick_distance, 0.65 * kick_distance):
             for k in range(-6, 7):
                 a = angle0 + math.radians(10.0) * k
                 if abs(wrap(a - math.pi)) > math.radians(70.0):
@@ -1073,8 +1076,12 @@ class ScriptedPolicy:
         speed = math.hypot(proprio.vx, proprio.vy)
         tol = min(math.atan2(p.aim_tolerance, aim_dist), p.aim_window_fraction * half) if half > 0 else 0.0
         tol = max(tol, math.radians(0.5))
-        if (far < 0.1 and half >= p.min_gap and abs(aim_err) < tol and abs(proprio.omega) < p.settle_omega
-                and speed < p.settle_speed):
+        settled = far < 0.1 and abs(aim_err) < tol and abs(proprio.omega) < p.settle_omega and speed < p.settle_speed
+        if settled and half < p.min_gap:
+            self._narrow_for += self._dt  # the best spot found has a narrow gap only: kick after a while
+        else:
+            self._narrow_for = 0.0
+        if settled and (half >= p.min_gap or (half > 0 and self._narrow_for > p.narrow_gap_wait)):
             self._go(State.KICK, f"aligned (error {math.degrees(aim_err):.1f} deg, window {math.degrees(half):.1f})")
             self._kicks += 1
             return RobotCommand(dribbler=True, kick_speed=p.kick_fraction * p.limits.max_kick_speed)
