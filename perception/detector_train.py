@@ -4,6 +4,9 @@ Data: the real images of ``../shared/ssl-dataset/train`` minus the validation bl
 ``perception.coco_eval.VAL_BLOCKS`` (contiguous frame-number ranges), plus optionally synthetic frames from
 ``ssl_blackout_env.onboard.OnboardRenderer`` with its ground-truth boxes and domain randomisation.
 
+With ``max_minutes`` the cosine learning-rate schedule follows elapsed time when that runs out before the
+epochs (the run then stops, resumably, at the end of the epoch that crosses the budget).
+
 Each training sample is placed on a square ``train_size`` canvas at the scale the runtime uses for its source
 resolution (letterbox onto ``input_width`` x ``input_height``) times a random zoom, randomly translated, flipped
 and colour jittered (HSV); every random draw comes from a ``np.random.Generator`` seeded by (seed, epoch), so a
@@ -448,10 +451,15 @@ def train(config: TrainConfig, resume: str | Path | None = None, log: Callable[[
         elapsed_before = ck.get("elapsed_s", 0.0)
         log(f"resumed from {resume} at epoch {start_epoch} (best AP {best:.2f})")
 
-    def lr_at(step: int) -> float:
+    def lr_at(step: int, elapsed_s: float) -> float:
+        """Linear warm-up, then cosine to 2 % of ``lr`` over the epochs or, with ``max_minutes``, over whichever
+        of the epochs and the time budget runs out first."""
         if step < warmup:
             return config.lr * (0.05 + 0.95 * step / warmup)
-        frac = min(1.0, (step - warmup) / max(1, total_steps - warmup))
+        frac = (step - warmup) / max(1, total_steps - warmup)
+        if config.max_minutes:
+            frac = max(frac, elapsed_s / (config.max_minutes * 60))
+        frac = min(1.0, frac)
         return config.lr * (0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * frac)))
 
     size = config.train_size
@@ -469,8 +477,9 @@ def train(config: TrainConfig, resume: str | Path | None = None, log: Callable[[
                    disable=not progress, file=sys.stdout, mininterval=10)
         for i in bar:
             step = epoch * steps_per_epoch + i
+            lr = lr_at(step, elapsed_before + time.time() - t0)
             for g in opt.param_groups:
-                g["lr"] = lr_at(step)
+                g["lr"] = lr
             batch = []
             for j in order[i * config.batch_size:(i + 1) * config.batch_size]:
                 it = items[j]
@@ -493,7 +502,7 @@ def train(config: TrainConfig, resume: str | Path | None = None, log: Callable[[
         bar.close()
         elapsed = elapsed_before + time.time() - t0
         record = {"epoch": epoch + 1, "loss": sums[0] / steps_per_epoch, "cls": sums[1] / steps_per_epoch,
-                  "box": sums[2] / steps_per_epoch, "lr": lr_at(step), "elapsed_min": round(elapsed / 60, 2)}
+                  "box": sums[2] / steps_per_epoch, "lr": lr, "elapsed_min": round(elapsed / 60, 2)}
         last_epoch = epoch + 1 == config.epochs
         out_of_time = config.max_minutes and elapsed > config.max_minutes * 60
         if (epoch + 1) % config.eval_every == 0 or last_epoch or out_of_time:
