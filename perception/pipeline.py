@@ -39,6 +39,12 @@ from perception.percept import ObjectClass, Percept
 from perception.tracker import FrameMeasurements, GoalMeasurement, Tracker, TrackerConfig
 
 
+def tracker_config_for_field(field: FieldGeometry, base: TrackerConfig | None = None) -> TrackerConfig:
+    """``base`` (default ``TrackerConfig()``) with the target-goal assignment radius set to half the field's
+    length: a goal measurement nearer the target-goal estimate than that cannot be the other goal."""
+    return replace(base or TrackerConfig(), goal_assign_radius=field.length / 2)
+
+
 class _Detects(Protocol):
     def detect(self, frame_bgr: np.ndarray) -> list[Detection]: ...
 
@@ -159,8 +165,8 @@ class PerceptionPipeline:
         self.camera = camera
         self.detector = detector
         self.localizer = localizer
-        self.tracker = tracker if tracker is not None else Tracker()
         self.config = config or PipelineConfig()
+        self.tracker = tracker if tracker is not None else Tracker(tracker_config_for_field(self.config.field))
         # The floor's horizon is a straight line v = a + b u (pinhole).
         v0, v1 = camera.horizon_row(0.0), camera.horizon_row(1.0)
         self._horizon = (v0, v1 - v0)
@@ -191,7 +197,8 @@ class PerceptionPipeline:
             )
         detector = Detector(model_path=model_path, providers=providers, threads=threads)
         localizer = GroundLocalizer(camera, regression=reg)
-        return cls(camera, detector, localizer, Tracker(tracker_config), config)
+        config = config or PipelineConfig()
+        return cls(camera, detector, localizer, Tracker(tracker_config or tracker_config_for_field(config.field)), config)
 
     def reset(self, goal_hint: np.ndarray | None = None) -> None:
         """Start a new episode: forget all tracks (see ``Tracker.reset`` for ``goal_hint``)."""
@@ -476,4 +483,4 @@ class PerceptionPipeline:
         return LocatedObject(det, centre, g), ""
 
 
-__all__ = ["PerceptionPipeline", "PipelineConfig", "PipelineOutput", "LocatedObject"]
+__all__ = ["PerceptionPipeline", "PipelineConfig", "PipelineOutput", "LocatedObject", "tracker_config_for_field"]

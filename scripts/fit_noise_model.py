@@ -94,7 +94,6 @@ def collect(args) -> dict:
     from perception.localization import GroundLocalizer
     from perception.memory import OdometryDelta
     from perception.pipeline import PerceptionPipeline, PipelineConfig
-    from perception.tracker import Tracker
     from ssl_blackout_env.onboard import DomainRandomization, OnboardRenderer, RenderConfig
     from ssl_blackout_env.perception_obs import scaled_pose_jitter
     from ssl_blackout_env.sensor import DETECTION_RANGE, IdealSensor, NoiseModel, NormalStream
@@ -110,7 +109,7 @@ def collect(args) -> dict:
         from perception.detector import Detector
 
         detector = Detector(model_path=args.model, threads=args.threads)
-    pipe = PerceptionPipeline(camera, None, GroundLocalizer(camera), Tracker(), PipelineConfig(field=field))
+    pipe = PerceptionPipeline(camera, None, GroundLocalizer(camera), None, PipelineConfig(field=field))
     ideal = IdealSensor(camera, NoiseModel.zero(), DETECTION_RANGE)
     normals = NormalStream(np.random.default_rng(0))
     dt = 1.0 / 30.0

@@ -20,7 +20,7 @@ Options (``gymnasium.make(..., obs_mode="perception", obs_options={...})`` or ho
   ``scripts/fit_noise_model.py`` fits the state mode's noise to; 1 is the detector's training range);
 - ``pipeline_config`` / ``tracker_config``: ``PipelineConfig`` (default: for the env's field) /
   ``TrackerConfig`` (default: its odometry drift set from the env's ``NoiseModel``, which is what the
-  odometry really does);
+  odometry really does, and the goal assignment radius half the field's length);
 - ``threads``: onnxruntime intra-op threads (default 1: one core per env);
 - ``goal_hint``: tell the tracker at reset roughly where the target goal is (default True): the true centre
   plus Gaussian noise of ``hint_sigma`` (default 0.5 m) per axis, drawn from ``env.np_random`` -- like an
@@ -41,7 +41,7 @@ import numpy as np
 
 from perception import observation
 from perception.memory import OdometryDelta
-from perception.pipeline import PerceptionPipeline, PipelineConfig, PipelineOutput
+from perception.pipeline import PerceptionPipeline, PipelineConfig, PipelineOutput, tracker_config_for_field
 from perception.tracker import Tracker, TrackerConfig
 
 GROUND_TRUTH = "ground_truth"
@@ -153,8 +153,8 @@ class PerceptionObservation:
         if tracker_config is not None and not isinstance(tracker_config, TrackerConfig):
             raise ValueError(f"tracker_config must be a TrackerConfig, got {type(tracker_config).__name__}")
         cfg = pipeline_config or PipelineConfig(field=env.field, ball=env.ball_spec, robot=env.robot_spec)
-        self.pipeline = PerceptionPipeline(camera, detector, GroundLocalizer(camera, regression=reg),
-                                           Tracker(tracker_config or tracker_config_for(env.noise)), cfg)
+        tcfg = tracker_config or tracker_config_for_field(env.field, tracker_config_for(env.noise))
+        self.pipeline = PerceptionPipeline(camera, detector, GroundLocalizer(camera, regression=reg), Tracker(tcfg), cfg)
         self.last_output: PipelineOutput | None = None
         self.last_frame: np.ndarray | None = None
         self._fresh = True

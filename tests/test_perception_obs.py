@@ -109,3 +109,10 @@ def test_state_and_perception_agree_with_detector():
     compared, bad = _agreement({"model": str(MODEL)}, range(2), 30)
     assert compared >= 20
     assert len(bad) <= 0.1 * compared, bad
+
+
+def test_small_field_sets_goal_assignment_radius():
+    env = make(env_id="SSLBlackout/ScoreEmptyGoal-v0", field="challenge_2021")
+    assert env.unwrapped.observation_type.pipeline.tracker.config.goal_assign_radius == pytest.approx(2.0)
+    obs, _ = env.reset(seed=0)
+    assert env.observation_space.contains(obs)
