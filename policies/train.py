@@ -54,12 +54,14 @@ class TrainConfig:
     bc_epochs: int = 30
     dagger_rounds: int = 0
     """After behaviour cloning, rounds of DAgger: the learner acts, the scripted policy labels."""
-    dagger_max_steps: int = 450
+    dagger_max_steps: int = 300
     """Length cap of a DAgger rollout (control steps): a lost learner would otherwise fill the data."""
     init_log_std: float = -1.0
     """Initial log std of PPO's Gaussian (after a warm start a small value keeps the demonstrated skill)."""
     learning_rate: float = 3e-4
     subproc: bool = False
+    init_from: str | None = None
+    """An SB3 zip of the same algorithm to start from (skips the warm start)."""
     progress_bar: bool = True
 
     def __post_init__(self) -> None:
@@ -275,9 +277,17 @@ def train(config: TrainConfig) -> dict[str, Any]:
     env = make_vec_env(factory, n_envs=config.n_envs, seed=config.seed, vec_env_cls=vec_cls)
     eval_env = make_vec_env(factory, n_envs=1, seed=config.seed + 10_000)
     model = build_model(config, env)
+    if config.init_from:
+        # Continue from an earlier run: its weights (and normalisation-free feature scaling) in this model.
+        from policies.sb3_policy import load_model
+
+        previous = load_model(config.init_from)
+        if type(previous).__name__.lower() != config.algo:
+            raise ValueError(f"--init-from {config.init_from} is a {type(previous).__name__} model, not {config.algo}")
+        model.policy.load_state_dict(previous.policy.state_dict())
 
     summary: dict[str, Any] = {"config": asdict(config)}
-    if config.bc_episodes:
+    if config.bc_episodes and not config.init_from:
         t0 = time.time()
         demos = collect_demonstrations(config, gamma=float(model.gamma))
         summary["pretrain"] = pretrain(model, demos, config)
@@ -307,7 +317,7 @@ def train(config: TrainConfig) -> dict[str, Any]:
                                name_prefix=config.task),
         ]
     )
-    if config.bc_episodes:
+    if config.bc_episodes or config.init_from:
         # The warm-started model is the first candidate for the best model: RL has to beat it.
         from stable_baselines3.common.evaluation import evaluate_policy
 
@@ -315,7 +325,7 @@ def train(config: TrainConfig) -> dict[str, Any]:
         (out / "best").mkdir(exist_ok=True)
         model.save(str(out / "best" / "best_model.zip"))
         callbacks.callbacks[0].best_mean_reward = float(mean)
-        summary["pretrain"]["eval_mean_reward"] = float(mean)
+        summary.setdefault("pretrain", {})["eval_mean_reward"] = float(mean)
     t_learn = time.time()
     model.learn(total_timesteps=config.timesteps, callback=callbacks, progress_bar=config.progress_bar,
                 tb_log_name=f"{config.task}_{config.algo}")
@@ -364,6 +374,7 @@ def main_train_policy(args) -> int:
         init_log_std=args.init_log_std,
         learning_rate=args.learning_rate,
         subproc=args.subproc,
+        init_from=args.init_from,
         progress_bar=not args.no_progress,
     )
     summary = train(config)
@@ -393,4 +404,5 @@ def add_arguments(parser) -> None:
     parser.add_argument("--init-log-std", type=float, default=-1.0)
     parser.add_argument("--learning-rate", type=float, default=3e-4)
     parser.add_argument("--subproc", action="store_true", help="one process per env (SubprocVecEnv)")
+    parser.add_argument("--init-from", default=None, help="SB3 zip to continue from (skips the warm start)")
     parser.add_argument("--no-progress", action="store_true")
