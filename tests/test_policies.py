@@ -374,3 +374,31 @@ def test_onnx_policy_rejects_wrong_shapes(tmp_path):
         policy(np.zeros(7, np.float32))
     with pytest.raises(ValueError, match="non-finite"):
         policy(np.full(OBS_SIZE, np.nan, np.float32))
+
+
+# ------------------------------------------------------------------------------------------- training
+def test_train_config_validation():
+    from policies.train import TrainConfig
+
+    with pytest.raises(ValueError, match="algo"):
+        TrainConfig(task="grab_ball", algo="dqn")
+    with pytest.raises(ValueError, match="timesteps"):
+        TrainConfig(task="grab_ball", timesteps=0)
+    with pytest.raises(ValueError, match="unknown task"):
+        TrainConfig(task="juggle")
+
+
+def test_train_policy_end_to_end(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    from policies.onnx_policy import OnnxPolicy
+    from policies.train import TrainConfig, train
+
+    config = TrainConfig(task="grab_ball", timesteps=256, n_envs=2, out=str(tmp_path), field_name="challenge_2021",
+                         eval_freq=256, eval_episodes=1, checkpoint_freq=256, bc_episodes=2, bc_epochs=2,
+                         dagger_rounds=1, progress_bar=False)
+    summary = train(config)
+    assert (tmp_path / "grab_ball.zip").is_file() and (tmp_path / "best" / "best_model.zip").is_file()
+    assert summary["pretrain"]["samples"] > 0 and "eval_mean_reward" in summary["pretrain"]
+    policy = OnnxPolicy(summary["onnx"])
+    assert policy.metadata["task"] == "grab_ball" and policy.metadata["bc_episodes"] == 2
+    assert policy(np.zeros(OBS_SIZE, np.float32)).shape == (5,)
