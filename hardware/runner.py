@@ -550,6 +550,7 @@ class Runner:
             },
             "odometry": {"dx": odom.dx, "dy": odom.dy, "dtheta": odom.dtheta},
             "detections": [_detection_record(d) for d in getattr(out, "detections", ())],
+            "rejected": [{**_detection_record(d), "reason": why} for d, why in getattr(out, "rejected", ())],
             "percepts": {k: _percept_record(p) for k, p in out.percepts_by_slot.items()},
             "observation": obs,
             "action": action,
