@@ -316,6 +316,22 @@ def test_replay_rendered_folder_real_pipeline_and_policy(rendered_folder, tmp_pa
     assert [f["observation"] for f in frames2] == [f["observation"] for f in frames]
 
 
+SHIPPED_POLICY = ROOT / "models" / "policies" / "grab_ball.onnx"
+
+
+@pytest.mark.skipif(not SHIPPED_POLICY.is_file(), reason="needs the exported policy models/policies/grab_ball.onnx")
+def test_replay_with_exported_onnx_policy(rendered_folder, tmp_path):
+    cfg = rendered_folder / "onnx.toml"
+    cfg.write_text((rendered_folder / "robot.toml").read_text().replace('"scripted:grab_ball"', f'"{SHIPPED_POLICY}"'))
+    result, _ = cli_run(args(config=cfg, replay=rendered_folder / "frames", record=tmp_path), log=lambda m: None)
+    assert result.outcome == "end_of_stream" and result.running_frames == 15
+    (run_dir,) = tmp_path.iterdir()
+    frames = [r for r in read_log(run_dir / "log.jsonl") if r["type"] == "frame"]
+    actions = np.array([f["action"] for f in frames if f["running"]])
+    assert actions.shape == (15, 5) and np.all(np.abs(actions) <= 1.0)
+    assert all(not f["command"]["halt"] for f in frames if f["running"])
+
+
 # --- the simulator in the loop ---------------------------------------------------------------------------
 def test_sim_in_the_loop_over_udp_link(tmp_path):
     """The whole program against the simulator peer through UdpLink, the TCP camera and the UDP referee;
