@@ -4,7 +4,8 @@ onnxruntime inference + decode + NMS), for 1 and 2 intra-op threads, plus the mo
     python scripts/benchmark_detector.py [--model models/detector.onnx] [--frames 200] [--threads 1 2]
 
 FLOPs are counted from the ONNX graph: 2 x multiply-accumulates of every Conv (and Gemm/MatMul), the usual
-convention (so 1 MAC = 2 FLOPs); element-wise ops are ignored. Frames are real onboard-like renders when the
+convention (so 1 MAC = 2 FLOPs); element-wise ops are ignored. Besides wall-clock times it prints the process CPU
+time per frame and the load average: on a shared machine the wall clock includes waiting for other processes. Frames are real onboard-like renders when the
 renderer is importable, random noise otherwise (latency barely depends on content: NMS sees few boxes).
 """
 
@@ -12,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import statistics
 import time
@@ -77,12 +79,15 @@ def main() -> None:
     for t in args.threads:
         det = Detector(args.model, providers=["CPUExecutionProvider"], threads=t, score_threshold=0.3, warmup=5)
         times = []
+        cpu0 = time.process_time()
         for img in imgs:
             t0 = time.perf_counter()
             det.detect(img)
             times.append((time.perf_counter() - t0) * 1e3)
+        cpu_ms = (time.process_time() - cpu0) * 1e3 / len(imgs)
         times.sort()
         result["per_threads"][t] = {
+            "cpu_ms": round(cpu_ms, 2),
             "median_ms": round(statistics.median(times), 2),
             "mean_ms": round(statistics.fmean(times), 2),
             "p90_ms": round(times[int(0.9 * (len(times) - 1))], 2),
@@ -96,7 +101,9 @@ def main() -> None:
           f"(input {result['per_threads'][args.threads[0]]['input']}, 640x480 frames letterboxed)")
     for t, r in result["per_threads"].items():
         print(f"  {t} thread(s): median {r['median_ms']:.2f} ms, mean {r['mean_ms']:.2f}, p90 {r['p90_ms']:.2f}, "
-              f"min {r['min_ms']:.2f} ms per frame end to end")
+              f"min {r['min_ms']:.2f} ms per frame end to end; process CPU time {r['cpu_ms']:.2f} ms per frame")
+    print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs (wall-clock numbers include waiting "
+          f"for other processes; with 1 thread the CPU time is the latency of an idle machine)")
 
 
 if __name__ == "__main__":
