@@ -216,7 +216,7 @@ def run(args: argparse.Namespace, log=_log):
                           perception=replace(cfg.perception, detector=Path(detector)))
             log(f"sim: lock-stepped world; watchdog deadline {cfg.safety.watchdog_timeout:.2f} s, "
                 f"robot-silent deadline {cfg.link.reply_timeout:.2f} s")
-            if goal_hint is None and cfg.trial.task != "grab_ball":
+            if goal_hint is None:  # as the env's perception mode does (its goal_hint option, default on)
                 goal_hint = tuple(float(v) for v in peer.goal_hint())
             peer.start()
             link = build_link(cfg, "127.0.0.1", peer.link_port)
