@@ -121,13 +121,34 @@ def _failure_reason(info: dict[str, Any], terminated: bool, truncated: bool) -> 
     return "terminated"
 
 
-def make_env(task: str, obs_mode: str, field_name: str, noise: bool | None = None):
+def load_noise_model(path: str | Path):
+    """A ``NoiseModel`` from a JSON file in the format of ``ssl_blackout_env/noise_model.json``."""
+    from ssl_blackout_env.sensor import NoiseModel
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"noise model file not found: {path}")
+    try:
+        values = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: not a JSON noise model: {exc}") from None
+    if not isinstance(values, dict):
+        raise ValueError(f"{path}: expected a JSON object of NoiseModel fields")
+    return NoiseModel.from_dict(values)
+
+
+def make_env(task: str, obs_mode: str, field_name: str, noise: bool | None = None, noise_model: str | None = None):
+    """The env of ``task``; ``noise`` switches the observation noise (None: the env's default) and
+    ``noise_model`` names a noise-model JSON file to use instead of the shipped one."""
     import gymnasium as gym
 
     import ssl_blackout_env  # noqa: F401  (registers the ids)
 
     kwargs: dict[str, Any] = {"obs_mode": obs_mode, "field": field_name}
-    if noise is not None:
+    if noise_model is not None:
+        model = load_noise_model(noise_model)
+        kwargs["noise"] = model if noise is None or noise else type(model)(enabled=False)
+    elif noise is not None:
         kwargs["noise"] = noise
     return gym.make(ENV_IDS[task], **kwargs)
 
@@ -165,16 +186,17 @@ class _Job:
     obs_mode: str
     field_name: str
     noise: bool | None
+    noise_model: str | None = None
 
 
 _WORKER_CACHE: dict[tuple, tuple[Any, Policy]] = {}
 
 
 def _run_job(job: _Job) -> TrialResult:
-    key = (job.spec, job.task, job.obs_mode, job.field_name, job.noise)
+    key = (job.spec, job.task, job.obs_mode, job.field_name, job.noise, job.noise_model)
     if key not in _WORKER_CACHE:
         _WORKER_CACHE.clear()
-        env = make_env(job.task, job.obs_mode, job.field_name, job.noise)
+        env = make_env(job.task, job.obs_mode, job.field_name, job.noise, job.noise_model)
         _WORKER_CACHE[key] = (env, load_policy(job.spec, job.task, job.field_name))
     env, policy = _WORKER_CACHE[key]
     return run_trial(env, policy, job.task, job.seed)
@@ -239,6 +261,8 @@ class BenchmarkConfig:
     """0: one process per CPU core; 1: run in this process."""
     noise: bool | None = None
     """None: the env's default noise."""
+    noise_model: str | None = None
+    """A noise-model JSON file instead of the shipped ``ssl_blackout_env/noise_model.json``."""
 
     def __post_init__(self) -> None:
         if not self.policies:
@@ -258,6 +282,8 @@ class BenchmarkConfig:
         from perception.field import get_field
 
         get_field(self.field_name)
+        if self.noise_model is not None:
+            load_noise_model(self.noise_model)
         for spec in self.policies:  # fail early on missing files
             for task in tasks:
                 resolve_policy_path(spec, task)
@@ -270,7 +296,7 @@ def run_benchmark(
 ) -> dict[str, Any]:
     """Run every policy x task of ``config``; returns the report (see ``write_report`` for its files)."""
     jobs = [
-        _Job(spec, task, config.seed + i, config.obs_mode, config.field_name, config.noise)
+        _Job(spec, task, config.seed + i, config.obs_mode, config.field_name, config.noise, config.noise_model)
         for spec in config.policies
         for task in config.tasks
         for i in range(config.episodes)
@@ -316,6 +342,7 @@ def run_benchmark(
             "field": config.field_name,
             "seed": config.seed,
             "noise": config.noise,
+            "noise_model": config.noise_model,
         },
         "results": {},
         "trials": {},

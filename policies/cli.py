@@ -20,6 +20,7 @@ def _benchmark(args: argparse.Namespace) -> int:
         seed=args.seed,
         workers=args.workers,
         noise=None if args.noise is None else args.noise == "on",
+        noise_model=args.noise_model,
     )
     report = run_benchmark(config, progress=not args.no_progress and not args.json)
     if args.out:
@@ -55,6 +56,8 @@ def register(groups: dict) -> None:
     p.add_argument("--seed", type=int, default=0, help="trial i uses seed S + i")
     p.add_argument("--field", default="division_b")
     p.add_argument("--noise", choices=["on", "off"], default=None, help="observation noise (default: the env's)")
+    p.add_argument("--noise-model", default=None,
+                   help="noise-model JSON file (format of ssl_blackout_env/noise_model.json) instead of the shipped one")
     p.add_argument("--workers", type=int, default=0, help="processes (0: one per CPU core)")
     p.add_argument("--json", action="store_true", help="print the JSON summary instead of the table")
     p.add_argument("--out", default=None, help="write benchmark.json, benchmark.md and success_vs_time.png here")

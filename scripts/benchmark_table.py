@@ -32,6 +32,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--models", default=str(ROOT / "models" / "policies"), help="folder with <task>.onnx")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--workers", type=int, default=0)
+    parser.add_argument("--noise-model", default=None, help="noise-model JSON file instead of the shipped one")
     parser.add_argument("--out", default="runs/benchmark_table")
     parser.add_argument("--no-learned", action="store_true", help="only the scripted policies")
     args = parser.parse_args(argv)
@@ -52,7 +53,8 @@ def main(argv: list[str] | None = None) -> int:
         for spec, tasks in runs:
             label = "scripted" if spec == "scripted" else "learned (onnx)"
             config = BenchmarkConfig(policies=(spec,), tasks=tasks, episodes=episodes, obs_mode=mode,
-                                     field_name=args.field, seed=args.seed, workers=args.workers)
+                                     field_name=args.field, seed=args.seed, workers=args.workers,
+                                     noise_model=args.noise_model)
             t0 = time.time()
             report = run_benchmark(config)
             wall = time.time() - t0

@@ -123,3 +123,20 @@ def test_cli_train_policy_is_registered(capsys):
     assert exc.value.code == 0
     out = capsys.readouterr().out
     assert "--algo" in out and "--timesteps" in out and "--bc-episodes" in out
+
+
+def test_noise_model_file(tmp_path):
+    from policies.benchmark import load_noise_model
+
+    with pytest.raises(FileNotFoundError, match="noise model"):
+        BenchmarkConfig(noise_model=str(tmp_path / "none.json"))
+    bad = tmp_path / "bad.json"
+    bad.write_text("[1, 2]")
+    with pytest.raises(ValueError, match="JSON object"):
+        load_noise_model(bad)
+    good = tmp_path / "quiet.json"
+    good.write_text(json.dumps({"enabled": True, "radial_per_m2": 0.0}))
+    assert load_noise_model(good).radial_per_m2 == 0.0
+    report = run_benchmark(BenchmarkConfig(tasks=("grab_ball",), episodes=1, field_name="challenge_2021", workers=1,
+                                           noise_model=str(good)), progress=False)
+    assert report["config"]["noise_model"] == str(good)
