@@ -277,7 +277,9 @@ def test_open_gaps_split_by_the_defender():
 # ------------------------------------------------------------------------------------------- episodes
 @pytest.mark.parametrize("task", ["grab_ball", "empty_goal", "defended_goal"])
 def test_scripted_policy_succeeds_on_seeded_episodes(task):
-    env = gym.make(ENV_IDS[task], field="challenge_2021")
+    # Noise off: the policy's logic, independent of the noise model being refitted (the benchmark measures
+    # the success rate with noise).
+    env = gym.make(ENV_IDS[task], field="challenge_2021", noise=False)
     policy = make_scripted_policy(task, ScriptedParams(field=CHALLENGE_2021))
     successes = 0
     for seed in range(3):
