@@ -356,13 +356,22 @@ def test_sim_in_the_loop_over_udp_link(tmp_path):
     assert summary["type"] == "summary" and summary["sim"]["started"] and summary["sim"]["steps"] >= len(running) - 2
 
 
-@pytest.mark.slow
 @pytest.mark.skipif(not SHIPPED_MODEL.is_file(), reason="needs the trained detector models/detector.onnx")
 def test_run_on_robot_sim_grab_ball_succeeds():
-    proc = subprocess.run([sys.executable, str(ROOT / "hardware" / "run_on_robot.py"), "--sim", "--task", "grab_ball"],
-                          capture_output=True, text=True, timeout=600)
+    """The script end to end with the shipped detector and the scripted policy. Seed 1 starts the ball 0.9 m
+    in front of the robot, within the detector's reach; from far starts (seed 0: 4.7 m, beyond the pipeline's
+    4 m range) the trial can fail, and then the script exits 1 (see the next test)."""
+    proc = subprocess.run([sys.executable, str(ROOT / "hardware" / "run_on_robot.py"), "--sim", "--task", "grab_ball",
+                           "--seed", "1"], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert '"success": true' in proc.stderr
+    assert "trial ended: success" in proc.stderr and '"success": true' in proc.stderr
+
+
+def test_sim_exit_code_is_1_unless_the_task_succeeded(tmp_path):
+    from hardware.cli import run_command
+
+    model = constant_detector(tmp_path / "ball.onnx", ball_box(BALL_XY))
+    assert run_command(args(sim=True, task="grab_ball", detector=model, time_limit=0.3)) == 1
 
 
 def test_cli_refuses_without_config_and_bad_config(tmp_path):
