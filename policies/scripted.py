@@ -9,14 +9,17 @@ counter-clockwise; the clock is the observation's ``time_left`` (s). Two more fr
 
 * the *start frame*: the robot's pose at reset, integrated from the odometry velocities (dead reckoning);
 * the *attack frame*: origin at the field centre, x towards the target goal (the field frame when the
-  target is the positive goal). The robot localises itself in it whenever the target goal's posts are
-  known (seen now, or remembered and carried by odometry); then it knows where the field lines and both
-  defense areas are.
+  target is the positive goal). The robot localises itself in it from the visible target-goal points
+  (a filtered estimate, used once its std is below ``max_pose_sigma``); then it knows where the field
+  lines and both defense areas are.
+
+The ball is the policy's own estimate (carried by odometry): a new detection counts after two agreeing
+frames, since the sensor reports occasional false positives.
 
 States (``State``)
 ------------------
 search      turn in place at ``search_omega`` for a full turn, looking for the ball (holding the ball: the
-            goal, turning about the ball at ``hold_omega`` so the dribbler keeps it);
+            goal, at ``hold_omega`` so that the dribbler keeps it);
 explore     drive to the next exploration waypoint, then search again. Localised: a grid over the field,
             nearest unvisited point first, never near a defense area or a field line. Not localised: a
             star of out-and-back legs of growing length around the start point (the field's position is
@@ -25,9 +28,10 @@ approach    drive to the ball facing it, slowing down as it gets near; localised
             keeps the robot out of the defense areas and inside the field;
 capture     dribbler on, creep onto the ball with the flat front centred on it until the break-beam fires;
 hold        (GrabBall) stop with the ball on the dribbler;
-carry       holding the ball, goal known: move the ball to the kick point (at most ``kick_distance`` from
-            the goal, outside the defense area) while turning about the ball to face the aim point: the
-            goal centre, or in ScoreDefendedGoal the middle of the wider gap between the defender and a post;
+carry       holding the ball, goal known: localised, move the ball to the kick spot (at most
+            ``kick_distance`` from the goal, outside the defense area) while turning about the ball to face
+            the aim point: the goal centre, or in ScoreDefendedGoal the middle of the wider gap between the
+            defender and a post; not yet localised, dribble towards the seen goal;
 kick        flat kick at ``kick_fraction`` of the maximum kick speed once aligned and settled;
 follow      after the kick: stop and wait; if the trial goes on, look for the ball again.
 """
@@ -404,7 +408,6 @@ class ScriptedPolicy:
         self._dt = 0.0
         self._pose_var = 0.0
         self._heading_var = 0.0
-        self._approach_dir: np.ndarray | None = None
         self._approach_plan: dict | None = None
         self._aim: dict[str, float] | None = None
         self._kicks = 0
@@ -603,7 +606,6 @@ class ScriptedPolicy:
             self._relaxed = False
             self._blocked_for = 0.0
         self._turned = 0.0
-        self._approach_dir = None
         if state is not State.CAPTURE:
             self._approach_plan = None
         if state is not State.CARRY:
