@@ -44,7 +44,7 @@ def register(groups: dict) -> None:
     top = groups[None]
     p = top.add_parser(
         "benchmark",
-        help="success rate of a policy on the tasks (seeded trials, 95 % CI, times, points)",
+        help="success rate of a policy on the tasks (seeded trials, 95 %% CI, times, points)",
         description="Run N seeded trials per task and report success rate (Wilson 95 %% CI), median and p90 "
         "time to success, mean points, the ranking (points, then time) and failure reasons.",
     )
