@@ -340,10 +340,11 @@ def fit(data: dict, edges) -> tuple[dict, dict]:
             pa = np.array(pairs, dtype=float)
             if pa[:, 0].std() > 0 and pa[:, 1].std() > 0:
                 rho = float(max(0.0, min(0.95, np.corrcoef(pa[:, 0], pa[:, 1])[0, 1])))
-        # False positives: slot reported measured while the ideal sensor does not see it, and not where the
-        # object really is (an object just beyond the ideal sensor's range or image border is no false positive).
+        # False positives: slot reported measured while the ideal sensor does not see it, and nowhere near where
+        # the object really is. An object just beyond the ideal sensor's range or image border, measured with
+        # a large error, is no false positive (the state mode has no such case; it is counted as "extra").
         err = np.hypot(er, el)
-        near_truth = np.nan_to_num(err, nan=np.inf) < np.maximum(0.3, 0.25 * d)
+        near_truth = np.nan_to_num(err, nan=np.inf) < np.maximum(1.0, 0.5 * d)
         gsel = sel & ~iv & pv & ((slot == 1) if name == "goal" else True)
         fsel = gsel & ~near_truth
         fp_rate = float(fsel.sum()) / max(1, data["frames"])
