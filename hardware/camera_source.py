@@ -252,7 +252,28 @@ def open_gstreamer(pipeline: str) -> CaptureSource:
     return CaptureSource(cap, "gstreamer")
 
 
-class VideoFileSource(FrameSource):
+class _RecordedSource(FrameSource):
+    """Frames numbered from 0 with timestamps index / fps; ``realtime`` paces them at that rate."""
+
+    fps: float
+    realtime: bool
+    _index: int
+    _t0: float | None
+
+    def _emit(self, image: np.ndarray, what: str) -> Frame:
+        stamp = self._index / self.fps
+        if self.realtime:
+            if self._t0 is None:
+                self._t0 = time.monotonic()
+            delay = self._t0 + stamp - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+        frame = Frame(_as_bgr(image, what), stamp, self._index)
+        self._index += 1
+        return frame
+
+
+class VideoFileSource(_RecordedSource):
     """Frames of a video file, in order, as fast as they are read (``realtime=True``: paced at the
     file's rate). Timestamps: the frame's position in the file (s)."""
 
@@ -276,16 +297,7 @@ class VideoFileSource(FrameSource):
         ok, image = self._cap.read()
         if not ok:
             raise EndOfStream()
-        stamp = self._index / self.fps
-        if self.realtime:
-            if self._t0 is None:
-                self._t0 = time.monotonic()
-            delay = self._t0 + stamp - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-        frame = Frame(_as_bgr(image, self.name), stamp, self._index)
-        self._index += 1
-        return frame
+        return self._emit(image, self.name)
 
     def close(self) -> None:
         self._cap.release()
@@ -295,7 +307,7 @@ def list_images(folder: Path) -> list[Path]:
     return sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file())
 
 
-class ImageFolderSource(FrameSource):
+class ImageFolderSource(_RecordedSource):
     """The images of a folder in name order (e.g. frames rendered by the simulator), at ``fps``."""
 
     def __init__(self, folder: str | Path, fps: float = 30.0, realtime: bool = False) -> None:
@@ -322,16 +334,7 @@ class ImageFolderSource(FrameSource):
         image = cv2.imread(str(path), cv2.IMREAD_COLOR)
         if image is None:
             raise SourceError(f"cannot read image {path}")
-        stamp = self._index / self.fps
-        if self.realtime:
-            if self._t0 is None:
-                self._t0 = time.monotonic()
-            delay = self._t0 + stamp - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-        frame = Frame(_as_bgr(image, str(path)), stamp, self._index)
-        self._index += 1
-        return frame
+        return self._emit(image, str(path))
 
 
 # --- the simulator's camera stream ------------------------------------------------------------------

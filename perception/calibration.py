@@ -18,6 +18,7 @@ from typing import Sequence
 import numpy as np
 
 from perception.camera import CameraModel, CameraMount, angles_from_rotation, field_to_robot
+from perception.csv_rows import csv_number
 from perception.field import FieldGeometry, get_field
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm")
@@ -358,14 +359,7 @@ def read_robot_pose_columns(path: str | Path) -> tuple[float, float, float] | No
 
 
 def _number(row: dict[str, str], key: str, path: Path, line: int) -> float:
-    text = row.get(key, "")
-    try:
-        value = float(text)
-    except ValueError:
-        raise CalibrationError(f"{path}:{line}: column '{key}' must be a number, got {text!r}") from None
-    if not math.isfinite(value):
-        raise CalibrationError(f"{path}:{line}: column '{key}' must be finite, got {text!r}")
-    return value
+    return csv_number(row, key, path, line, CalibrationError)
 
 
 def _check_geometry(points: np.ndarray) -> bool:

@@ -17,6 +17,7 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
+from perception.csv_rows import csv_number
 from perception.percept import ObjectClass
 
 FORMAT = "ssl-blackout ground regression"
@@ -384,14 +385,7 @@ def read_samples(path: str | Path, require_xy: bool = False, require_ground: boo
                 continue
 
             def num(key: str) -> float:
-                text = row.get(key, "")
-                try:
-                    v = float(text)
-                except ValueError:
-                    raise ValueError(f"{path}:{line}: column '{key}' must be a number, got {text!r}") from None
-                if not math.isfinite(v):
-                    raise ValueError(f"{path}:{line}: column '{key}' must be finite, got {text!r}")
-                return v
+                return csv_number(row, key, path, line)
 
             def pair(a: str, b: str, required: bool) -> tuple[float, float] | None:
                 ta, tb = row.get(a, ""), row.get(b, "")
