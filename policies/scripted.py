@@ -48,6 +48,7 @@ import numpy as np
 
 from perception.field import BALL, DIVISION_B, ROBOT, BallSpec, FieldGeometry, RobotSpec
 from perception.observation import OBS_SIZE, Proprioception, SlotView, decode
+from policies.goal_map import GOAL_POINTS, GoalMap, PoseFit
 from ssl_blackout_env.action import CommandLimits, RobotCommand, command_to_action
 
 TASK_NAMES: tuple[str, ...] = ("grab_ball", "empty_goal", "defended_goal")
@@ -111,12 +112,20 @@ class ScriptedParams:
     """Localised: keep the robot this far inside the field lines."""
     defense_margin: float = 0.06
     pose_gate: float = 4.0
-    """Pose measurements farther than this many stds from the estimate are rejected (false detections)
-    once ``pose_gate_after`` measurements are in."""
-    pose_gate_after: int = 6
-    pose_reset_after: int = 6
-    max_localise_distance: float = 2.5
-    """Goal points farther than this give no pose measurement."""
+    """A goal-point measurement farther than this many stds (Mahalanobis) from its mapped estimate is
+    rejected (a false detection) once the point has ``pose_gate_after`` measurements' worth of
+    information; ``pose_reset_after`` rejections of one point in a row clear the map."""
+    pose_gate_after: float = 4.0
+    pose_reset_after: int = 8
+    max_localise_distance: float = 3.5
+    """Goal points farther than this are not mapped."""
+    goal_lateral_ratio: float = 0.4
+    """A goal point's std across the line of sight, as a fraction of its reported ``sigma`` (taken as the
+    std along it): cameras measure bearings better than ranges."""
+    map_forget_distance: float = 6.0
+    map_forget_turn: float = 12.0
+    """The goal map's information fades by exp(-(distance / map_forget_distance + turn / map_forget_turn))
+    with the motion (m, rad), so that odometry drift does not pile up."""
     max_pose_sigma: float = 0.35
     """The pose is used (barriers, planning, kicking) only while its std is below this."""
     ball_confirm_frames: int = 2
@@ -136,6 +145,9 @@ class ScriptedParams:
     stuck_time: float = 1.0
     """After this long held still by the barriers while wanting to move, the uncertainty margin is dropped
     and the barrier margin shrinks to ``relaxed_margin`` (until the next capture)."""
+    no_progress_time: float = 3.0
+    """Approaching, the ball no nearer (by 5 cm) for this long: also relax the margins (the robot is
+    dithering between barriers)."""
     relaxed_margin: float = 0.02
     """Localised: the pose's std (up to this) is added to the margins of the barriers."""
     """Localised: the barrier keeps the robot centre this far inside (field line + robot radius)."""
@@ -384,11 +396,13 @@ class ScriptedPolicy:
 
     # ------------------------------------------------------------------ interface
     def reset(self) -> None:
+        p = self.params
         self._state = State.SEARCH
         self._state_since = 0.0
         self._last_transition: tuple[str, str, str, float] | None = None
         self._t = 0.0
         self._prev_time_left: float | None = None
+        self._prev_velocity: tuple[float, float, float] | None = None
         self._odom = Pose2D(0.0, 0.0, 0.0)  # start frame
         self._turned = 0.0
         self._ball_unseen_in_view = 0.0
@@ -401,13 +415,15 @@ class ScriptedPolicy:
         self._waypoint: tuple[str, np.ndarray, bool] | None = None  # (frame, point, turn there)
         self._pose: Pose2D | None = None
         self._pose_est: Pose2D | None = None
+        self._pose_fit: PoseFit | None = None
+        self._goal_map = GoalMap(p.goal_lateral_ratio, p.map_forget_distance, p.map_forget_turn, p.pose_gate,
+                                 p.pose_gate_after, p.pose_reset_after)
         self._pose_measurements = 0
         self._blocked_for = 0.0
         self._narrow_for = 0.0
         self._relaxed = False
+        self._closest: tuple[float, float] | None = None  # (nearest gap to the ball, when) of this approach
         self._dt = 0.0
-        self._pose_var = 0.0
-        self._heading_var = 0.0
         self._approach_plan: dict | None = None
         self._aim: dict[str, float] | None = None
         self._kicks = 0
@@ -443,8 +459,15 @@ class ScriptedPolicy:
         slots, proprio = decode(obs)
         dt = self._advance_clock(proprio)
         self._dt = dt
-        self._update_pose(slots, proprio, dt)
-        self._update_ball_memory(slots, proprio, dt)
+        # The velocities are end-of-step readings; the motion over the step is their trapezoid mean
+        # (exact under constant acceleration; the end readings alone bias the heading at every turn).
+        prev = self._prev_velocity or (proprio.vx, proprio.vy, proprio.omega)
+        self._prev_velocity = (proprio.vx, proprio.vy, proprio.omega)
+        motion = Proprioception(0.5 * (prev[0] + proprio.vx), 0.5 * (prev[1] + proprio.vy),
+                                0.5 * (prev[2] + proprio.omega), proprio.ball_sensor, proprio.time_left)
+        self._integrate_odometry(motion, dt)
+        self._update_pose(slots, motion, dt)
+        self._update_ball_memory(slots, motion, dt)
         cmd = self._step(slots, proprio)
         if not (self._state is State.CAPTURE and proprio.ball_sensor):
             # (The last few centimetres onto a ball at the dribbler are safe by geometry: the ball lies in
@@ -517,66 +540,35 @@ class ScriptedPolicy:
                             dribbler=cmd.dribbler, kick_speed=cmd.kick_speed)
 
     def _update_pose(self, slots: dict[str, SlotView], proprio: Proprioception, dt: float) -> None:
-        """Attack-frame pose: predicted with the odometry velocities, corrected by each pose measured from
-        the visible goal points, with Kalman gains from scalar variances (position, heading). The
-        measurement variances follow from the points' reported sigmas: heading std ~ sqrt(2) sigma / goal
-        width, position std ~ sigma plus distance x heading std. Outliers (false detections) are gated."""
+        """Attack-frame pose from the goal points mapped in the odometry frame (``policies.goal_map``): every
+        visible goal point within ``max_localise_distance`` is added to the map (false detections are
+        gated), the map fades with the motion, and the pose is the map's fit to the goal geometry."""
         p = self.params
-        pose = self._pose_est
-        if pose is not None:
-            c, s = math.cos(pose.theta), math.sin(pose.theta)
-            step = math.hypot(proprio.vx, proprio.vy) * dt
-            turn = abs(proprio.omega) * dt
-            pose = Pose2D(pose.x + (c * proprio.vx - s * proprio.vy) * dt,
-                          pose.y + (s * proprio.vx + c * proprio.vy) * dt,
-                          wrap(pose.theta + proprio.omega * dt))
-            self._pose_var += (p.odometry_drift * step) ** 2
-            self._heading_var += (p.odometry_drift * turn) ** 2
-        meas = localise(slots, p.field, visible_only=True)
-        if meas is not None:
-            d = math.hypot(p.field.half_length - meas.x, meas.y)
-            if d > p.max_localise_distance:
-                meas = None  # too far: the posts' range noise makes the pose worthless
-        if meas is not None:
-            # Measurement variances from the reported point sigmas: the heading comes from the spread of
-            # two points across the goal (baseline b), the position from the points and the heading lever.
-            used = [slots[n] for n in ("goal_post_left", "goal_post_right", "goal_centre") if slots[n].visible]
-            sig = max(float(np.mean([u.sigma for u in used])), 0.005)
-            both_posts = slots["goal_post_left"].visible and slots["goal_post_right"].visible
-            baseline = p.field.goal_width if both_posts else p.field.goal_width / 2
-            r_th = min((math.sqrt(2.0) * sig / baseline) ** 2 / max(len(used) - 1, 1), 1.0)
-            r_pos = sig**2 / len(used) + d * d * r_th
-            if pose is not None and self._pose_measurements >= p.pose_gate_after:
-                innovation = math.hypot(meas.x - pose.x, meas.y - pose.y)
-                if innovation > p.pose_gate * math.sqrt(self._pose_var + r_pos):
-                    meas = None  # an outlier (a false goal detection): ignore it
-                    self._pose_rejections += 1
-                    if self._pose_rejections >= p.pose_reset_after:
-                        # Many in a row: the estimate itself is wrong. Start again.
-                        pose, self._pose_measurements, self._pose_rejections = None, 0, 0
-                else:
-                    self._pose_rejections = 0
-        if meas is not None:
+        gm = self._goal_map
+        gm.forget(math.hypot(proprio.vx, proprio.vy) * dt, proprio.omega * dt)
+        o = self._odom
+        odom = (o.x, o.y, o.theta)
+        seen = False
+        for name in GOAL_POINTS:
+            v = slots[name]
+            if v.visible and math.hypot(v.x, v.y) <= p.max_localise_distance:
+                gm.add(name, odom, v.x, v.y, max(v.sigma, 0.005))
+                seen = True
+        if seen:
             self._pose_measurements += 1
-            if pose is None:
-                pose = meas
-                self._pose_var, self._heading_var = r_pos, r_th
-            else:
-                kp = self._pose_var / (self._pose_var + r_pos)
-                kt = self._heading_var / (self._heading_var + r_th)
-                pose = Pose2D(pose.x + kp * (meas.x - pose.x), pose.y + kp * (meas.y - pose.y),
-                              wrap(pose.theta + kt * wrap(meas.theta - pose.theta)))
-                self._pose_var *= 1 - kp
-                self._heading_var *= 1 - kt
-        self._pose_est = pose
-        self._pose = pose if pose is not None and self.pose_sigma <= p.max_pose_sigma else None
+        f = p.field
+        g = f.goal_width / 2
+        refs = {"goal_centre": (f.half_length, 0.0), "goal_post_left": (f.half_length, g),
+                "goal_post_right": (f.half_length, -g)}
+        fit = gm.fit(odom, refs)
+        self._pose_fit = fit
+        self._pose_est = None if fit is None else Pose2D(fit.x, fit.y, fit.theta)
+        self._pose = self._pose_est if fit is not None and fit.position_sigma <= p.max_pose_sigma else None
 
     @property
     def pose_sigma(self) -> float:
-        """Std (m) of the localised position, including the heading error carried over 2 m; inf if none."""
-        if self._pose_est is None:
-            return float("inf")
-        return math.sqrt(self._pose_var + 4.0 * self._heading_var)
+        """Std (m) of the localised position; inf if none."""
+        return float("inf") if self._pose_fit is None else self._pose_fit.position_sigma
 
     # ------------------------------------------------------------------ bookkeeping
     def _advance_clock(self, proprio: Proprioception) -> float:
@@ -586,15 +578,19 @@ class ScriptedPolicy:
             dt = 0.0
         self._prev_time_left = tl
         self._t += dt
-        self._turned += abs(proprio.omega) * dt
-        o = self._odom
-        c, s = math.cos(o.theta), math.sin(o.theta)
-        self._odom = Pose2D(
-            o.x + (c * proprio.vx - s * proprio.vy) * dt,
-            o.y + (s * proprio.vx + c * proprio.vy) * dt,
-            wrap(o.theta + proprio.omega * dt),
-        )
         return dt
+
+    def _integrate_odometry(self, motion: Proprioception, dt: float) -> None:
+        """Dead reckoning in the start frame (midpoint heading)."""
+        self._turned += abs(motion.omega) * dt
+        o = self._odom
+        mid = o.theta + 0.5 * motion.omega * dt
+        c, s = math.cos(mid), math.sin(mid)
+        self._odom = Pose2D(
+            o.x + (c * motion.vx - s * motion.vy) * dt,
+            o.y + (s * motion.vx + c * motion.vy) * dt,
+            wrap(o.theta + motion.omega * dt),
+        )
 
     def _go(self, state: State, reason: str) -> None:
         if state is self._state:
@@ -605,6 +601,7 @@ class ScriptedPolicy:
         if state not in (State.APPROACH, State.CAPTURE):
             self._relaxed = False
             self._blocked_for = 0.0
+            self._closest = None
         self._turned = 0.0
         if state is not State.CAPTURE:
             self._approach_plan = None
@@ -622,7 +619,10 @@ class ScriptedPolicy:
         p = self.params
         track = self._ball_track
         if track is not None:  # move with the robot: previous robot frame -> current
-            dx, dy, dth = proprio.vx * dt, proprio.vy * dt, proprio.omega * dt
+            dth = proprio.omega * dt
+            ch, sh = math.cos(0.5 * dth), math.sin(0.5 * dth)
+            dx = (ch * proprio.vx - sh * proprio.vy) * dt
+            dy = (sh * proprio.vx + ch * proprio.vy) * dt
             c, s_ = math.cos(dth), math.sin(dth)
             px, py = track[0] - dx, track[1] - dy
             track = np.array([c * px + s_ * py, -s_ * px + c * py])
@@ -946,6 +946,10 @@ class ScriptedPolicy:
         ball = slots["ball"]
         bearing = ball.bearing
         gap = ball.distance - p.ball_offset  # how far the ball centre is beyond its held position
+        if self._closest is None or gap < self._closest[0] - 0.05:
+            self._closest = (gap, self._t)
+        elif self._t - self._closest[1] > p.no_progress_time:
+            self._relaxed = True  # the barriers keep the robot from a ball in a tight spot: accept the risk
         if self._state is State.APPROACH:
             standoff = self._standoff_target(slots)
             if standoff is not None and gap > 0.1:
@@ -1042,8 +1046,7 @@ class ScriptedPolicy:
         return None if not pts else np.mean(pts, axis=0)
 
     def _carry_towards(self, goal: np.ndarray, proprio: Proprioception) -> RobotCommand:
-        """Not localised but the goal seen: dribble the ball towards it (turning about the ball to face it)
-        until the robot is near enough to localise itself; the localised carry then takes over."""
+        """Not localised but the goal seen: dribble the ball towards it (turning in place to face it) until the robot is near enough to localise itself; the localised carry then takes over."""
         p = self.params
         to_goal = goal - np.array([p.ball_offset, 0.0])
         dist = float(np.hypot(*to_goal))
@@ -1053,7 +1056,10 @@ class ScriptedPolicy:
         v = 0.0
         if dist > p.raw_stop_distance:
             v = min(p.hold_speed, math.sqrt(2 * p.hold_accel * (dist - p.raw_stop_distance))) * max(0.0, math.cos(aim_err)) ** 2
-        return RobotCommand(vx=v, vy=-omega * p.ball_offset, omega=omega, dribbler=True)
+        # Towards the goal (not along the heading, which is still turning), and turning in place rather
+        # than about the ball: unlocalised, a defense area or a line may be just beside the robot.
+        ux, uy = to_goal / max(dist, 1e-6)
+        return RobotCommand(vx=v * ux, vy=v * uy, omega=omega, dribbler=True)
 
     def _carry(self, slots: dict[str, SlotView], proprio: Proprioception) -> RobotCommand:
         p = self.params
