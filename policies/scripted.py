@@ -24,6 +24,9 @@ explore     drive to the next exploration waypoint, then search again. Localised
             nearest unvisited point first, never near a defense area or a field line. Not localised: a
             star of out-and-back legs of growing length around the start point (the field's position is
             unknown, so every leg is a risk; going back to the start point is not);
+localise    (scoring tasks) about to approach the ball without a pose: turn to the goal's mapped position and
+            watch it until the pose is good enough (at most ``look_budget`` s per trial), since the defense
+            areas are invisible until then;
 approach    drive to the ball facing it, slowing down as it gets near; localised, from a direction that
             keeps the robot out of the defense areas and inside the field;
 capture     dribbler on, creep onto the ball with the flat front centred on it until the break-beam fires;
@@ -85,6 +88,7 @@ class State(str, Enum):
     CARRY = "carry"
     KICK = "kick"
     FOLLOW = "follow"
+    LOCALISE = "localise"
 
 
 @dataclass(frozen=True)
@@ -127,6 +131,9 @@ class ScriptedParams:
     """The goal map's information fades by exp(-(distance / map_forget_distance + turn / map_forget_turn))
     with the motion (m, rad), so that odometry drift does not pile up."""
     max_pose_sigma: float = 0.35
+    look_budget: float = 3.0
+    """Scoring tasks: at most this long per trial in ``localise`` (watching the goal before an approach)."""
+    look_omega: float = 2.0
     """The pose is used (barriers, planning, kicking) only while its std is below this."""
     ball_confirm_frames: int = 2
     """A newly seen ball is trusted after this many consecutive detections (false positives are single)."""
@@ -427,6 +434,7 @@ class ScriptedPolicy:
         self._approach_plan: dict | None = None
         self._aim: dict[str, float] | None = None
         self._kicks = 0
+        self._look_time = 0.0
         self._search_dir = 1.0
         self._search_with_ball = False
         self._sensor_since: float | None = None
@@ -716,10 +724,23 @@ class ScriptedPolicy:
                 self._go(State.CARRY, "goal found")
             elif not with_ball and self._ball_known(slots) and not self._scanning(slots):
                 self._go(State.APPROACH, "ball known")
-        elif s in (State.APPROACH, State.CAPTURE) and not self._ball_known(slots):
+        elif s in (State.APPROACH, State.CAPTURE, State.LOCALISE) and not self._ball_known(slots):
             self._go(State.SEARCH, "ball lost from sight")
 
         s = self._state
+        if s is State.APPROACH and scoring and self._pose is None and self._look_time < p.look_budget \
+                and self._mapped_goal() is not None:
+            self._go(State.LOCALISE, "no pose: watch the goal before approaching")
+        elif s is State.LOCALISE:
+            if self._pose is not None:
+                self._go(State.APPROACH, "localised")
+            elif self._look_time >= p.look_budget or self._mapped_goal() is None:
+                self._go(State.APPROACH, "look budget spent, approaching without a pose")
+        s = self._state
+        if s is State.LOCALISE:
+            self._look_time += self._dt
+            goal = self._mapped_goal()
+            return RobotCommand(omega=_clip(p.heading_gain * math.atan2(goal[1], goal[0]), p.look_omega))
         if s is State.SEARCH:
             return self._search(slots, with_ball)
         if s is State.EXPLORE:
@@ -731,6 +752,17 @@ class ScriptedPolicy:
         if s is State.HOLD:
             return RobotCommand(dribbler=True)
         return self._carry(slots, proprio)
+
+    def _mapped_goal(self) -> np.ndarray | None:
+        """The target goal's centre (robot frame) from the goal map (the mean of the mapped posts if the
+        centre is not mapped), or None."""
+        o = self._odom
+        est = self._goal_map.estimate("goal_centre")
+        if est is not None:
+            return o.to_local(est[0])
+        posts = [self._goal_map.estimate(n) for n in ("goal_post_left", "goal_post_right")]
+        posts = [e[0] for e in posts if e is not None]
+        return None if not posts else o.to_local(np.mean(posts, axis=0))
 
     def _scanning(self, slots: dict[str, SlotView]) -> bool:
         """Scoring tasks: the first search turn continues after the ball is seen until the goal is known or
@@ -854,10 +886,14 @@ class ScriptedPolicy:
         if pose is None or self.task == "grab_ball":  # only the scoring tasks forbid the defense areas
             return target
         p = self.params
-        grow = p.robot.radius + p.defense_margin
+        grow = p.robot.radius + (p.relaxed_margin if self._relaxed else p.defense_margin)
         here = (pose.x, pose.y)
-        goal = pose.to_parent(target)
+        # Where the robot centre ends up: behind the ball by the dribbler offset.
+        n = max(float(np.hypot(*target)), 1e-6)
+        goal = pose.to_parent(np.asarray(target) * max(n - p.ball_offset, 0.0) / n)
         for rect in defense_rects(p.field, grow):
+            if _point_rect_distance(goal, rect) == 0.0 and _point_rect_distance(here, rect) > 0.0:
+                continue  # no detour reaches it; the barriers decide how near the robot may go
             if _point_rect_distance(here, rect) == 0.0:
                 # Inside the grown area (odometry drift or a push): leave it the shortest way.
                 x_lo, x_hi, y_lo, y_hi = rect
@@ -1036,8 +1072,12 @@ class ScriptedPolicy:
         return max(candidates, key=score)
 
     def _raw_goal(self, slots: dict[str, SlotView]) -> np.ndarray | None:
-        """The target goal centre in the robot frame from the goal slots themselves (no localisation): the
-        centre if known, else the mean of the known posts; None if none is known or all are stale."""
+        """The target goal centre in the robot frame without localisation: from the goal map (its gate keeps
+        false detections out), else from the goal slots themselves (the centre if known, else the mean of
+        the known posts); None if none is known or all are stale."""
+        mapped = self._mapped_goal()
+        if mapped is not None:
+            return mapped
         pts = [np.array([slots[n].x, slots[n].y]) for n in ("goal_centre",)
                if slots[n].known and slots[n].age < self.params.raw_goal_max_age]
         if not pts:
@@ -1046,7 +1086,8 @@ class ScriptedPolicy:
         return None if not pts else np.mean(pts, axis=0)
 
     def _carry_towards(self, goal: np.ndarray, proprio: Proprioception) -> RobotCommand:
-        """Not localised but the goal seen: dribble the ball towards it (turning in place to face it) until the robot is near enough to localise itself; the localised carry then takes over."""
+        """Not localised but the goal seen: dribble the ball towards it (turning in place to face it) until
+        the robot is near enough to localise itself; the localised carry then takes over."""
         p = self.params
         to_goal = goal - np.array([p.ball_offset, 0.0])
         dist = float(np.hypot(*to_goal))
