@@ -23,11 +23,15 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from perception.field import FIELDS
+
 TASKS = ("grab_ball", "empty_goal", "defended_goal")
 DESCRIPTION = "Run the robot program (camera -> perception -> policy -> robot link) for one trial.\n\n" + "\n\n".join(
     __doc__.split("\n\n")[1:3])
 SIM_WATCHDOG_TIMEOUT = 1.0
 """--sim: frame / percept deadline (s) unless --watchdog-timeout is given (the world waits for the program)."""
+SIM_DEFAULT_FIELD = "challenge_2021"
+"""--sim without --config or --field plays on the Vision Blackout challenge's field."""
 SIM_REPLY_TIMEOUT = 1.5
 """--sim: seconds without a reply from the simulator peer before the watchdog stops the robot."""
 
@@ -48,6 +52,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sim", action="store_true", help="drive the simulated robot (hardware.sim_peer) instead")
     p.add_argument("--task", choices=TASKS, default=None, help="task of the trial (default: the config's)")
     p.add_argument("--seed", type=int, default=0, help="--sim: the start state's seed")
+    p.add_argument("--field", default=None, choices=sorted(FIELDS),
+                   help="the field (overrides the config's [field]; --sim without --config: challenge_2021, "
+                        "the 4 x 3 m field of the Vision Blackout challenge)")
     p.add_argument("--replay", type=Path, default=None,
                    help="a recorded run directory, a video file or an image folder (dry-run link)")
     p.add_argument("--detector", type=Path, default=None, help="override the detector model")
@@ -111,8 +118,14 @@ def _load(args: argparse.Namespace):
     recording = cfg.recording
     if args.record is not None:
         recording = replace(recording, dir=args.record.resolve())
+    field_geometry = cfg.field
+    field_name = getattr(args, "field", None)
+    if field_name is not None:
+        field_geometry = FIELDS[field_name]
+    elif args.sim and args.config is None:
+        field_geometry = FIELDS[SIM_DEFAULT_FIELD]
     return replace(cfg, trial=trial, policy=policy, safety=safety, link=link, perception=perception,
-                   recording=recording), recording_dir
+                   recording=recording, field=field_geometry), recording_dir
 
 
 def _recording_dir(path: Path) -> Path | None:
@@ -135,14 +148,20 @@ def _config_from_recording(directory: Path):
         "trial": {k: v for k, v in summary["trial"].items() if v is not None},
         "limits": summary["limits"],
     }
+    if "field" in summary:  # recorded by versions that know the field
+        from hardware.config import FIELD_SIZES
+
+        rec = summary["field"]
+        name = str(rec.get("name", "division_b")).removesuffix("_custom")
+        data["field"] = {"name": name if name in FIELDS else "division_b", **{k: rec[k] for k in FIELD_SIZES if k in rec}}
     return parse_config(data, directory, where=f"recording {directory}")
 
 
 def build_policy(cfg):
     if cfg.policy.scripted_task is not None:
-        from policies.scripted import make_scripted_policy
+        from policies.scripted import ScriptedParams, make_scripted_policy
 
-        return make_scripted_policy(cfg.policy.scripted_task)
+        return make_scripted_policy(cfg.policy.scripted_task, ScriptedParams(field=cfg.field))
     from policies.onnx_policy import OnnxPolicy
 
     return OnnxPolicy(cfg.policy.onnx_path)
@@ -183,7 +202,7 @@ def run(args: argparse.Namespace, log=_log):
     from hardware.links import DryRunLink, RobotState
     from hardware.runner import QueueSignal, Recorder, Runner, UdpRefereeSignal, read_log
     from hardware.watchdog import Watchdog
-    from perception.pipeline import PerceptionPipeline
+    from perception.pipeline import PerceptionPipeline, PipelineConfig
 
     if args.sim and args.replay is not None:
         raise ValueError("--sim and --replay exclude each other")
@@ -203,7 +222,7 @@ def run(args: argparse.Namespace, log=_log):
             stack.callback(start.close)
             try:
                 peer = SimPeer(cfg.trial.task, seed=args.seed, referee_port=start.address[1],
-                               trial_time=cfg.trial.time_limit + 1.0)
+                               trial_time=cfg.trial.time_limit + 1.0, env_kwargs={"field": cfg.field})
             except ModuleNotFoundError as exc:
                 raise ValueError(f"--sim needs the simulator installed (gymnasium, pymunk): {exc}") from exc
             stack.callback(peer.close)
@@ -237,7 +256,8 @@ def run(args: argparse.Namespace, log=_log):
             link = build_link(cfg)
             stack.callback(link.close)
             source = None
-        pipeline = PerceptionPipeline.from_files(cfg.camera.calibration, cfg.perception.detector, cfg.perception.regression)
+        pipeline = PerceptionPipeline.from_files(cfg.camera.calibration, cfg.perception.detector, cfg.perception.regression,
+                                                 config=PipelineConfig(field=cfg.field))
         providers = list(getattr(pipeline.detector, "providers", []))
         log(f"detector {cfg.perception.detector} on {', '.join(providers) or 'unknown providers'}")
         policy = build_policy(cfg)

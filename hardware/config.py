@@ -14,6 +14,7 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Mapping
 
+from perception.field import DIVISION_B, FIELDS, FieldGeometry
 from ssl_blackout_env.action import RULE_MAX_KICK_SPEED, CommandLimits
 
 if sys.version_info >= (3, 11):
@@ -142,6 +143,8 @@ class RobotConfig:
     start: StartConfig = field(default_factory=StartConfig)
     trial: TrialConfig = field(default_factory=TrialConfig)
     recording: RecordingConfig = field(default_factory=RecordingConfig)
+    field: FieldGeometry = DIVISION_B
+    """The field the robot plays on (the policy's map of lines and defense areas, the pipeline's range)."""
     source: Path | None = None
     """The file this configuration was read from."""
 
@@ -150,7 +153,9 @@ class RobotConfig:
 
 
 # --- parsing ------------------------------------------------------------------------------------------
-_SECTIONS = ("camera", "perception", "policy", "link", "limits", "safety", "start", "trial", "recording")
+_SECTIONS = ("camera", "perception", "policy", "link", "limits", "safety", "start", "trial", "recording", "field")
+FIELD_SIZES: tuple[str, ...] = ("length", "width", "goal_width", "goal_depth", "defense_width", "defense_depth",
+                                "boundary_width")
 
 
 class _Section:
@@ -351,7 +356,16 @@ def parse_config(data: Mapping[str, Any], base_dir: Path, where: str = "config",
     if recording.dir is not None and recording.dir.exists() and not recording.dir.is_dir():
         raise r._err("dir", f"exists and is not a directory: {recording.dir}")
 
-    return RobotConfig(camera, perception, policy, link, limits, safety, start, trial, recording)
+    fd = sec["field"]
+    fd.check_keys(("name",) + FIELD_SIZES)
+    base = FIELDS[fd.str("name", DIVISION_B.name, tuple(FIELDS))]
+    sizes = {k: fd.number(k, getattr(base, k), 0.0, 30.0, lo_open=True) for k in FIELD_SIZES if fd.has(k)}
+    try:
+        field_geometry = replace(base, name=base.name if not sizes else f"{base.name}_custom", **sizes)
+    except ValueError as exc:
+        raise ConfigError(f"{where}: [field] {exc}") from None
+
+    return RobotConfig(camera, perception, policy, link, limits, safety, start, trial, recording, field_geometry)
 
 
 def load_config(path: str | Path, check_files: bool = True) -> RobotConfig:

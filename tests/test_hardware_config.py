@@ -94,6 +94,10 @@ EXTRA_REFUSED = [
     ("[recording]\nvideo = \"yes\"", ConfigError, "true or false"),
     ("[recording]\nsize = 3", ConfigError, "unknown key(s) 'size' in [recording]"),
     ("limits = 3", ConfigError, "[limits] must be a table"),
+    ("[field]\nname = \"moon\"", ConfigError, "[field] name: must be one of"),
+    ("[field]\nlength = 0", ConfigError, "[field] length: must be in (0.0"),
+    ("[field]\ngoal_width = 7.0", ConfigError, "[field] FieldGeometry.goal_width"),
+    ("[field]\nlines = 2", ConfigError, "unknown key(s) 'lines' in [field]"),
 ]
 
 
@@ -129,3 +133,12 @@ def test_recording_dir_that_is_a_file(tmp_path):
     (tmp_path / "runs").write_text("")
     with pytest.raises(ConfigError, match="not a directory"):
         load_config(write(tmp_path, BASE + '[recording]\ndir = "runs"\n'))
+
+
+def test_field_section(tmp_path):
+    assert load_config(write(tmp_path, BASE)).field.name == "division_b"
+    cfg = load_config(write(tmp_path, BASE + '[field]\nname = "challenge_2021"\n'))
+    assert (cfg.field.name, cfg.field.length, cfg.field.goal_width) == ("challenge_2021", 4.0, 0.7)
+    cfg = load_config(write(tmp_path, BASE + '[field]\nlength = 6.0\nwidth = 4.0\n'))
+    assert (cfg.field.length, cfg.field.width, cfg.field.goal_width) == (6.0, 4.0, 1.0)
+    assert cfg.field.name == "division_b_custom"

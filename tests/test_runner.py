@@ -117,7 +117,7 @@ def constant_detector(path: Path, box) -> Path:
 
 def args(**kw) -> Namespace:
     base = dict(config=None, sim=False, task=None, seed=0, replay=None, detector=None, time_limit=None,
-                record=None, max_frames=None, watchdog_timeout=None)
+                record=None, max_frames=None, watchdog_timeout=None, field=None)
     base.update(kw)
     return Namespace(**base)
 
@@ -358,13 +358,22 @@ def test_sim_in_the_loop_over_udp_link(tmp_path):
 
 @pytest.mark.skipif(not SHIPPED_MODEL.is_file(), reason="needs the trained detector models/detector.onnx")
 def test_run_on_robot_sim_grab_ball_succeeds():
-    """The script end to end with the shipped detector and the scripted policy. Seed 1 starts the ball 0.9 m
-    in front of the robot, within the detector's reach; from far starts (seed 0: 4.7 m, beyond the pipeline's
-    4 m range) the trial can fail, and then the script exits 1 (see the next test)."""
-    proc = subprocess.run([sys.executable, str(ROOT / "hardware" / "run_on_robot.py"), "--sim", "--task", "grab_ball",
-                           "--seed", "1"], capture_output=True, text=True, timeout=300)
+    """The issue's acceptance command as it stands, end to end with the shipped detector and the scripted
+    policy on the default --sim field (challenge_2021); a failed trial would exit 1 (see the next test)."""
+    proc = subprocess.run([sys.executable, str(ROOT / "hardware" / "run_on_robot.py"), "--sim", "--task", "grab_ball"],
+                          capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "trial ended: success" in proc.stderr and '"success": true' in proc.stderr
+
+
+def test_sim_field_defaults_to_the_challenge_field_and_follows_the_config(tmp_path):
+    from hardware.cli import _load
+
+    assert _load(args(sim=True, task="grab_ball"))[0].field.name == "challenge_2021"
+    assert _load(args(sim=True, task="grab_ball", field="division_b"))[0].field.name == "division_b"
+    cfg_file = tmp_path / "robot.toml"
+    cfg_file.write_text('[policy]\nmodel = "scripted:grab_ball"\n[field]\nname = "division_a"\n')
+    assert _load(args(sim=True, config=cfg_file))[0].field.name == "division_a"
 
 
 def test_sim_exit_code_is_1_unless_the_task_succeeded(tmp_path):
