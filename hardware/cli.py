@@ -23,14 +23,14 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from perception.field import FIELDS
+from perception.field import CHALLENGE_FIELD, FIELDS
 
 TASKS = ("grab_ball", "empty_goal", "defended_goal")
 DESCRIPTION = "Run the robot program (camera -> perception -> policy -> robot link) for one trial.\n\n" + "\n\n".join(
     __doc__.split("\n\n")[1:3])
 SIM_WATCHDOG_TIMEOUT = 1.0
 """--sim: frame / percept deadline (s) unless --watchdog-timeout is given (the world waits for the program)."""
-SIM_DEFAULT_FIELD = "challenge_2021"
+SIM_DEFAULT_FIELD = CHALLENGE_FIELD
 """--sim without --config or --field plays on the Vision Blackout challenge's field."""
 SIM_REPLY_TIMEOUT = 1.5
 """--sim: seconds without a reply from the simulator peer before the watchdog stops the robot."""

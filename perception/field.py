@@ -251,6 +251,9 @@ CHALLENGE_2021 = FieldGeometry(
 )
 
 FIELDS: dict[str, FieldGeometry] = {f.name: f for f in (DIVISION_B, DIVISION_A, CHALLENGE_2021)}
+CHALLENGE_FIELD = CHALLENGE_2021.name
+"""The Vision Blackout challenge's field: the default of the policy benchmark, policy training and ``run --sim``
+(the env itself defaults to Division B)."""
 
 
 def get_field(name_or_field: "str | FieldGeometry") -> FieldGeometry:
@@ -267,6 +270,7 @@ BALL = BallSpec()
 ROBOT = RobotSpec()
 
 __all__ = [
+    "CHALLENGE_FIELD",
     "BallSpec",
     "RobotSpec",
     "FieldGeometry",

@@ -35,7 +35,8 @@ the target goal's centre. The estimate is the tracked goal once seen, else the h
 Measurements of the other goal are ignored. A goal box seen obliquely has two readings (which post is nearer,
 ``GoalMeasurement.alternative``): with a goal track the one whose posts lie nearer the tracked posts is used;
 without one the track starts from the reading whose centre is nearer the hint, or with no hint once both
-readings agree (a view from in front of the goal).
+readings agree (a view from in front of the goal). A second track follows the other reading; since only the
+true geometry stays put as the robot moves, the two swap when the other explains the measurements better.
 """
 
 from __future__ import annotations
@@ -93,6 +94,11 @@ class TrackerConfig:
     goal_ambiguity: float = 0.3
     """With no goal estimate and no hint, a goal measurement whose readings (``alternative``) place a post
     farther apart than this (m) does not start the goal track; a later, clearer view will."""
+    goal_evidence_decay: float = 0.95
+    goal_swap_margin: float = 6.0
+    goal_swap_min_updates: int = 8
+    """Mirrored goal readings: the evidence of each hypothesis decays by ``goal_evidence_decay`` per update;
+    see ``Tracker._update_goal``."""
 
     def __post_init__(self) -> None:
         for name in (
@@ -114,7 +120,11 @@ class TrackerConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"TrackerConfig.{name} must be a finite number > 0, got {v!r}")
-        for name in ("ball_reacquire_frames", "max_robot_tracks"):
+        if not 0.0 < self.goal_evidence_decay < 1.0:
+            raise ValueError(f"TrackerConfig.goal_evidence_decay must be in (0, 1), got {self.goal_evidence_decay!r}")
+        if not (math.isfinite(self.goal_swap_margin) and self.goal_swap_margin >= 0):
+            raise ValueError(f"TrackerConfig.goal_swap_margin must be a finite number >= 0, got {self.goal_swap_margin!r}")
+        for name in ("ball_reacquire_frames", "max_robot_tracks", "goal_swap_min_updates"):
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 1):
                 raise ValueError(f"TrackerConfig.{name} must be an integer >= 1, got {v!r}")
@@ -210,6 +220,9 @@ class Tracker:
         used only to tell the target goal from the other one (see the module docstring)."""
         self._ball: _Track | None = None
         self._goal: _Track | None = None
+        self._goal_alt: _Track | None = None  # the mirrored reading of an oblique first view
+        self._goal_evidence = np.zeros(2)  # decayed sums of normalised innovations (main, alternative)
+        self._goal_alt_updates = 0
         self._robots: list[_Track] = []
         self._hint: np.ndarray | None = None
         self._hint_cov = np.eye(2) * self.config.hint_sigma**2
@@ -281,8 +294,9 @@ class Tracker:
             t.age += dt
             t.seen_now = False
 
-        if self._goal is not None:
-            t = self._goal
+        for t in (self._goal, self._goal_alt):
+            if t is None:
+                continue
             left = R @ (t.x[:2] - d)
             right = R @ (t.x[2:] - d)
             A = np.zeros((4, 4))
@@ -412,9 +426,9 @@ class Tracker:
         db = float(np.hypot(*(self._goal_measurement_centre(b) - ref[0])))
         return a if da <= db else b
 
-    def _post_distance(self, g: GoalMeasurement) -> float:
-        """Summed distance of ``g``'s posts to the tracked posts (m)."""
-        t = self._goal
+    def _post_distance(self, g: GoalMeasurement, track: _Track | None = None) -> float:
+        """Summed distance of ``g``'s posts to the posts of ``track`` (default: the goal track) (m)."""
+        t = self._goal if track is None else track
         total = 0.0
         if g.post_left is not None:
             total += float(np.hypot(*(g.post_left.xy - t.x[:2])))
@@ -423,33 +437,81 @@ class Tracker:
         return total
 
     def _update_goal(self, goals: tuple[GoalMeasurement, ...]) -> None:
+        """Assign the target goal's measurement and update its track. An oblique first view has two readings
+        (which post is nearer); the track follows one and a second track follows the mirrored one. Only the
+        true geometry stays consistent as the robot moves (the wrong reading's posts move with the viewpoint),
+        so the track whose measurements keep surprising it less (decayed normalised innovations) wins: the
+        tracks swap when the other's evidence is better by ``goal_swap_margin`` after
+        ``goal_swap_min_updates`` joint updates."""
         if not goals:
             return
         c = self.config
         ref = self._goal_reference()
-        resolved = [self._resolve(g, ref) for g in goals]
         candidates = []
-        for g in resolved:
+        for raw in goals:
+            g = self._resolve(raw, ref)
             if g is None:
                 continue
             centre = self._goal_measurement_centre(g)
             dist = 0.0 if ref is None else float(np.hypot(*(centre - ref[0])))
             if dist <= c.goal_assign_radius:
-                candidates.append((dist, -g.confidence, g))
+                candidates.append((dist, -g.confidence, g, raw))
         if not candidates:
             return
         candidates.sort(key=lambda item: (item[0], item[1]))
-        g = candidates[0][2]
+        _, _, g, raw = candidates[0]
+        other = self._other_reading(raw, g)
         if self._goal is None and (g.post_left is None or g.post_right is None):
             return  # a goal track starts from a fully visible goal (both posts), so the centre is right
         if self._goal is None:
-            P = np.zeros((4, 4))
-            P[:2, :2] = _measurement_cov(g.post_left, c.min_measurement_sigma)
-            P[2:, 2:] = _measurement_cov(g.post_right, c.min_measurement_sigma)
-            self._goal = _Track(x=np.concatenate([g.post_left.xy, g.post_right.xy]), P=P, confidence=g.confidence)
+            self._goal = self._new_goal_track(g)
+            self._goal_alt = self._new_goal_track(other) if other is not None else None
+            self._goal_evidence[:] = 0.0
+            self._goal_alt_updates = 0
             self._hint = None
             return
-        t = self._goal
+        nis_main = self._kalman_goal(self._goal, g)
+        alt = self._goal_alt
+        if alt is None:
+            if other is not None and other.post_left is not None and other.post_right is not None:
+                self._goal_alt = self._new_goal_track(other)
+                self._goal_evidence[:] = 0.0
+                self._goal_alt_updates = 0
+            return
+        # The alternative track takes whichever reading fits it (a frontal view's single reading too).
+        reading = g
+        if other is not None and self._post_distance(other, alt) < self._post_distance(g, alt):
+            reading = other
+        nis_alt = self._kalman_goal(alt, reading)
+        k = c.goal_evidence_decay
+        self._goal_evidence = k * self._goal_evidence + np.array([nis_main, nis_alt])
+        self._goal_alt_updates += 1
+        if self._goal_alt_updates >= c.goal_swap_min_updates and \
+                self._goal_evidence[1] + c.goal_swap_margin < self._goal_evidence[0]:
+            self._goal, self._goal_alt = alt, self._goal
+            self._goal_evidence = self._goal_evidence[::-1].copy()
+
+    @staticmethod
+    def _other_reading(raw: GoalMeasurement, chosen: GoalMeasurement) -> GoalMeasurement | None:
+        """The reading of ``raw`` that was not chosen (None when ``raw`` had one reading, or the two were
+        merged)."""
+        if raw.alternative is None:
+            return None
+        a, b = replace(raw, alternative=None), raw.alternative
+        same_a = chosen.post_left is a.post_left and chosen.post_right is a.post_right
+        same_b = chosen.post_left is b.post_left and chosen.post_right is b.post_right
+        return b if same_a else a if same_b else None
+
+    def _new_goal_track(self, g: GoalMeasurement) -> _Track:
+        c = self.config
+        P = np.zeros((4, 4))
+        P[:2, :2] = _measurement_cov(g.post_left, c.min_measurement_sigma)
+        P[2:, 2:] = _measurement_cov(g.post_right, c.min_measurement_sigma)
+        return _Track(x=np.concatenate([g.post_left.xy, g.post_right.xy]), P=P, confidence=g.confidence)
+
+    def _kalman_goal(self, t: _Track, g: GoalMeasurement) -> float:
+        """Update goal track ``t`` with ``g``'s posts; returns the normalised innovation squared per post."""
+        c = self.config
         rows, zs, Rs = [], [], []
         for k, post in ((0, g.post_left), (2, g.post_right)):
             if post is None:
@@ -466,7 +528,8 @@ class Tracker:
             Rm[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = r
         S = H @ t.P @ H.T + Rm
         innov = z - H @ t.x
-        K = t.P @ H.T @ np.linalg.inv(S)
+        S_inv = np.linalg.inv(S)
+        K = t.P @ H.T @ S_inv
         t.x = t.x + K @ innov
         I_KH = np.eye(4) - K @ H
         t.P = _sym(I_KH @ t.P @ I_KH.T + K @ Rm @ K.T)
@@ -474,6 +537,7 @@ class Tracker:
         t.seen_now = True
         t.hits += 1
         t.confidence = g.confidence
+        return float(innov @ S_inv @ innov) / len(Rs)
 
     def _update_robots(self, robots: tuple[Percept, ...]) -> None:
         c = self.config

@@ -21,6 +21,7 @@ from typing import Any, Callable, Iterable, Protocol, Sequence
 
 import numpy as np
 
+from perception.field import CHALLENGE_FIELD
 from policies.scripted import TASK_NAMES, canonical_task
 
 ENV_IDS: dict[str, str] = {
@@ -78,7 +79,7 @@ def policy_label(spec: str) -> str:
     return f"{p.parent.name}/{p.name}" if p.is_file() else p.name or str(p)
 
 
-def load_policy(spec: str, task: str, field_name: str = "division_b") -> Policy:
+def load_policy(spec: str, task: str, field_name: str = CHALLENGE_FIELD) -> Policy:
     """A policy object for ``task`` from a spec (see ``resolve_policy_path``)."""
     task = canonical_task(task)
     path = resolve_policy_path(spec, task)
@@ -255,7 +256,7 @@ class BenchmarkConfig:
     tasks: tuple[str, ...] = TASK_NAMES
     episodes: int = 100
     obs_mode: str = "state"
-    field_name: str = "division_b"
+    field_name: str = CHALLENGE_FIELD
     seed: int = 0
     workers: int = 0
     """0: one process per CPU core; 1: run in this process."""

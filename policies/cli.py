@@ -7,6 +7,8 @@ import json
 import sys
 from pathlib import Path
 
+from perception.field import CHALLENGE_FIELD
+
 
 def _benchmark(args: argparse.Namespace) -> int:
     from policies.benchmark import BenchmarkConfig, expand_tasks, markdown_table, run_benchmark, write_report
@@ -54,7 +56,8 @@ def register(groups: dict) -> None:
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--obs-mode", default="state", choices=["state", "perception"])
     p.add_argument("--seed", type=int, default=0, help="trial i uses seed S + i")
-    p.add_argument("--field", default="division_b")
+    p.add_argument("--field", default=CHALLENGE_FIELD,
+                   help="field name (default %(default)s, the Vision Blackout challenge's; division_b for the full field)")
     p.add_argument("--noise", choices=["on", "off"], default=None, help="observation noise (default: the env's)")
     p.add_argument("--noise-model", default=None,
                    help="noise-model JSON file (format of ssl_blackout_env/noise_model.json) instead of the shipped one")

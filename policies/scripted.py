@@ -137,6 +137,8 @@ class ScriptedParams:
     """The pose is used (barriers, planning, kicking) only while its std is below this."""
     ball_confirm_frames: int = 2
     """A newly seen ball is trusted after this many consecutive detections (false positives are single)."""
+    known_ball_max_age: float = 0.5
+    """Searching with no ball of its own, the policy takes the observation's remembered ball up to this age (s)."""
     odometry_drift: float = 0.05
     """Std of the odometry per metre travelled (and per radian turned)."""
     pose_settle_measurements: int = 20
@@ -657,6 +659,12 @@ class ScriptedPolicy:
         else:
             self._ball_hits = 0
             self._ball_candidate = None
+            if track is None and ball.known and ball.age <= p.known_ball_max_age and \
+                    self._state in (State.SEARCH, State.EXPLORE):
+                # Seen too briefly to confirm here (a fast search turn), but the observation still carries
+                # it (the perception pipeline's tracker confirms its own tracks): take it.
+                track = np.array([ball.x, ball.y])
+                self._ball_age = ball.age
         if track is not None and not visible_now:
             d = float(np.hypot(*track))
             bearing = math.atan2(track[1], track[0])
@@ -714,6 +722,9 @@ class ScriptedPolicy:
                 self._search_with_ball = True
         elif not holding and (s in (State.HOLD, State.CARRY) or self._with_ball_search()):
             self._search_with_ball = False
+            if not slots["ball"].visible:  # the remembered ball was the one on the dribbler: gone
+                self._ball_track = None
+                slots["ball"] = SlotView(False, False, 0.0, 0.0, 60.0, 5.0)
             self._go(State.APPROACH if self._ball_known(slots) else State.SEARCH, "ball lost from the dribbler")
 
         s = self._state

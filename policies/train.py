@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from perception.field import CHALLENGE_FIELD
 from policies.scripted import TASK_NAMES, canonical_task
 
 ALGOS = ("ppo", "sac")
@@ -44,7 +45,7 @@ class TrainConfig:
     n_envs: int = 8
     tensorboard: str | None = None
     obs_mode: str = "state"
-    field_name: str = "division_b"
+    field_name: str = CHALLENGE_FIELD
     eval_freq: int = 50_000
     """Env steps (all envs together) between evaluations."""
     eval_episodes: int = 10
@@ -392,7 +393,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--n-envs", type=int, default=8)
     parser.add_argument("--tensorboard", default=None, help="TensorBoard log directory")
     parser.add_argument("--obs-mode", default="state", choices=["state", "perception"])
-    parser.add_argument("--field", default="division_b")
+    parser.add_argument("--field", default=CHALLENGE_FIELD, help="field name (default %(default)s)")
     parser.add_argument("--eval-freq", type=int, default=50_000)
     parser.add_argument("--eval-episodes", type=int, default=10)
     parser.add_argument("--checkpoint-freq", type=int, default=100_000)

@@ -20,13 +20,14 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from perception.field import CHALLENGE_FIELD  # noqa: E402
 from policies.benchmark import BenchmarkConfig, run_benchmark, write_report  # noqa: E402
 from policies.scripted import TASK_NAMES  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--field", default="division_b")
+    parser.add_argument("--field", default=CHALLENGE_FIELD, help="field name (default %(default)s)")
     parser.add_argument("--episodes", type=int, default=100, help="trials per task in state mode")
     parser.add_argument("--perception-episodes", type=int, default=20, help="trials per task in perception mode")
     parser.add_argument("--models", default=str(ROOT / "models" / "policies"), help="folder with <task>.onnx")

@@ -206,3 +206,38 @@ def test_bad_inputs_raise():
         tr.reset(goal_hint=np.array([1.0, np.inf]))
     with pytest.raises(ValueError, match="at least one post"):
         GoalMeasurement()
+
+
+def _oblique_readings(pose):
+    """The true and the mirrored reading (near/far posts swapped in range, bearings kept) of a goal with
+    posts at field (4, 0.5) and (4, -0.5), seen from robot ``pose`` (x, y, theta)."""
+    true = [field_to_robot(np.array([4.0, 0.5, 0.0]), pose)[:2], field_to_robot(np.array([4.0, -0.5, 0.0]), pose)[:2]]
+    ranges = [float(np.hypot(*p)) for p in true]
+    mirrored = [p / r * r_other for p, r, r_other in zip(true, ranges, ranges[::-1])]
+    return true, mirrored
+
+
+def test_mirrored_first_reading_is_corrected_by_motion():
+    """An oblique first view whose wrong reading starts the track (the hint favoured it): as the robot drives
+    sideways the mirrored reading's posts move with the viewpoint, the true ones do not, and the track
+    switches to the true geometry."""
+    tr = Tracker(exact_config())
+    pose = np.array([1.0, 1.6, 0.0])
+    true, mirrored = _oblique_readings(pose)
+    wrong_centre = (mirrored[0] + mirrored[1]) / 2
+    tr.reset(goal_hint=wrong_centre)
+    g = GoalMeasurement(meas(mirrored[0], 0.05), meas(mirrored[1], 0.05),
+                        alternative=GoalMeasurement(meas(true[0], 0.05), meas(true[1], 0.05)))
+    out = tr.step(FrameMeasurements(goals=(g,)), OdometryDelta(), DT)
+    assert out["goal_post_left"].x == pytest.approx(mirrored[0][0])
+    step = np.array([0.0, -0.04, 0.0])  # 4 cm to the right per frame
+    for _ in range(40):
+        new_pose = pose + step
+        odom = OdometryDelta.between(pose, new_pose)
+        pose = new_pose
+        true, mirrored = _oblique_readings(pose)
+        g = GoalMeasurement(meas(true[0], 0.05), meas(true[1], 0.05),
+                            alternative=GoalMeasurement(meas(mirrored[0], 0.05), meas(mirrored[1], 0.05)))
+        out = tr.step(FrameMeasurements(goals=(g,)), odom, DT)
+    est = np.array([[out["goal_post_left"].x, out["goal_post_left"].y], [out["goal_post_right"].x, out["goal_post_right"].y]])
+    assert np.abs(est - np.array(true)).max() < 0.05
