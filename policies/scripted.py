@@ -131,6 +131,10 @@ class ScriptedParams:
     """The goal map's information fades by exp(-(distance / map_forget_distance + turn / map_forget_turn))
     with the motion (m, rad), so that odometry drift does not pile up."""
     max_pose_sigma: float = 0.35
+    mirror_decay: float = 0.97
+    mirror_margin: float = 4.0
+    """See ``ScriptedPolicy._update_pose``: the mirrored goal reading takes over when its decayed count of
+    contradictions with the field is this much lower."""
     look_budget: float = 3.0
     """Scoring tasks: at most this long per trial in ``localise`` (watching the goal before an approach)."""
     look_omega: float = 2.0
@@ -333,6 +337,21 @@ def localise(
     return Pose2D(float(x[0]), float(x[1]), wrap(float(x[2])))
 
 
+def mirrored_reading(readings: dict[str, tuple[float, float, float]]) -> dict[str, tuple[float, float, float]]:
+    """The other reading of a goal seen obliquely: both posts keep their bearings and swap their ranges, the
+    centre is their midpoint (robot frame; values (x, y, sigma)). Empty unless both posts are present."""
+    if "goal_post_left" not in readings or "goal_post_right" not in readings:
+        return {}
+    (lx, ly, ls), (rx, ry, rs) = readings["goal_post_left"], readings["goal_post_right"]
+    dl, dr = math.hypot(lx, ly), math.hypot(rx, ry)
+    if dl < 1e-6 or dr < 1e-6:
+        return {}
+    left = (lx * dr / dl, ly * dr / dl, rs)
+    right = (rx * dl / dr, ry * dl / dr, ls)
+    centre = ((left[0] + right[0]) / 2, (left[1] + right[1]) / 2, max(ls, rs) / 2)
+    return {"goal_post_left": left, "goal_post_right": right, "goal_centre": centre}
+
+
 def defense_rects(f: FieldGeometry, grow: float) -> list[tuple[float, float, float, float]]:
     """Both defense areas as (x_lo, x_hi, y_lo, y_hi) in the attack frame, grown by ``grow`` (m)."""
     hl, d, w = f.half_length, f.defense_depth, f.defense_width / 2
@@ -425,8 +444,10 @@ class ScriptedPolicy:
         self._pose: Pose2D | None = None
         self._pose_est: Pose2D | None = None
         self._pose_fit: PoseFit | None = None
-        self._goal_map = GoalMap(p.goal_lateral_ratio, p.map_forget_distance, p.map_forget_turn, p.pose_gate,
-                                 p.pose_gate_after, p.pose_reset_after)
+        self._goal_maps = [GoalMap(p.goal_lateral_ratio, p.map_forget_distance, p.map_forget_turn, p.pose_gate,
+                                   p.pose_gate_after, p.pose_reset_after) for _ in range(2)]
+        self._active = 0  # which goal map is believed: as read (0) or mirrored (1)
+        self._inconsistency = np.zeros(2)
         self._pose_measurements = 0
         self._blocked_for = 0.0
         self._narrow_for = 0.0
@@ -552,28 +573,65 @@ class ScriptedPolicy:
     def _update_pose(self, slots: dict[str, SlotView], proprio: Proprioception, dt: float) -> None:
         """Attack-frame pose from the goal points mapped in the odometry frame (``policies.goal_map``): every
         visible goal point within ``max_localise_distance`` is added to the map (false detections are
-        gated), the map fades with the motion, and the pose is the map's fit to the goal geometry."""
+        gated), the map fades with the motion, and the pose is the map's fit to the goal geometry.
+
+        A camera cannot always tell which post of an obliquely seen goal is the nearer one; a wrong guess
+        mirrors the posts' ranges and with them the pose. So a second map takes the mirrored reading (the two
+        posts' ranges swapped along their bearings), and the field decides: a hypothesis that puts the robot
+        outside the field, a seen ball outside it or (task 3) the defender outside the defense area
+        collects inconsistency (decaying by ``mirror_decay`` per frame); the other takes over when it has
+        ``mirror_margin`` less."""
         p = self.params
-        gm = self._goal_map
-        gm.forget(math.hypot(proprio.vx, proprio.vy) * dt, proprio.omega * dt)
         o = self._odom
         odom = (o.x, o.y, o.theta)
-        seen = False
-        for name in GOAL_POINTS:
-            v = slots[name]
-            if v.visible and math.hypot(v.x, v.y) <= p.max_localise_distance:
-                gm.add(name, odom, v.x, v.y, max(v.sigma, 0.005))
-                seen = True
-        if seen:
+        for gm in self._goal_maps:
+            gm.forget(math.hypot(proprio.vx, proprio.vy) * dt, proprio.omega * dt)
+        readings = {n: (slots[n].x, slots[n].y, max(slots[n].sigma, 0.005)) for n in GOAL_POINTS
+                    if slots[n].visible and math.hypot(slots[n].x, slots[n].y) <= p.max_localise_distance}
+        if readings:
             self._pose_measurements += 1
+        for gm, reading in zip(self._goal_maps, (readings, mirrored_reading(readings))):
+            for name, (x, y, sigma) in reading.items():
+                gm.add(name, odom, x, y, sigma)
         f = p.field
         g = f.goal_width / 2
         refs = {"goal_centre": (f.half_length, 0.0), "goal_post_left": (f.half_length, g),
                 "goal_post_right": (f.half_length, -g)}
-        fit = gm.fit(odom, refs)
+        fits = [gm.fit(odom, refs) for gm in self._goal_maps]
+        self._inconsistency *= p.mirror_decay
+        for k, fit in enumerate(fits):
+            if fit is not None and fit.position_sigma <= p.max_pose_sigma:
+                self._inconsistency[k] += self._field_inconsistency(Pose2D(fit.x, fit.y, fit.theta), slots)
+        other = 1 - self._active
+        if fits[other] is not None and self._inconsistency[self._active] - self._inconsistency[other] > p.mirror_margin:
+            self._active = other
+            self._approach_plan = None
+        fit = fits[self._active]
         self._pose_fit = fit
         self._pose_est = None if fit is None else Pose2D(fit.x, fit.y, fit.theta)
         self._pose = self._pose_est if fit is not None and fit.position_sigma <= p.max_pose_sigma else None
+
+    @property
+    def _goal_map(self) -> GoalMap:
+        return self._goal_maps[self._active]
+
+    def _field_inconsistency(self, pose: Pose2D, slots: dict[str, SlotView]) -> float:
+        """How many of this frame's facts the attack-frame ``pose`` contradicts (0..3)."""
+        f, r = self.params.field, self.params.robot.radius
+        bad = 0.0
+        if abs(pose.x) > f.half_length + r + 0.1 or abs(pose.y) > f.half_width + r + 0.1:
+            bad += 1.0
+        ball = slots["ball"]
+        if ball.visible:
+            b = pose.to_parent((ball.x, ball.y))
+            if abs(b[0]) > f.half_length + 0.25 or abs(b[1]) > f.half_width + 0.25:
+                bad += 1.0
+        robot = slots["robot"]
+        if self.task == "defended_goal" and robot.visible:
+            d = pose.to_parent((robot.x, robot.y))
+            if d[0] < f.half_length - f.defense_depth - 0.4 or abs(d[1]) > f.defense_width / 2 + 0.4:
+                bad += 1.0
+        return bad
 
     @property
     def pose_sigma(self) -> float:

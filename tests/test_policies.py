@@ -404,3 +404,46 @@ def test_train_policy_end_to_end(tmp_path):
     policy = OnnxPolicy(summary["onnx"])
     assert policy.metadata["task"] == "grab_ball" and policy.metadata["bc_episodes"] == 2
     assert policy(np.zeros(OBS_SIZE, np.float32)).shape == (5,)
+
+
+def test_mirrored_reading_swaps_the_post_ranges():
+    from policies.scripted import mirrored_reading
+
+    r = {"goal_post_left": (1.0, 1.0, 0.1), "goal_post_right": (3.0, 0.0, 0.2), "goal_centre": (2.0, 0.5, 0.1)}
+    m = mirrored_reading(r)
+    assert math.hypot(*m["goal_post_left"][:2]) == pytest.approx(3.0)
+    assert math.atan2(m["goal_post_left"][1], m["goal_post_left"][0]) == pytest.approx(math.pi / 4)
+    assert m["goal_post_right"][:2] == pytest.approx((math.sqrt(2.0), 0.0))
+    assert mirrored_reading({"goal_centre": (2.0, 0.0, 0.1)}) == {}
+
+
+def test_a_mirrored_goal_reading_is_undone_by_a_ball_it_puts_outside_the_field():
+    """The pipeline guessed the nearer post wrongly (posts' ranges swapped): the pose is mirrored until a ball
+    that can only lie inside the field under the other reading shows which one is true."""
+    from policies.scripted import mirrored_reading
+
+    field = CHALLENGE_2021
+    truth = Pose2D(1.0, -1.0, 0.55)
+    true_slots = {k: (x, y, 0.05) for k, (x, y) in _goal_slots(truth, field).items()}
+    wrong = {k: v[:2] for k, v in mirrored_reading(true_slots).items()}
+    policy = make_scripted_policy("empty_goal", ScriptedParams(field=field))
+    t = 60.0
+    for _ in range(20):
+        t -= 1 / 30
+        policy(_obs(time_left=t, **wrong))
+    mirrored = policy._pose
+    assert mirrored is not None and math.hypot(mirrored.x - truth.x, mirrored.y - truth.y) > 0.5
+    ball = None
+    for bx in np.linspace(-1.8, 1.2, 13):
+        for by in np.linspace(-1.4, 1.4, 15):
+            local = truth.to_local((bx, by))
+            seen = mirrored.to_parent(local)
+            if local[0] > 0.3 and (abs(seen[0]) > field.half_length + 0.5 or abs(seen[1]) > field.half_width + 0.5):
+                ball = tuple(local)
+    assert ball is not None
+    for _ in range(30):
+        t -= 1 / 30
+        policy(_obs(time_left=t, ball=ball, **wrong))
+    pose = policy._pose
+    assert pose is not None and math.hypot(pose.x - truth.x, pose.y - truth.y) < 0.1
+    assert abs(pose.theta - truth.theta) < 0.05
