@@ -123,6 +123,9 @@ class ScriptedParams:
     pose_reset_after: int = 8
     max_localise_distance: float = 3.5
     """Goal points farther than this are not mapped."""
+    goal_sigma_floor: float = 0.2
+    """Goal points count as at least this uncertain (m): the perception pipeline's tracker reports its own,
+    smaller, filtered std, while its real error (the fitted noise model) is 0.14-0.35 m."""
     goal_lateral_ratio: float = 0.4
     """A goal point's std across the line of sight, as a fraction of its reported ``sigma`` (taken as the
     std along it): cameras measure bearings better than ranges."""
@@ -159,6 +162,8 @@ class ScriptedParams:
     """After this long held still by the barriers while wanting to move, the uncertainty margin is dropped
     and the barrier margin shrinks to ``relaxed_margin`` (until the next capture)."""
     no_progress_time: float = 3.0
+    distrust_time: float = 8.0
+    """Approaching, the ball no nearer for this long (relaxed margins and all): the goal maps are cleared."""
     """Approaching, the ball no nearer (by 5 cm) for this long: also relax the margins (the robot is
     dithering between barriers)."""
     relaxed_margin: float = 0.02
@@ -586,7 +591,7 @@ class ScriptedPolicy:
         odom = (o.x, o.y, o.theta)
         for gm in self._goal_maps:
             gm.forget(math.hypot(proprio.vx, proprio.vy) * dt, proprio.omega * dt)
-        readings = {n: (slots[n].x, slots[n].y, max(slots[n].sigma, 0.005)) for n in GOAL_POINTS
+        readings = {n: (slots[n].x, slots[n].y, max(slots[n].sigma, p.goal_sigma_floor)) for n in GOAL_POINTS
                     if slots[n].visible and math.hypot(slots[n].x, slots[n].y) <= p.max_localise_distance}
         if readings:
             self._pose_measurements += 1
@@ -1052,6 +1057,13 @@ class ScriptedPolicy:
         bearing = ball.bearing
         gap = ball.distance - p.ball_offset  # how far the ball centre is beyond its held position
         if self._closest is None or gap < self._closest[0] - 0.05:
+            self._closest = (gap, self._t)
+        elif self._t - self._closest[1] > p.distrust_time and self._pose_fit is not None:
+            # Still held off the ball with relaxed margins: the pose itself must be wrong. Map the goal again.
+            for gm in self._goal_maps:
+                gm.clear()
+            self._inconsistency[:] = 0.0
+            self._pose = self._pose_est = self._pose_fit = None
             self._closest = (gap, self._t)
         elif self._t - self._closest[1] > p.no_progress_time:
             self._relaxed = True  # the barriers keep the robot from a ball in a tight spot: accept the risk
