@@ -115,6 +115,7 @@ class ScriptedParams:
     line_margin: float = 0.5
     """Localised: keep the robot this far inside the field lines."""
     defense_margin: float = 0.06
+    """Localised: keep the robot's footprint this far from the defense areas."""
     pose_gate: float = 4.0
     """A goal-point measurement farther than this many stds (Mahalanobis) from its mapped estimate is
     rejected (a false detection) once the point has ``pose_gate_after`` measurements' worth of
@@ -146,30 +147,26 @@ class ScriptedParams:
     """A newly seen ball is trusted after this many consecutive detections (false positives are single)."""
     known_ball_max_age: float = 0.5
     """Searching with no ball of its own, the policy takes the observation's remembered ball up to this age (s)."""
-    odometry_drift: float = 0.05
-    """Std of the odometry per metre travelled (and per radian turned)."""
     pose_settle_measurements: int = 20
     pose_settle_omega: float = 0.8
     """Scoring tasks: the search turn slows to this while the goal is in view and the pose has fewer than
     ``pose_settle_measurements`` looks."""
-    """Weight of a new goal-based pose measurement against the odometry prediction (0..1]."""
     barrier_gain: float = 2.5
     """Localised: speed (m/s) allowed towards a field line or defense area per metre of clearance."""
     barrier_margin: float = 0.08
     line_margin_hard: float = 0.15
+    """Localised: the barrier keeps the robot centre this far inside (field line + robot radius)."""
     max_uncertainty_margin: float = 0.2
+    """Localised: the pose's std (up to this) is added to the margins of the barriers."""
     stuck_time: float = 1.0
     """After this long held still by the barriers while wanting to move, the uncertainty margin is dropped
     and the barrier margin shrinks to ``relaxed_margin`` (until the next capture)."""
     no_progress_time: float = 3.0
-    distrust_time: float = 8.0
-    """Approaching, the ball no nearer for this long (relaxed margins and all): the goal maps are cleared."""
     """Approaching, the ball no nearer (by 5 cm) for this long: also relax the margins (the robot is
     dithering between barriers)."""
+    distrust_time: float = 8.0
+    """Approaching, the ball no nearer for this long (relaxed margins and all): the goal maps are cleared."""
     relaxed_margin: float = 0.02
-    """Localised: the pose's std (up to this) is added to the margins of the barriers."""
-    """Localised: the barrier keeps the robot centre this far inside (field line + robot radius)."""
-    """Localised: keep the robot's footprint this far from the defense areas."""
 
     approach_speed: float = 2.2
     approach_decel: float = 2.0
