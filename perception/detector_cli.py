@@ -20,6 +20,9 @@ def register(groups: dict) -> None:
     p.add_argument("--epochs", type=int, default=d.epochs)
     p.add_argument("--batch-size", type=int, default=d.batch_size)
     p.add_argument("--train-size", type=int, default=d.train_size, help="square training crop, px")
+    p.add_argument("--input-width", type=int, default=d.input_width, help="network input width, px (multiple of 32)")
+    p.add_argument("--input-height", type=int, default=d.input_height,
+                   help="network input height, px (multiple of 32)")
     p.add_argument("--lr", type=float, default=d.lr)
     p.add_argument("--synthetic", type=int, default=d.synthetic, help="rendered training frames")
     p.add_argument("--synthetic-val", type=int, default=d.synthetic_val, help="rendered validation frames")
@@ -30,6 +33,8 @@ def register(groups: dict) -> None:
     p.add_argument("--max-minutes", type=float, default=d.max_minutes, help="stop (resumably) after this")
     p.add_argument("--max-train-images", type=int, default=0, help="use only the first N real images (smoke runs)")
     p.add_argument("--resume", default=None, help="checkpoint (OUT_DIR/last.pt) to continue from")
+    p.add_argument("--init", default=None,
+                   help="start from this checkpoint's (EMA) weights with a fresh optimizer and schedule (fine-tuning)")
     p.add_argument("--export", default=None, help="copy the best ONNX model here at the end (e.g. models/detector.onnx)")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_train)
@@ -57,13 +62,16 @@ def _train(args: argparse.Namespace) -> int:
 
     config = TrainConfig(
         data_dir=args.data, out_dir=args.out, epochs=args.epochs, batch_size=args.batch_size,
-        train_size=args.train_size, lr=args.lr, synthetic=args.synthetic, synthetic_val=args.synthetic_val,
+        train_size=args.train_size, input_width=args.input_width, input_height=args.input_height, lr=args.lr,
+        synthetic=args.synthetic, synthetic_val=args.synthetic_val,
         seed=args.seed, threads=args.threads, pretrained=not args.no_pretrained, eval_every=args.eval_every,
         max_minutes=args.max_minutes, max_train_images=args.max_train_images,
     )
     if args.resume and not Path(args.resume).is_file():
         raise FileNotFoundError(f"checkpoint not found: {args.resume}")
-    summary = train(config, resume=args.resume, progress=not args.no_progress)
+    if args.init and not Path(args.init).is_file():
+        raise FileNotFoundError(f"checkpoint not found: {args.init}")
+    summary = train(config, resume=args.resume, progress=not args.no_progress, init=args.init)
     best = Path(config.out_dir) / "best.onnx"
     if args.export:
         if not best.is_file():

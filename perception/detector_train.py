@@ -401,8 +401,11 @@ def _collate(batch, spec: ModelSpec):
 
 
 def train(config: TrainConfig, resume: str | Path | None = None, log: Callable[[str], None] = print,
-          progress: bool = True) -> dict:
-    """Train (or resume) and export the best EMA model to ``out_dir/best.onnx``. Returns a summary dict."""
+          progress: bool = True, init: str | Path | None = None) -> dict:
+    """Train (or resume) and export the best EMA model to ``out_dir/best.onnx``. Returns a summary dict.
+
+    ``init``: start from the weights of a checkpoint (``best.pt`` or ``last.pt``; its EMA weights) with a fresh
+    optimizer, learning-rate schedule and history (fine-tuning, e.g. at another input size). Not with ``resume``."""
     torch = _torch()
     from tqdm import tqdm
 
@@ -418,13 +421,20 @@ def train(config: TrainConfig, resume: str | Path | None = None, log: Callable[[
         train_samples = train_samples[: config.max_train_images]
         val_samples = val_samples[: max(4, config.max_train_images // 4)]
     train_items, val_items = load_items(train_samples), load_items(val_samples)
-    synth_val = render_items(config.synthetic_val, config.seed + 1000) if config.synthetic_val else []
+    # seed + 2000: disjoint from the rendered evaluation set (`eval detector --synthetic N --seed 1000`), so the
+    # best-checkpoint choice does not look at the frames the model is reported on.
+    synth_val = render_items(config.synthetic_val, config.seed + 2000) if config.synthetic_val else []
     log(f"data: {len(train_items)} real train, {config.synthetic} synthetic train frames rendered per epoch, "
         f"{len(val_items)} real val, {len(synth_val)} synthetic val (from {config.data_dir})")
 
     torch.manual_seed(config.seed)
+    if init and resume:
+        raise ValueError("give either init (fresh schedule from a checkpoint's weights) or resume, not both")
     model = Detector(DetectorConfig(len(CLASS_NAMES), config.neck_channels, c5_blocks=config.c5_blocks))
-    if config.pretrained:
+    if init:
+        model.load_state_dict(torch.load(str(init), map_location="cpu", weights_only=False)["ema"])
+        log(f"initialised from the EMA weights of {init}")
+    elif config.pretrained:
         model.backbone.load_pretrained()
     for m in model.modules():
         if isinstance(m, torch.nn.BatchNorm2d):
@@ -522,6 +532,7 @@ def train(config: TrainConfig, resume: str | Path | None = None, log: Callable[[
                     "trained": json.dumps({"epochs": epoch + 1, "elapsed_min": record["elapsed_min"],
                                            "real_train_images": len(train_items),
                                            "synthetic_train_frames": config.synthetic * (epoch + 1), "seed": config.seed,
+                                           **({"init": str(init)} if init else {}),
                                            "val": {k: v for k, v in record.items() if "AP" in k}}),
                 })
                 record["saved_best"] = True
