@@ -8,7 +8,7 @@ import pytest
 from perception.camera import DEFAULT_CAMERA
 from perception.field import CHALLENGE_2021
 from policies.goal_map import GoalMap, fit_pose
-from ssl_blackout_env.sensor import IdealSensor, NoiseModel, NormalStream
+from ssl_blackout_env.sensor import DetectionModel, IdealSensor, NoiseModel, NormalStream
 
 F = CHALLENGE_2021
 G = F.goal_width / 2
@@ -53,17 +53,24 @@ def test_map_in_a_moving_odometry_frame():
     assert (fit.x, fit.y, fit.theta) == pytest.approx(expect, abs=1e-6)
 
 
+# The goal noise of a fit to the pipeline (noise_model.json of commit 2765876), pinned here so that a refit
+# does not move the test: range std >= 0.35 m growing with d^2, bearing std 0.137 m; perfect detection.
+FITTED_LIKE = NoiseModel(radial_base=0.0, radial_per_m=0.0, radial_per_m2=0.0189, lateral_base=0.0, lateral_per_m=0.00227,
+                         goal=DetectionModel(radial_scale=2.07, lateral_scale=0.0, radial_floor=0.352, lateral_floor=0.137),
+                         ball=DetectionModel(), robot=DetectionModel())
+
+
 @pytest.mark.parametrize("pose", [(0.78, -1.28, 0.8), (0.4, 1.0, -0.3), (0.0, 0.0, 0.0)])
 def test_unbiased_and_calibrated_under_the_fitted_noise(pose):
-    """With the shipped noise model (range std >= 0.35 m), 20 looks from one spot: mean error under 5 cm
-    (a frame-by-frame fit is biased by 10-40 cm towards the goal) and the claimed std within 30 % of the
-    actual error."""
-    sensor = IdealSensor(DEFAULT_CAMERA, NoiseModel())
+    """With a fitted goal noise (range std >= 0.35 m), 60 looks from one spot, 200 trials: mean error under
+    5 cm (a frame-by-frame fit is biased by 10-40 cm towards the goal, weights turning with each measurement
+    by 6-10 cm) and the claimed std within 30 % of the actual error."""
+    sensor = IdealSensor(DEFAULT_CAMERA, FITTED_LIKE)
     normals = NormalStream(np.random.default_rng(1))
     errors, sigmas = [], []
-    for _ in range(150):
+    for _ in range(200):
         gm = GoalMap()
-        for _ in range(20):
+        for _ in range(60):
             out = sensor.measure(pose, (9.0, 9.0), GOAL, (), normals)
             for name in REFS:
                 if name in out:
@@ -74,7 +81,7 @@ def test_unbiased_and_calibrated_under_the_fitted_noise(pose):
             errors.append((fit.x - pose[0], fit.y - pose[1]))
             sigmas.append(fit.position_sigma)
     e = np.array(errors)
-    assert len(e) > 140
+    assert len(e) > 190
     assert np.hypot(*e.mean(axis=0)) < 0.05
     rms = math.sqrt(float((e**2).sum(axis=1).mean()))
     assert 0.7 < float(np.mean(sigmas)) / rms < 1.3
