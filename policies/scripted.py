@@ -9,9 +9,9 @@ counter-clockwise; the clock is the observation's ``time_left`` (s). Two more fr
 
 * the *start frame*: the robot's pose at reset, integrated from the odometry velocities (dead reckoning);
 * the *attack frame*: origin at the field centre, x towards the target goal (the field frame when the
-  target is the positive goal). The robot localises itself in it from the visible target-goal points
-  (a filtered estimate, used once its std is below ``max_pose_sigma``); then it knows where the field
-  lines and both defense areas are.
+  target is the positive goal). The robot localises itself in it from the target-goal points mapped in
+  the odometry frame (``policies.goal_map``; used once its std is below ``max_pose_sigma``); then it
+  knows where the field lines and both defense areas are.
 
 The ball is the policy's own estimate (carried by odometry): a new detection counts after two agreeing
 frames, since the sensor reports occasional false positives.
@@ -270,73 +270,6 @@ class Pose2D:
     def vector_to_local(self, v) -> np.ndarray:
         c, s = math.cos(self.theta), math.sin(self.theta)
         return np.array([c * v[0] + s * v[1], -s * v[0] + c * v[1]])
-
-
-def localise(
-    slots: dict[str, SlotView],
-    field_geometry: FieldGeometry,
-    visible_only: bool = False,
-    lateral_ratio: float = 1.0,
-) -> Pose2D | None:
-    """The robot's pose in the attack frame from the known (or, with ``visible_only``, the visible)
-    points of the target goal, or None when fewer than two are known.
-
-    In the attack frame the goal centre is at (L/2, 0), the left post at (L/2, +w/2), the right post at
-    (L/2, -w/2) (a defender may hide one of them). A camera measures bearings much better than ranges:
-    each point's error is taken as ``sigma`` along the line of sight and ``lateral_ratio * sigma`` across
-    it. The pose is the weighted least-squares fit (2-D Kabsch start, then Gauss-Newton steps).
-    """
-    f = field_geometry
-    g = f.goal_width / 2
-    meas, refs, sigmas = [], [], []
-    for name, ref in (("goal_post_left", (f.half_length, g)), ("goal_post_right", (f.half_length, -g)),
-                      ("goal_centre", (f.half_length, 0.0))):
-        v = slots[name]
-        if v.known and (v.visible or not visible_only):
-            meas.append((v.x, v.y))
-            refs.append(ref)
-            sigmas.append(max(v.sigma, 0.005))
-    if len(meas) < 2:
-        return None
-    m = np.asarray(meas)
-    q = np.asarray(refs)
-    w = 1.0 / np.asarray(sigmas) ** 2
-    w = w / w.sum()
-    cm, cq = w @ m, w @ q
-    m0, q0 = m - cm, q - cq
-    if float(np.sqrt(w @ (m0**2).sum(axis=1))) < 0.15 * float(np.sqrt(w @ (q0**2).sum(axis=1))):
-        return None  # degenerate (points measured on top of each other)
-    h = (m0 * w[:, None]).T @ q0
-    theta = math.atan2(h[0, 1] - h[1, 0], h[0, 0] + h[1, 1])
-    c, s = math.cos(theta), math.sin(theta)
-    t = cq - np.array([c * cm[0] - s * cm[1], s * cm[0] + c * cm[1]])
-    # Information matrices of the measurements (robot frame): radial sigma, lateral sigma * ratio.
-    infos = []
-    for (mx, my), sg in zip(meas, sigmas):
-        d = max(math.hypot(mx, my), 1e-6)
-        u = np.array([mx / d, my / d])
-        n = np.array([-u[1], u[0]])
-        infos.append(np.outer(u, u) / sg**2 + np.outer(n, n) / (lateral_ratio * sg) ** 2)
-    x = np.array([t[0], t[1], theta])
-    for _ in range(5):
-        c, s = math.cos(x[2]), math.sin(x[2])
-        jtj = np.zeros((3, 3))
-        jtr = np.zeros(3)
-        for (mx, my), (qx, qy), info in zip(meas, refs, infos):
-            dx, dy = qx - x[0], qy - x[1]
-            pred = np.array([c * dx + s * dy, -s * dx + c * dy])  # reference point in the robot frame
-            r = np.array([mx, my]) - pred
-            jac = np.array([[-c, -s, -s * dx + c * dy], [s, -c, -c * dx - s * dy]])  # d pred / d (x, y, theta)
-            jtj += jac.T @ info @ jac
-            jtr += jac.T @ info @ r
-        try:
-            step = np.linalg.solve(jtj + 1e-9 * np.eye(3), jtr)
-        except np.linalg.LinAlgError:
-            break
-        x = x + step
-        if float(np.abs(step).max()) < 1e-6:
-            break
-    return Pose2D(float(x[0]), float(x[1]), wrap(float(x[2])))
 
 
 def mirrored_reading(readings: dict[str, tuple[float, float, float]]) -> dict[str, tuple[float, float, float]]:

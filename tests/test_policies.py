@@ -19,7 +19,6 @@ from policies.scripted import (
     ScriptedParams,
     State,
     canonical_task,
-    localise,
     make_scripted_policy,
     open_gaps,
 )
@@ -237,31 +236,8 @@ def test_reset_clears_the_state():
     assert policy.state is State.SEARCH and policy.info["last_transition"] is None
 
 
+
 # ------------------------------------------------------------------------------------------- geometry
-@pytest.mark.parametrize("pose", [Pose2D(1.0, 0.5, 0.3), Pose2D(3.5, -1.0, -2.0), Pose2D(-1.0, 2.0, 3.0)])
-def test_localise_recovers_the_pose_from_the_goal_points(pose):
-    obs = _obs(**_goal_slots(pose))
-    from perception.observation import decode
-
-    slots, _ = decode(obs)
-    est = localise(slots, FIELD)
-    assert est is not None
-    assert est.x == pytest.approx(pose.x, abs=1e-3) and est.y == pytest.approx(pose.y, abs=1e-3)
-    assert math.cos(est.theta - pose.theta) == pytest.approx(1.0, abs=1e-6)
-    # One post hidden (by a defender): the centre and the other post suffice.
-    del_left = {k: v for k, v in _goal_slots(pose).items() if k != "goal_post_left"}
-    slots2, _ = decode(_obs(**del_left))
-    est2 = localise(slots2, FIELD)
-    assert est2 is not None and est2.x == pytest.approx(pose.x, abs=1e-3)
-
-
-def test_localise_needs_two_points():
-    from perception.observation import decode
-
-    slots, _ = decode(_obs(goal_centre=(2.0, 0.0)))
-    assert localise(slots, FIELD) is None
-
-
 def test_open_gaps_split_by_the_defender():
     p = ScriptedParams()
     posts = ((4.5, 0.5), (4.5, -0.5))
