@@ -149,8 +149,6 @@ class GoalMap:
         self._vec = {n: np.zeros(2) for n in GOAL_POINTS}
         self._count = {n: 0.0 for n in GOAL_POINTS}
         self._rejected = {n: 0 for n in GOAL_POINTS}
-        self.measurements = 0
-        self.rejections = 0
 
     def forget(self, distance: float, turn: float) -> None:
         k = math.exp(-(abs(distance) / self.forget_distance + abs(turn) / self.forget_turn))
@@ -184,7 +182,6 @@ class GoalMap:
             r = z - mean
             if float(r @ np.linalg.solve(cov, r)) > self.gate**2:
                 self._rejected[name] += 1
-                self.rejections += 1
                 if self._rejected[name] >= self.reset_after:
                     self.clear()
                 return False
@@ -192,7 +189,6 @@ class GoalMap:
         self._info[name] = self._info[name] + info
         self._vec[name] = self._vec[name] + info @ z
         self._count[name] += 1.0
-        self.measurements += 1
         return True
 
     def fit(self, odom_pose: tuple[float, float, float], refs: dict[str, tuple[float, float]]) -> PoseFit | None:

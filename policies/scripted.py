@@ -355,6 +355,10 @@ class ScriptedPolicy:
         self.params = params or ScriptedParams()
         if not isinstance(self.params, ScriptedParams):
             raise ValueError(f"params must be a ScriptedParams, got {type(self.params).__name__}")
+        f = self.params.field
+        g = f.goal_width / 2
+        self._goal_refs = {"goal_centre": (f.half_length, 0.0), "goal_post_left": (f.half_length, g),
+                           "goal_post_right": (f.half_length, -g)}  # attack frame
         self.reset()
 
     # ------------------------------------------------------------------ interface
@@ -528,11 +532,7 @@ class ScriptedPolicy:
         for gm, reading in zip(self._goal_maps, (readings, mirrored_reading(readings))):
             for name, (x, y, sigma) in reading.items():
                 gm.add(name, odom, x, y, sigma)
-        f = p.field
-        g = f.goal_width / 2
-        refs = {"goal_centre": (f.half_length, 0.0), "goal_post_left": (f.half_length, g),
-                "goal_post_right": (f.half_length, -g)}
-        fits = [gm.fit(odom, refs) for gm in self._goal_maps]
+        fits = [gm.fit(odom, self._goal_refs) for gm in self._goal_maps]
         self._inconsistency *= p.mirror_decay
         for k, fit in enumerate(fits):
             if fit is not None and fit.position_sigma <= p.max_pose_sigma:
