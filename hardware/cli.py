@@ -162,9 +162,9 @@ def build_policy(cfg):
         from policies.scripted import ScriptedParams, make_scripted_policy
 
         return make_scripted_policy(cfg.policy.scripted_task, ScriptedParams(field=cfg.field))
-    from policies.onnx_policy import OnnxPolicy
+    from policies.onnx_policy import load_onnx_policy
 
-    return OnnxPolicy(cfg.policy.onnx_path)
+    return load_onnx_policy(cfg.policy.onnx_path, field=cfg.field)
 
 
 def build_link(cfg, host: str | None = None, port: int | None = None):

@@ -89,9 +89,10 @@ def load_policy(spec: str, task: str, field_name: str = CHALLENGE_FIELD) -> Poli
 
         return make_scripted_policy(task, ScriptedParams(field=get_field(field_name)))
     if path.suffix == ".onnx":
-        from policies.onnx_policy import OnnxPolicy
+        from perception.field import get_field
+        from policies.onnx_policy import load_onnx_policy
 
-        return OnnxPolicy(path)
+        return load_onnx_policy(path, field=get_field(field_name))
     from policies.sb3_policy import SB3Policy
 
     return SB3Policy(path)

@@ -3,7 +3,10 @@
 The graph: ``obs`` float32 (batch, OBS_SIZE) raw observation -> the model's feature extractor (the fixed
 scaling of ``policies.features``) -> actor MLP -> mean action (PPO) or tanh of the mean (SAC) -> clipped to
 [-1, 1] -> ``action`` float32 (batch, 5): exactly what ``model.predict(obs, deterministic=True)`` returns.
-Metadata (``custom_metadata_map``, JSON values): obs_size, action_size, action_names, algo, task, source.
+Metadata (``custom_metadata_map``, JSON values): kind, obs_size, action_size, action_names, algo, task, source.
+
+A residual model (``kind="residual"``, ``policies.residual``) is exported the same way: ``features``
+(batch, RESIDUAL_FEATURE_SIZE) -> ``delta`` (batch, 3).
 """
 
 from __future__ import annotations
@@ -56,23 +59,31 @@ def _actor_module(model):
     return SACActor()
 
 
-def export_onnx(model, path: str | Path, metadata: dict[str, Any] | None = None) -> Path:
-    """Write ``model``'s deterministic actor to ``path`` (.onnx); returns the path."""
+def export_onnx(model, path: str | Path, metadata: dict[str, Any] | None = None, kind: str = "policy") -> Path:
+    """Write ``model``'s deterministic actor to ``path`` (.onnx); returns the path. ``kind`` is ``policy``
+    (observation -> action) or ``residual`` (residual features -> correction)."""
     import onnx
     import torch
 
+    from policies.residual import RESIDUAL_FEATURE_SIZE, RESIDUAL_SIZE
     from policies.sb3_policy import ALGOS
 
-    if model.observation_space.shape != (OBS_SIZE,):
-        raise ValueError(f"model observations have shape {model.observation_space.shape}, not ({OBS_SIZE},)")
-    if model.action_space.shape != (ACTION_SIZE,):
-        raise ValueError(f"model actions have shape {model.action_space.shape}, not ({ACTION_SIZE},)")
+    if kind == "policy":
+        in_size, out_size, in_name, out_name = OBS_SIZE, ACTION_SIZE, "obs", "action"
+    elif kind == "residual":
+        in_size, out_size, in_name, out_name = RESIDUAL_FEATURE_SIZE, RESIDUAL_SIZE, "features", "delta"
+    else:
+        raise ValueError(f"unknown kind {kind!r}; choose 'policy' or 'residual'")
+    if model.observation_space.shape != (in_size,):
+        raise ValueError(f"model observations have shape {model.observation_space.shape}, not ({in_size},)")
+    if model.action_space.shape != (out_size,):
+        raise ValueError(f"model actions have shape {model.action_space.shape}, not ({out_size},)")
     if not (np.allclose(model.action_space.low, -1) and np.allclose(model.action_space.high, 1)):
         raise ValueError("model action space must be Box(-1, 1): SB3 would rescale actions otherwise")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     module = _actor_module(model).to("cpu").eval()
-    dummy = torch.zeros(1, OBS_SIZE, dtype=torch.float32)
+    dummy = torch.zeros(1, in_size, dtype=torch.float32)
     # The TorchScript exporter: seconds instead of the dynamo exporter's minute for this small MLP, and
     # the same graph (a test compares the actions with SB3's).
     with torch.no_grad(), warnings.catch_warnings():
@@ -81,18 +92,19 @@ def export_onnx(model, path: str | Path, metadata: dict[str, Any] | None = None)
             module,
             (dummy,),
             str(path),
-            input_names=["obs"],
-            output_names=["action"],
-            dynamic_axes={"obs": {0: "batch"}, "action": {0: "batch"}},
+            input_names=[in_name],
+            output_names=[out_name],
+            dynamic_axes={in_name: {0: "batch"}, out_name: {0: "batch"}},
             opset_version=17,
             dynamo=False,
         )
     proto = onnx.load(str(path))
     algo = "ppo" if type(model).__name__.lower() == "ppo" else type(model).__name__.lower()
     meta = {
+        "kind": kind,
         "obs_size": OBS_SIZE,
         "action_size": ACTION_SIZE,
-        "action_names": list(ACTION_NAMES),
+        "action_names": list(ACTION_NAMES[:out_size]),
         "algo": algo if algo in ALGOS else type(model).__name__,
         **(metadata or {}),
     }

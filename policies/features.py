@@ -2,7 +2,9 @@
 both take the raw observation vector of ``perception.observation``).
 
 Each element is divided by a typical magnitude (positions by 3 m, ages by 5 s, time left by 60 s,
-velocities by the command limits) and clipped to [-5, 5]. Needs torch.
+velocities by the command limits) and clipped to [-5, 5]. The residual policies' input
+(``policies.residual``) starts with the observation, scaled the same way; its other elements are already
+of order one. Needs torch.
 """
 
 from __future__ import annotations
@@ -18,6 +20,18 @@ _SLOT_SCALE = {"visible": 1.0, "known": 1.0, "x": 3.0, "y": 3.0, "age": 5.0, "si
 _PROPRIO_SCALE = {"odom_vx": 2.5, "odom_vy": 2.5, "odom_omega": 6.0, "ball_sensor": 1.0, "time_left": 60.0}
 
 
+def input_scale(size: int) -> np.ndarray:
+    """Divisors of a network input of ``size`` elements: the observation, or a residual feature vector."""
+    from policies.residual import RESIDUAL_FEATURE_SIZE
+
+    if size == OBS_SIZE:
+        return observation_scale()
+    if size == RESIDUAL_FEATURE_SIZE:
+        return np.concatenate([observation_scale(), np.ones(size - OBS_SIZE, dtype=np.float32)])
+    raise ValueError(f"ScaledObservation needs observations of shape ({OBS_SIZE},) or residual features of "
+                     f"shape ({RESIDUAL_FEATURE_SIZE},), got ({size},)")
+
+
 def observation_scale() -> np.ndarray:
     """Divisors (OBS_SIZE,) float32 of the observation elements."""
     scale = np.ones(OBS_SIZE, dtype=np.float32)
@@ -30,13 +44,15 @@ def observation_scale() -> np.ndarray:
 
 
 class ScaledObservation(BaseFeaturesExtractor):
-    """obs -> clip(obs / scale, -5, 5); features_dim = OBS_SIZE."""
+    """obs -> clip(obs / scale, -5, 5); features_dim = the input size (``input_scale``)."""
 
     def __init__(self, observation_space: spaces.Box) -> None:
-        if observation_space.shape != (OBS_SIZE,):
-            raise ValueError(f"ScaledObservation needs observations of shape ({OBS_SIZE},), got {observation_space.shape}")
-        super().__init__(observation_space, features_dim=OBS_SIZE)
-        self.register_buffer("inv_scale", torch.as_tensor(1.0 / observation_scale()))
+        shape = observation_space.shape
+        if len(shape) != 1:
+            raise ValueError(f"ScaledObservation needs a flat observation space, got shape {shape}")
+        scale = input_scale(shape[0])
+        super().__init__(observation_space, features_dim=shape[0])
+        self.register_buffer("inv_scale", torch.as_tensor(1.0 / scale))
 
     def forward(self, observations: torch.Tensor) -> torch.Tensor:
         return torch.clamp(observations * self.inv_scale, -5.0, 5.0)

@@ -1,8 +1,13 @@
 """Run an exported policy with onnxruntime: numpy + onnxruntime only, so the robot needs no torch.
 
-The model (written by ``policies.export``) takes ``obs``, float32 (batch, OBS_SIZE), the raw observation
-vector of ``perception.observation`` (any scaling is inside the graph), and returns ``action``, float32
-(batch, 5) in [-1, 1], the deterministic action in the layout of ``ssl_blackout_env.action``.
+Two kinds of file, told apart by the ``kind`` metadata entry (written by ``policies.export``):
+
+* ``policy`` (the default when the entry is missing): ``obs`` float32 (batch, OBS_SIZE), the raw
+  observation vector of ``perception.observation`` (any scaling is inside the graph) -> ``action`` float32
+  (batch, 5) in [-1, 1], the deterministic action in the layout of ``ssl_blackout_env.action``.
+  ``OnnxPolicy`` runs it.
+* ``residual``: a correction of the scripted policy's motion command; ``policies.residual.ResidualPolicy``
+  runs it (``load_onnx_policy`` picks the class).
 """
 
 from __future__ import annotations
@@ -16,16 +21,18 @@ import numpy as np
 from perception.observation import OBS_SIZE
 from ssl_blackout_env.action import ACTION_SIZE
 
+POLICY_KINDS = ("policy", "residual")
+
 
 class PolicyFileError(ValueError):
     """A policy file that cannot be used; the message names the file and the problem."""
 
 
-class OnnxPolicy:
-    """``action = policy(observation)`` with an ONNX model; stateless, so ``reset()`` does nothing.
+class OnnxNetwork:
+    """An ONNX model with one float32 input (batch, ``input_size``) and an output (batch, ``output_size``).
 
-    ``metadata`` holds the model's custom metadata (task, algo, obs_size, action_size, ...).
-    """
+    ``metadata`` holds the model's custom metadata, JSON-decoded where possible. Sizes of None are taken
+    from the model (``check_sizes`` validates them later)."""
 
     def __init__(self, path: str | Path, intra_op_threads: int = 1) -> None:
         import onnxruntime as ort
@@ -49,17 +56,8 @@ class OnnxPolicy:
             )
         self._input = inputs[0].name
         self._output = outputs[0].name
-        in_shape = inputs[0].shape
-        out_shape = outputs[0].shape
-        if len(in_shape) != 2 or (isinstance(in_shape[1], int) and in_shape[1] != OBS_SIZE):
-            raise PolicyFileError(
-                f"ONNX policy {self.path} expects input shape {in_shape}, this project's observation is "
-                f"(batch, {OBS_SIZE})"
-            )
-        if len(out_shape) != 2 or (isinstance(out_shape[1], int) and out_shape[1] != ACTION_SIZE):
-            raise PolicyFileError(
-                f"ONNX policy {self.path} outputs shape {out_shape}, the action is (batch, {ACTION_SIZE})"
-            )
+        self.input_shape = inputs[0].shape
+        self.output_shape = outputs[0].shape
         meta = self._session.get_modelmeta().custom_metadata_map
         self.metadata: dict[str, Any] = {}
         for key, value in meta.items():
@@ -67,6 +65,47 @@ class OnnxPolicy:
                 self.metadata[key] = json.loads(value)
             except (TypeError, ValueError):
                 self.metadata[key] = value
+        kind = self.metadata.get("kind", "policy")
+        if kind not in POLICY_KINDS:
+            raise PolicyFileError(f"ONNX policy {self.path} has kind {kind!r}; this version knows {list(POLICY_KINDS)}")
+        self.kind: str = kind
+
+    def check_sizes(self, input_size: int, output_size: int, input_what: str, output_what: str) -> None:
+        """Refuse a model whose input or output width differs from the ones given."""
+        in_shape, out_shape = self.input_shape, self.output_shape
+        if len(in_shape) != 2 or (isinstance(in_shape[1], int) and in_shape[1] != input_size):
+            raise PolicyFileError(
+                f"ONNX policy {self.path} expects input shape {in_shape}, this project's {input_what} is "
+                f"(batch, {input_size})"
+            )
+        if len(out_shape) != 2 or (isinstance(out_shape[1], int) and out_shape[1] != output_size):
+            raise PolicyFileError(
+                f"ONNX policy {self.path} outputs shape {out_shape}, the {output_what} is (batch, {output_size})"
+            )
+
+    def run(self, inputs: np.ndarray) -> np.ndarray:
+        """The model's output for float32 inputs (n, input_size), which must be finite."""
+        if not np.all(np.isfinite(inputs)):
+            raise ValueError("observation contains non-finite values")
+        (out,) = self._session.run([self._output], {self._input: inputs})[:1]
+        return np.asarray(out, dtype=np.float32)
+
+
+class OnnxPolicy:
+    """``action = policy(observation)`` with an ONNX model of kind ``policy``; stateless, so ``reset()``
+    does nothing.
+
+    ``metadata`` holds the model's custom metadata (task, algo, obs_size, action_size, ...).
+    """
+
+    def __init__(self, path: str | Path, intra_op_threads: int = 1, network: OnnxNetwork | None = None) -> None:
+        self._net = network or OnnxNetwork(path, intra_op_threads)
+        self.path = self._net.path
+        self.metadata = self._net.metadata
+        if self._net.kind != "policy":
+            raise PolicyFileError(f"ONNX policy {self.path} is a {self._net.kind} model: load it with "
+                                  "policies.onnx_policy.load_onnx_policy")
+        self._net.check_sizes(OBS_SIZE, ACTION_SIZE, "observation", "action")
         size = self.metadata.get("obs_size")
         if size is not None and int(size) != OBS_SIZE:
             raise PolicyFileError(f"ONNX policy {self.path} was trained on {size}-element observations, not {OBS_SIZE}")
@@ -93,7 +132,16 @@ class OnnxPolicy:
         obs = np.asarray(observations, dtype=np.float32)
         if obs.ndim != 2 or obs.shape[1] != OBS_SIZE:
             raise ValueError(f"observations must have shape (n, {OBS_SIZE}), got {obs.shape}")
-        if not np.all(np.isfinite(obs)):
-            raise ValueError("observation contains non-finite values")
-        (action,) = self._session.run([self._output], {self._input: obs})[:1]
-        return np.clip(np.asarray(action, dtype=np.float32), -1.0, 1.0)
+        return np.clip(self._net.run(obs), -1.0, 1.0)
+
+
+def load_onnx_policy(path: str | Path, field=None, intra_op_threads: int = 1):
+    """The policy object for an exported ONNX file: an ``OnnxPolicy``, or a ``ResidualPolicy`` (which
+    needs the ``field`` the robot plays on, a ``perception.field.FieldGeometry``; default the one
+    recorded in the file)."""
+    net = OnnxNetwork(path, intra_op_threads)
+    if net.kind == "residual":
+        from policies.residual import ResidualPolicy
+
+        return ResidualPolicy(path, field=field, network=net)
+    return OnnxPolicy(path, network=net)

@@ -45,9 +45,12 @@ def load_model(path: str | Path, device: str = "cpu"):
 
     cls = PPO if algo == "ppo" else SAC
     model = cls.load(str(path), device=device)
+    from policies.residual import RESIDUAL_FEATURE_SIZE
+
     shape = model.observation_space.shape
-    if shape != (OBS_SIZE,):
-        raise PolicyFileError(f"{path} was trained on observations of shape {shape}, not ({OBS_SIZE},)")
+    if shape not in ((OBS_SIZE,), (RESIDUAL_FEATURE_SIZE,)):
+        raise PolicyFileError(f"{path} was trained on observations of shape {shape}, not ({OBS_SIZE},) "
+                              f"(or a residual policy's ({RESIDUAL_FEATURE_SIZE},))")
     return model
 
 
@@ -57,6 +60,9 @@ class SB3Policy:
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         self.model = load_model(self.path)
+        if self.model.observation_space.shape != (OBS_SIZE,):
+            raise PolicyFileError(f"{self.path} is a residual policy: run its ONNX export "
+                                  "(ssl-blackout train writes <task>.onnx beside it)")
         self.algo = detect_algo(self.path)
 
     def reset(self) -> None:

@@ -3,8 +3,8 @@
 ``ssl-blackout train policy --task T --algo ppo|sac --timesteps N --seed S --out DIR``
 
 * Vectorised envs (``DummyVecEnv``, or ``SubprocVecEnv`` with ``--subproc``), each wrapped in ``Monitor``;
-  SB3's progress bar; ``EvalCallback`` (deterministic, separate seeds, best model kept) and
-  ``CheckpointCallback``; TensorBoard logs with ``--tensorboard DIR``; everything seeded from ``--seed``.
+  SB3's progress bar; ``policies.seeded_eval.SeededEvaluation`` (deterministic, the same held-out starts
+  at every evaluation, best model kept: more successes, then less time) and ``CheckpointCallback``; TensorBoard logs with ``--tensorboard DIR``; everything seeded from ``--seed``.
 * Observations enter the network raw; ``policies.features.ScaledObservation`` scales them inside it, so
   the ONNX export takes the same vector the robot builds.
 * The env's dense shaped reward is used as is (its terms are documented in the env). The long-horizon
@@ -48,7 +48,7 @@ class TrainConfig:
     field_name: str = CHALLENGE_FIELD
     eval_freq: int = 50_000
     """Env steps (all envs together) between evaluations."""
-    eval_episodes: int = 10
+    eval_episodes: int = 20
     checkpoint_freq: int = 100_000
     bc_episodes: int = 0
     """Scripted demonstrations for the warm start (0: learn from scratch)."""
@@ -64,6 +64,11 @@ class TrainConfig:
     init_from: str | None = None
     """An SB3 zip of the same algorithm to start from (skips the warm start)."""
     progress_bar: bool = True
+    residual: bool = False
+    """Learn a correction of the scripted policy's motion (``policies.residual``) instead of a whole policy;
+    the network starts at zero, i.e. at the scripted policy."""
+    residual_scale: float = 0.5
+    gamma: float = 0.99
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "task", canonical_task(self.task))
@@ -83,15 +88,25 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.learning_rate must be positive, got {self.learning_rate!r}")
         if not math.isfinite(self.init_log_std):
             raise ValueError("TrainConfig.init_log_std must be finite")
+        if not (math.isfinite(self.gamma) and 0 < self.gamma < 1):
+            raise ValueError(f"TrainConfig.gamma must be in (0, 1), got {self.gamma!r}")
+        if not (math.isfinite(self.residual_scale) and 0 < self.residual_scale <= 2):
+            raise ValueError(f"TrainConfig.residual_scale must be in (0, 2], got {self.residual_scale!r}")
+        if self.residual and (self.bc_episodes or self.dagger_rounds):
+            raise ValueError("a residual policy starts at the scripted policy: it takes no --bc-episodes or "
+                             "--dagger-rounds")
 
 
-def _env_factory(task: str, obs_mode: str, field_name: str):
+def _env_factory(task: str, obs_mode: str, field_name: str, residual_scale: float | None = None):
+    """Env constructor for SB3; with ``residual_scale`` the env is a ``ResidualEnv`` of that scale."""
     import gymnasium as gym
 
+    from perception.field import get_field
     from policies.benchmark import make_env
+    from policies.residual_env import ResidualEnv
 
     class SuccessInfo(gym.Wrapper):
-        """Copies the env's ``success`` to ``is_success`` (what SB3's EvalCallback and Monitor log)."""
+        """Copies the env's ``success`` to ``is_success`` (what SB3's Monitor logs)."""
 
         def step(self, action):
             obs, reward, terminated, truncated, info = self.env.step(action)
@@ -100,7 +115,10 @@ def _env_factory(task: str, obs_mode: str, field_name: str):
             return obs, reward, terminated, truncated, info
 
     def make():
-        return SuccessInfo(make_env(task, obs_mode, field_name))
+        env = make_env(task, obs_mode, field_name)
+        if residual_scale is not None:
+            env = ResidualEnv(env, task, get_field(field_name), residual_scale)
+        return SuccessInfo(env)
 
     return make
 
@@ -231,20 +249,26 @@ def build_model(config: TrainConfig, env):
         policy_kwargs["log_std_init"] = config.init_log_std
         policy_kwargs["activation_fn"] = torch.nn.Tanh
         n_steps = max(64, 2048 // config.n_envs)
-        return PPO(
+        careful = bool(config.bc_episodes or config.residual)
+        model = PPO(
             "MlpPolicy",
             env,
             n_steps=n_steps,
             batch_size=256,
             n_epochs=5,
-            gamma=0.99,
+            gamma=config.gamma,
             gae_lambda=0.95,
-            clip_range=0.1 if config.bc_episodes else 0.2,
-            target_kl=0.02 if config.bc_episodes else None,
+            clip_range=0.1 if careful else 0.2,
+            target_kl=0.02 if careful else None,
             ent_coef=0.0,
             policy_kwargs=policy_kwargs,
             **common,
         )
+        if config.residual:
+            with torch.no_grad():  # a zero correction: training starts at the scripted policy
+                model.policy.action_net.weight.zero_()
+                model.policy.action_net.bias.zero_()
+        return model
     return SAC(
         "MlpPolicy",
         env,
@@ -253,7 +277,7 @@ def build_model(config: TrainConfig, env):
         learning_starts=1_000 if config.bc_episodes else 5_000,
         train_freq=(1, "step"),
         gradient_steps=1,
-        gamma=0.99,
+        gamma=config.gamma,
         policy_kwargs=policy_kwargs,
         **common,
     )
@@ -262,7 +286,9 @@ def build_model(config: TrainConfig, env):
 def train(config: TrainConfig) -> dict[str, Any]:
     """Train, keep the best evaluated model, export it to ONNX; returns the run summary (also train.json)."""
     import torch
-    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
+
+    from policies.seeded_eval import SeededEvaluation
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
@@ -273,10 +299,10 @@ def train(config: TrainConfig) -> dict[str, Any]:
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.time()
-    factory = _env_factory(config.task, config.obs_mode, config.field_name)
+    factory = _env_factory(config.task, config.obs_mode, config.field_name,
+                           config.residual_scale if config.residual else None)
     vec_cls = SubprocVecEnv if config.subproc else DummyVecEnv
     env = make_vec_env(factory, n_envs=config.n_envs, seed=config.seed, vec_env_cls=vec_cls)
-    eval_env = make_vec_env(factory, n_envs=1, seed=config.seed + 10_000)
     model = build_model(config, env)
     if config.init_from:
         # Continue from an earlier run: its weights (and normalisation-free feature scaling) in this model.
@@ -303,30 +329,21 @@ def train(config: TrainConfig) -> dict[str, Any]:
         summary["pretrain"]["dagger_rounds"] = config.dagger_rounds
 
     per_env = lambda steps: max(1, steps // config.n_envs)  # noqa: E731
+    # Fixed evaluation starts (far from the benchmark's seeds from 0 and the demonstrations' from 1e6).
+    eval_seeds = [2_000_000 + config.seed * 10_000 + i for i in range(config.eval_episodes)]
+    evaluation = SeededEvaluation(factory, eval_seeds, per_env(config.eval_freq), out / "best", out / "eval")
     callbacks = CallbackList(
         [
-            EvalCallback(
-                eval_env,
-                n_eval_episodes=config.eval_episodes,
-                eval_freq=per_env(config.eval_freq),
-                best_model_save_path=str(out / "best"),
-                log_path=str(out / "eval"),
-                deterministic=True,
-                verbose=0,
-            ),
+            evaluation,
             CheckpointCallback(save_freq=per_env(config.checkpoint_freq), save_path=str(out / "checkpoints"),
                                name_prefix=config.task),
         ]
     )
-    if config.bc_episodes or config.init_from:
-        # The warm-started model is the first candidate for the best model: RL has to beat it.
-        from stable_baselines3.common.evaluation import evaluate_policy
-
-        mean, _ = evaluate_policy(model, eval_env, n_eval_episodes=config.eval_episodes, deterministic=True)
-        (out / "best").mkdir(exist_ok=True)
-        model.save(str(out / "best" / "best_model.zip"))
-        callbacks.callbacks[0].best_mean_reward = float(mean)
-        summary.setdefault("pretrain", {})["eval_mean_reward"] = float(mean)
+    if config.bc_episodes or config.init_from or config.residual:
+        # The warm-started model (a zero residual: the scripted policy) is the first candidate for the best
+        # model: RL has to beat it.
+        score = evaluation.evaluate_and_keep(model, 0)
+        summary.setdefault("pretrain", {}).update(eval=asdict(score), eval_mean_reward=score.mean_return)
     t_learn = time.time()
     model.learn(total_timesteps=config.timesteps, callback=callbacks, progress_bar=config.progress_bar,
                 tb_log_name=f"{config.task}_{config.algo}")
@@ -335,14 +352,19 @@ def train(config: TrainConfig) -> dict[str, Any]:
     model.save(str(final))
     best_path = out / "best" / "best_model.zip"
     best = load_model(best_path) if best_path.is_file() else model
-    onnx_path = export_onnx(best, out / f"{config.task}.onnx", {
+    meta: dict[str, Any] = {
         "task": config.task,
         "obs_mode": config.obs_mode,
         "field": config.field_name,
         "timesteps": config.timesteps,
         "seed": config.seed,
         "bc_episodes": config.bc_episodes,
-    })
+    }
+    if config.residual:
+        from policies.residual import STATE_NAMES
+
+        meta.update(residual_scale=config.residual_scale, states=list(STATE_NAMES))
+    onnx_path = export_onnx(best, out / f"{config.task}.onnx", meta, kind="residual" if config.residual else "policy")
     summary.update(
         final_model=str(final),
         best_model=str(best_path) if best_path.is_file() else None,
@@ -350,8 +372,8 @@ def train(config: TrainConfig) -> dict[str, Any]:
         wall_seconds=time.time() - t_start,
     )
     (out / "train.json").write_text(json.dumps(summary, indent=2) + "\n")
+    summary["best_eval"] = asdict(evaluation.best) if evaluation.best is not None else None
     env.close()
-    eval_env.close()
     return summary
 
 
@@ -377,6 +399,9 @@ def main_train_policy(args) -> int:
         subproc=args.subproc,
         init_from=args.init_from,
         progress_bar=not args.no_progress,
+        residual=args.residual,
+        residual_scale=args.residual_scale,
+        gamma=args.gamma,
     )
     summary = train(config)
     print(f"trained {config.task} with {config.algo} for {config.timesteps} steps in {summary['wall_seconds']:.0f} s")
@@ -395,7 +420,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--obs-mode", default="state", choices=["state", "perception"])
     parser.add_argument("--field", default=CHALLENGE_FIELD, help="field name (default %(default)s)")
     parser.add_argument("--eval-freq", type=int, default=50_000)
-    parser.add_argument("--eval-episodes", type=int, default=10)
+    parser.add_argument("--eval-episodes", type=int, default=20, help="fixed-seed trials per evaluation")
     parser.add_argument("--checkpoint-freq", type=int, default=100_000)
     parser.add_argument("--bc-episodes", type=int, default=0,
                         help="warm start from this many scripted demonstrations (0: from scratch)")
@@ -406,4 +431,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--learning-rate", type=float, default=3e-4)
     parser.add_argument("--subproc", action="store_true", help="one process per env (SubprocVecEnv)")
     parser.add_argument("--init-from", default=None, help="SB3 zip to continue from (skips the warm start)")
+    parser.add_argument("--residual", action="store_true",
+                        help="learn a correction of the scripted policy's motion (starts at the scripted policy)")
+    parser.add_argument("--residual-scale", type=float, default=0.5,
+                        help="with --residual: the correction's full scale, in action units (default %(default)s)")
+    parser.add_argument("--gamma", type=float, default=0.99, help="discount factor (default %(default)s)")
     parser.add_argument("--no-progress", action="store_true")

@@ -3,8 +3,9 @@
     python scripts/benchmark_table.py --field challenge_2021 --episodes 100 --perception-episodes 20 \
         --out runs/benchmark_table
 
-Policies: ``scripted`` and the shipped learned policies (``models/policies/<task>.onnx``, tasks without a
-file are skipped). The perception mode renders and runs the detector every step, so it gets fewer
+Policies: ``scripted``, the shipped learned policies (``models/policies/<task>.onnx``) and the shipped
+learned residuals on the scripted policies (``models/policies/residual/<task>.onnx``); tasks without a file
+are skipped. The perception mode renders and runs the detector every step, so it gets fewer
 episodes (``--perception-episodes``; 0 skips it). Writes ``table.md`` and ``table.json`` in ``--out``
 (plus each run's benchmark files in sub-folders) and prints the table.
 """
@@ -31,6 +32,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=100, help="trials per task in state mode")
     parser.add_argument("--perception-episodes", type=int, default=20, help="trials per task in perception mode")
     parser.add_argument("--models", default=str(ROOT / "models" / "policies"), help="folder with <task>.onnx")
+    parser.add_argument("--residual-models", default=str(ROOT / "models" / "policies" / "residual"),
+                        help="folder with the residual policies' <task>.onnx")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--workers", type=int, default=0)
     parser.add_argument("--noise-model", default=None, help="noise-model JSON file instead of the shipped one")
@@ -40,26 +43,24 @@ def main(argv: list[str] | None = None) -> int:
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    models = Path(args.models)
-    runs = []  # (policy spec, tasks)
-    runs.append(("scripted", TASK_NAMES))
+    runs = [("scripted", "scripted", TASK_NAMES)]  # (label, policy spec, tasks)
     if not args.no_learned:
-        learned = tuple(t for t in TASK_NAMES if (models / f"{t}.onnx").is_file())
-        if learned:
-            runs.append((str(models), learned))
+        for label, folder in (("learned (MLP)", Path(args.models)), ("learned (residual)", Path(args.residual_models))):
+            tasks = tuple(t for t in TASK_NAMES if (folder / f"{t}.onnx").is_file())
+            if tasks:
+                runs.append((label, str(folder), tasks))
     rows = []
     for mode, episodes in (("state", args.episodes), ("perception", args.perception_episodes)):
         if episodes <= 0:
             continue
-        for spec, tasks in runs:
-            label = "scripted" if spec == "scripted" else "learned (onnx)"
+        for label, spec, tasks in runs:
             config = BenchmarkConfig(policies=(spec,), tasks=tasks, episodes=episodes, obs_mode=mode,
                                      field_name=args.field, seed=args.seed, workers=args.workers,
                                      noise_model=args.noise_model)
             t0 = time.time()
             report = run_benchmark(config)
             wall = time.time() - t0
-            write_report(report, out / f"{label.split()[0]}_{mode}")
+            write_report(report, out / f"{label.replace('learned (', '').rstrip(')').lower()}_{mode}")
             for task in tasks:
                 s = next(iter(report["results"].values()))[task]
                 rows.append({"policy": label, "task": task, "obs_mode": mode, "field": args.field,

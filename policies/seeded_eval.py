@@ -1,0 +1,102 @@
+"""Model selection on fixed seeds: every evaluation runs the same start states, so two evaluations differ
+only by the policy (SB3's ``EvalCallback`` draws new starts each time, and on a 20-trial evaluation that
+noise is larger than most improvements).
+
+``SeededEvaluation`` is an SB3 callback: every ``eval_freq`` calls (one call = one step of all envs) it runs
+the deterministic policy on trials ``seeds`` of a plain env, logs ``eval/success_rate`` and
+``eval/mean_time_s``, appends a row to ``<log_dir>/evaluations.jsonl`` and saves the model to
+``<best_dir>/best_model.zip`` when it beats the best so far: more successes, or as many in less mean time.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+
+
+@dataclass(frozen=True)
+class EvalScore:
+    """``successes`` of ``trials``; ``mean_time_s`` over the successful ones (inf when none); ``mean_return``."""
+
+    successes: int
+    trials: int
+    mean_time_s: float
+    mean_return: float
+
+    def beats(self, other: "EvalScore | None") -> bool:
+        if other is None:
+            return True
+        if self.successes != other.successes:
+            return self.successes > other.successes
+        return self.mean_time_s < other.mean_time_s
+
+
+def evaluate_on_seeds(model, make_env: Callable[[], object], seeds: Sequence[int]) -> EvalScore:
+    """Deterministic trials of ``model`` on a fresh env, one per seed; time from ``info["elapsed"]``."""
+    env = make_env()
+    successes, times, returns = 0, [], []
+    try:
+        for seed in seeds:
+            obs, info = env.reset(seed=int(seed))
+            total = 0.0
+            while True:
+                action, _ = model.predict(obs, deterministic=True)
+                obs, reward, terminated, truncated, info = env.step(action)
+                total += float(reward)
+                if terminated or truncated:
+                    break
+            returns.append(total)
+            if info.get("success"):
+                successes += 1
+                times.append(float(info["elapsed"]))
+    finally:
+        env.close()
+    return EvalScore(successes, len(seeds), float(np.mean(times)) if times else float("inf"),
+                     float(np.mean(returns)) if returns else 0.0)
+
+
+class SeededEvaluation(BaseCallback):
+    """See the module docstring."""
+
+    def __init__(self, make_env: Callable[[], object], seeds: Sequence[int], eval_freq: int, best_dir: str | Path,
+                 log_dir: str | Path, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        if not seeds:
+            raise ValueError("SeededEvaluation needs at least one seed")
+        if eval_freq < 1:
+            raise ValueError(f"eval_freq must be >= 1, got {eval_freq}")
+        self.make_env = make_env
+        self.seeds = list(seeds)
+        self.eval_freq = int(eval_freq)
+        self.best_dir = Path(best_dir)
+        self.log_dir = Path(log_dir)
+        self.best: EvalScore | None = None
+
+    def evaluate_and_keep(self, model, timesteps: int) -> EvalScore:
+        """Evaluate ``model`` now; save it as the best if it is; log the row."""
+        score = evaluate_on_seeds(model, self.make_env, self.seeds)
+        improved = score.beats(self.best)
+        if improved:
+            self.best = score
+            self.best_dir.mkdir(parents=True, exist_ok=True)
+            model.save(str(self.best_dir / "best_model.zip"))
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        row = {"timesteps": int(timesteps), **asdict(score), "best": improved}
+        with open(self.log_dir / "evaluations.jsonl", "a") as fh:
+            fh.write(json.dumps(row) + "\n")
+        if getattr(self, "model", None) is not None:  # inside model.learn (not for the first evaluation)
+            self.logger.record("eval/success_rate", score.successes / score.trials)
+            if np.isfinite(score.mean_time_s):
+                self.logger.record("eval/mean_time_s", score.mean_time_s)
+            self.logger.record("eval/mean_return", score.mean_return)
+        return score
+
+    def _on_step(self) -> bool:
+        if self.n_calls % self.eval_freq == 0:
+            self.evaluate_and_keep(self.model, self.num_timesteps)
+        return True

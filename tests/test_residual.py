@@ -1,0 +1,214 @@
+"""Residual policies: features, the combined action, the training env, export and loading."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import ssl_blackout_env  # noqa: F401
+from perception.field import get_field
+from perception.observation import OBS_SIZE
+from policies.benchmark import ENV_IDS
+from policies.residual import (RESIDUAL_FEATURE_SIZE, RESIDUAL_SIZE, STATE_NAMES, combine,
+                               residual_features)
+from policies.scripted import make_scripted_policy, ScriptedParams
+
+FIELD = get_field("challenge_2021")
+
+
+def test_features_layout():
+    obs = np.arange(OBS_SIZE, dtype=np.float32)
+    action = np.array([0.1, -0.2, 0.3, 1.0, -1.0], np.float32)
+    f = residual_features(obs, action, {"state": "carry", "pose": None}, FIELD)
+    assert f.shape == (RESIDUAL_FEATURE_SIZE,) and f.dtype == np.float32
+    np.testing.assert_array_equal(f[:OBS_SIZE], obs)
+    np.testing.assert_array_equal(f[OBS_SIZE : OBS_SIZE + 5], action)
+    onehot = f[OBS_SIZE + 5 : OBS_SIZE + 5 + len(STATE_NAMES)]
+    assert onehot.sum() == 1 and onehot[STATE_NAMES.index("carry")] == 1
+    assert np.all(f[-5:] == 0)  # not localised
+    f = residual_features(obs, action, {"state": "search", "pose": (1.0, -0.75, math.pi / 2)}, FIELD)
+    np.testing.assert_allclose(f[-5:], [1.0, 1.0 / FIELD.half_length, -0.75 / FIELD.half_width, 0.0, 1.0],
+                               atol=1e-6)
+
+
+def test_combine_corrects_only_the_motion():
+    base = np.array([0.9, 0.0, -0.5, 1.0, 0.7], np.float32)
+    out = combine(base, np.array([1.0, -0.4, 3.0]), 0.5)
+    np.testing.assert_allclose(out, [1.0, -0.2, 0.0, 1.0, 0.7], atol=1e-6)  # clipped sum; delta clipped to 1
+    assert base[0] == np.float32(0.9)  # not modified in place
+    with pytest.raises(ValueError):
+        combine(base, np.zeros(5), 0.5)
+
+
+def _residual_env(task: str = "empty_goal", scale: float = 0.5):
+    from policies.residual_env import ResidualEnv
+
+    return ResidualEnv(gym.make(ENV_IDS[task], field="challenge_2021"), task, FIELD, scale)
+
+
+def test_residual_env_executes_the_scripted_action_plus_the_correction():
+    env = _residual_env()
+    shadow = make_scripted_policy("empty_goal", ScriptedParams(field=FIELD))
+    base_env = gym.make(ENV_IDS["empty_goal"], field="challenge_2021")
+    feats, _ = env.reset(seed=4)
+    obs, _ = base_env.reset(seed=4)
+    assert env.observation_space.shape == (RESIDUAL_FEATURE_SIZE,) and env.observation_space.contains(feats)
+    assert env.action_space.shape == (RESIDUAL_SIZE,)
+    rng = np.random.default_rng(0)
+    for _ in range(60):
+        base = shadow(obs)
+        np.testing.assert_array_equal(feats[OBS_SIZE : OBS_SIZE + 5], base)
+        delta = rng.uniform(-1, 1, RESIDUAL_SIZE).astype(np.float32)
+        feats, r1, term, trunc, info = env.step(delta)
+        obs, r2, *_ = base_env.step(combine(base, delta, 0.5))
+        np.testing.assert_array_equal(feats[:OBS_SIZE], obs)
+        assert r1 == r2 and info["scripted_state"] in STATE_NAMES
+        if term or trunc:
+            break
+    with pytest.raises(ValueError, match="shape"):
+        env.step(np.zeros(5, np.float32))
+    with pytest.raises(ValueError, match="finite"):
+        env.step(np.array([np.nan, 0, 0], np.float32))
+
+
+def _ppo(env, zero: bool):
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3 import PPO
+
+    from policies.features import ScaledObservation
+
+    model = PPO("MlpPolicy", env, n_steps=64, batch_size=64, n_epochs=1, seed=0, device="cpu",
+                policy_kwargs={"features_extractor_class": ScaledObservation, "net_arch": [32, 32]})
+    import torch
+
+    with torch.no_grad():
+        if zero:
+            model.policy.action_net.weight.zero_()
+            model.policy.action_net.bias.zero_()
+        else:
+            model.policy.action_net.weight.normal_(0.0, 0.5)
+    return model
+
+
+def _export(model, path, **meta):
+    from policies.export import export_onnx
+
+    return export_onnx(model, path, {"task": "empty_goal", "field": "challenge_2021", "residual_scale": 0.5,
+                                     "states": list(STATE_NAMES), **meta}, kind="residual")
+
+
+def test_zero_residual_is_the_scripted_policy(tmp_path):
+    from policies.onnx_policy import load_onnx_policy
+    from policies.residual import ResidualPolicy
+
+    path = _export(_ppo(_residual_env(), zero=True), tmp_path / "zero.onnx")
+    policy = load_onnx_policy(path, field=FIELD)
+    assert isinstance(policy, ResidualPolicy) and policy.task == "empty_goal"
+    scripted = make_scripted_policy("empty_goal", ScriptedParams(field=FIELD))
+    env = gym.make(ENV_IDS["empty_goal"], field="challenge_2021")
+    for seed in (0, 1):
+        obs, _ = env.reset(seed=seed)
+        policy.reset()
+        scripted.reset()
+        for _ in range(150):
+            a = policy(obs)
+            np.testing.assert_array_equal(a, scripted(obs))
+            obs, _, term, trunc, _ = env.step(a)
+            if term or trunc:
+                break
+    assert policy.info["scripted"]["state"] in STATE_NAMES
+
+
+def test_residual_onnx_matches_sb3(tmp_path):
+    from policies.onnx_policy import OnnxNetwork
+
+    env = _residual_env()
+    model = _ppo(env, zero=False)
+    net = OnnxNetwork(_export(model, tmp_path / "r.onnx"))
+    assert net.kind == "residual" and net.metadata["action_names"] == ["vx", "vy", "omega"]
+    feats = []
+    f, _ = env.reset(seed=2)
+    rng = np.random.default_rng(1)
+    for _ in range(40):
+        feats.append(f)
+        f, *_ = env.step(rng.uniform(-1, 1, 3).astype(np.float32))
+    feats = np.array(feats, np.float32)
+    sb3, _ = model.predict(feats, deterministic=True)
+    np.testing.assert_allclose(np.clip(net.run(feats), -1, 1), sb3, atol=1e-5)
+    assert np.abs(sb3).max() > 0.05  # a non-trivial correction was compared
+
+
+def test_residual_files_are_checked(tmp_path):
+    from policies.onnx_policy import OnnxPolicy, PolicyFileError, load_onnx_policy
+    from policies.residual import ResidualPolicy
+    from policies.sb3_policy import SB3Policy
+
+    model = _ppo(_residual_env(), zero=True)
+    good = _export(model, tmp_path / "good.onnx")
+    with pytest.raises(PolicyFileError, match="residual"):
+        OnnxPolicy(good)
+    with pytest.raises(PolicyFileError, match="retrain"):
+        ResidualPolicy(_export(model, tmp_path / "old.onnx", states=["search", "approach"]))
+    with pytest.raises(PolicyFileError, match="residual_scale"):
+        load_onnx_policy(_export(model, tmp_path / "s.onnx", residual_scale=7.0))
+    with pytest.raises(PolicyFileError, match="task"):
+        load_onnx_policy(_export(model, tmp_path / "t.onnx", task="juggle"))
+    policy = load_onnx_policy(good)  # the field recorded in the file
+    assert policy.field.name == FIELD.name
+    with pytest.raises(ValueError, match="shape"):
+        policy(np.zeros(7, np.float32))
+    with pytest.raises(ValueError, match="non-finite"):
+        policy(np.full(OBS_SIZE, np.nan, np.float32))
+    model.save(tmp_path / "r.zip")
+    with pytest.raises(PolicyFileError, match="residual"):
+        SB3Policy(tmp_path / "r.zip")
+
+
+def test_train_config_refuses_a_warm_started_residual():
+    from policies.train import TrainConfig
+
+    with pytest.raises(ValueError, match="residual"):
+        TrainConfig(task="empty_goal", residual=True, bc_episodes=5)
+    with pytest.raises(ValueError, match="residual_scale"):
+        TrainConfig(task="empty_goal", residual=True, residual_scale=0.0)
+    with pytest.raises(ValueError, match="gamma"):
+        TrainConfig(task="empty_goal", gamma=1.0)
+
+
+def test_train_residual_end_to_end(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    from policies.benchmark import load_policy
+    from policies.residual import ResidualPolicy
+    from policies.train import TrainConfig, train
+
+    config = TrainConfig(task="grab_ball", timesteps=256, n_envs=2, out=str(tmp_path), eval_freq=256,
+                         eval_episodes=1, checkpoint_freq=256, residual=True, progress_bar=False)
+    summary = train(config)
+    policy = load_policy(summary["onnx"], "grab_ball")
+    assert isinstance(policy, ResidualPolicy) and policy.scale == 0.5 and policy.metadata["kind"] == "residual"
+    assert policy(np.zeros(OBS_SIZE, np.float32)).shape == (5,)
+
+
+def test_seeded_evaluation_is_repeatable_and_keeps_the_best(tmp_path):
+    from policies.seeded_eval import EvalScore, SeededEvaluation, evaluate_on_seeds
+
+    env = _residual_env("grab_ball")
+    model = _ppo(env, zero=True)  # the scripted policy: grab_ball succeeds
+    make = lambda: _residual_env("grab_ball")  # noqa: E731
+    a = evaluate_on_seeds(model, make, [5, 6])
+    assert a == evaluate_on_seeds(model, make, [5, 6])
+    assert a.trials == 2 and a.successes == 2 and 0 < a.mean_time_s < 10
+    assert EvalScore(2, 2, 3.0, 0).beats(EvalScore(1, 2, 1.0, 0))
+    assert EvalScore(2, 2, 3.0, 0).beats(EvalScore(2, 2, 4.0, 0))
+    assert not EvalScore(2, 2, 4.0, 0).beats(EvalScore(2, 2, 3.0, 0))
+    cb = SeededEvaluation(make, [5], eval_freq=1, best_dir=tmp_path / "best", log_dir=tmp_path / "eval")
+    first = cb.evaluate_and_keep(model, 0)
+    assert (tmp_path / "best" / "best_model.zip").is_file() and cb.best == first
+    cb.evaluate_and_keep(model, 10)  # same score: not better, the best stays
+    rows = (tmp_path / "eval" / "evaluations.jsonl").read_text().splitlines()
+    assert len(rows) == 2 and '"best": true' in rows[0] and '"best": false' in rows[1]
+    with pytest.raises(ValueError, match="seed"):
+        SeededEvaluation(make, [], eval_freq=1, best_dir=tmp_path, log_dir=tmp_path)
