@@ -24,11 +24,14 @@ explore     drive to the next exploration waypoint, then search again. Localised
             nearest unvisited point first, never near a defense area or a field line. Not localised: a
             star of out-and-back legs of growing length around the start point (the field's position is
             unknown, so every leg is a risk; going back to the start point is not);
-localise    (scoring tasks) about to approach the ball without a pose: turn to the goal's mapped position and
-            watch it until the pose is good enough (at most ``look_budget`` s per trial), since the defense
-            areas are invisible until then;
-approach    drive to the ball facing it, slowing down as it gets near; localised, from a direction that
-            keeps the robot out of the defense areas and inside the field;
+localise    (scoring tasks) about to approach the ball without a pose, or with a pose too rough for a ball
+            near a defense area: turn to the goal's mapped position (and drive towards it while it is
+            farther than ``localise_distance``) and watch it until the pose is good enough (at most
+            ``look_budget`` / ``precise_look_budget`` s per trial), since the defense areas are invisible
+            until then;
+approach    drive to the ball facing it, slowing down as it gets near; a ball far from the target goal (near
+            the own defense area) from the goal side, or from the field's side beside that area; otherwise,
+            localised, from a direction that keeps the robot out of the defense areas and inside the field;
 capture     dribbler on, creep onto the ball with the flat front centred on it until the break-beam fires;
 hold        (GrabBall) stop with the ball on the dribbler;
 carry       holding the ball, goal known: localised, move the ball to the kick spot (at most
@@ -135,6 +138,7 @@ class ScriptedParams:
     """The goal map's information fades by exp(-(distance / map_forget_distance + turn / map_forget_turn))
     with the motion (m, rad), so that odometry drift does not pile up."""
     max_pose_sigma: float = 0.35
+    """The pose is used (barriers, planning, kicking) only while its std is below this."""
     mirror_decay: float = 0.97
     mirror_margin: float = 4.0
     """See ``ScriptedPolicy._update_pose``: the mirrored goal reading takes over when its decayed count of
@@ -142,7 +146,29 @@ class ScriptedParams:
     look_budget: float = 3.0
     """Scoring tasks: at most this long per trial in ``localise`` (watching the goal before an approach)."""
     look_omega: float = 2.0
-    """The pose is used (barriers, planning, kicking) only while its std is below this."""
+    """The turn rate limit (rad/s) in ``localise``."""
+    precise_ball_distance: float = 0.5
+    """Scoring tasks: a ball this near a defense area (m, by the pose estimate) needs a sharper pose: the
+    robot's footprint must pass within centimetres of the area while the pose's error is ~``pose_sigma``."""
+    precise_sigma: float = 0.2
+    precise_enter_sigma: float = 0.3
+    """Approaching such a ball with a pose std above ``precise_enter_sigma`` (m), the robot goes back to
+    ``localise`` until the std is below ``precise_sigma`` (the gap keeps it from flip-flopping)."""
+    precise_look_budget: float = 8.0
+    """At most this long per trial in ``localise`` in all (s), counting the sharpening."""
+    far_ball_distance: float = 2.8
+    """Scoring tasks: a ball at least this far (m) from the mapped target goal (near the own defense area,
+    where the goal gives the worst pose) is approached from the goal side, and from the outside of the
+    field when it lies near a side of the own defense area (see ``_goal_side_target``)."""
+    in_place_turn: float = math.radians(70.0)
+    """Carrying a ball at least ``far_ball_distance`` from the aim point with an aim error above this, turn
+    in place rather than about the ball (the footprint stays put instead of sweeping a half-circle round
+    the ball, e.g. into the own defense area behind it)."""
+    localise_distance: float = 2.0
+    localise_speed: float = 1.0
+    """In ``localise``, drive towards the mapped goal (facing it) until it is this near (m): far away, the
+    goal's posts are too close together in the image to fix the heading, and a heading error moves the
+    position on an arc round the goal."""
     ball_confirm_frames: int = 2
     """A newly seen ball is trusted after this many consecutive detections (false positives are single)."""
     known_ball_max_age: float = 0.5
@@ -732,19 +758,23 @@ class ScriptedPolicy:
             self._go(State.SEARCH, "ball lost from sight")
 
         s = self._state
-        if s is State.APPROACH and scoring and self._pose is None and self._look_time < p.look_budget \
-                and self._mapped_goal() is not None:
-            self._go(State.LOCALISE, "no pose: watch the goal before approaching")
+        if s is State.APPROACH and scoring and self._mapped_goal() is not None:
+            if self._pose is None and self._look_time < p.look_budget:
+                self._go(State.LOCALISE, "no pose: watch the goal before approaching")
+            elif self._look_time < p.precise_look_budget and self.pose_sigma > p.precise_enter_sigma \
+                    and self._ball_near_defense_area(slots):
+                self._go(State.LOCALISE, "ball near a defense area: sharpen the pose before approaching")
         elif s is State.LOCALISE:
-            if self._pose is not None:
+            precise = self._ball_near_defense_area(slots)
+            budget = p.precise_look_budget if precise else p.look_budget
+            if self._pose is not None and (not precise or self.pose_sigma <= p.precise_sigma):
                 self._go(State.APPROACH, "localised")
-            elif self._look_time >= p.look_budget or self._mapped_goal() is None:
-                self._go(State.APPROACH, "look budget spent, approaching without a pose")
+            elif self._look_time >= budget or self._mapped_goal() is None:
+                self._go(State.APPROACH, "look budget spent, approaching without a" + (" sharp" if self._pose else "") + " pose")
         s = self._state
         if s is State.LOCALISE:
             self._look_time += self._dt
-            goal = self._mapped_goal()
-            return RobotCommand(omega=_clip(p.heading_gain * math.atan2(goal[1], goal[0]), p.look_omega))
+            return self._localise()
         if s is State.SEARCH:
             return self._search(slots, with_ball)
         if s is State.EXPLORE:
@@ -756,6 +786,30 @@ class ScriptedPolicy:
         if s is State.HOLD:
             return RobotCommand(dribbler=True)
         return self._carry(slots, proprio)
+
+    def _localise(self) -> RobotCommand:
+        """Face the mapped goal and watch it; farther than ``localise_distance``, drive towards it."""
+        p = self.params
+        goal = self._mapped_goal()
+        bearing = math.atan2(goal[1], goal[0])
+        omega = _clip(p.heading_gain * bearing, p.look_omega)
+        dist = float(np.hypot(*goal))
+        if dist <= p.localise_distance:
+            return RobotCommand(omega=omega)
+        v = min(p.localise_speed, math.sqrt(2 * p.approach_decel * (dist - p.localise_distance)))
+        v *= max(0.0, math.cos(bearing)) ** 2
+        return RobotCommand(vx=v * goal[0] / dist, vy=v * goal[1] / dist, omega=omega)
+
+    def _ball_near_defense_area(self, slots: dict[str, SlotView]) -> bool:
+        """Scoring tasks: whether the known ball is within ``precise_ball_distance`` of a defense area, by
+        the pose estimate (used however uncertain; False without one)."""
+        est = self._pose_est
+        ball = slots["ball"]
+        if est is None or not ball.known or self.task == "grab_ball":
+            return False
+        b = est.to_parent((ball.x, ball.y))
+        return any(_point_rect_distance(b, r) < self.params.precise_ball_distance
+                   for r in defense_rects(self.params.field, 0.0))
 
     def _mapped_goal(self) -> np.ndarray | None:
         """The target goal's centre (robot frame) from the goal map (the mean of the mapped posts if the
@@ -981,6 +1035,43 @@ class ScriptedPolicy:
             return None
         return target
 
+    def _goal_side_target(self, slots: dict[str, SlotView]) -> tuple[bool, np.ndarray | None]:
+        """(whether the ball is far from the target goal, the point (robot frame) to reach before the final
+        approach or None to approach directly). Scoring tasks, a ball at least ``far_ball_distance`` from
+        the mapped goal: the robot takes the ball from the goal side, so that its footprint is never between
+        the ball and the own defense area (which a pose fixed from the far goal places only to a few
+        decimetres), and then turns in place towards the goal. When the pose estimate (however uncertain)
+        puts the ball beside the own defense area (wider than its half-width less 0.1 m), the approach comes
+        from the field's side, 60 deg from the goal direction, instead. The final approach is direct once the
+        robot is in a 20 deg cone round that direction; from elsewhere it goes round the ball."""
+        p = self.params
+        goal = self._mapped_goal()
+        ball = slots["ball"]
+        if self.task == "grab_ball" or goal is None or not ball.known:
+            return False, None
+        b = np.array([ball.x, ball.y])
+        to_goal = goal - b
+        dist = float(np.hypot(*to_goal))
+        if dist < p.far_ball_distance:
+            return False, None
+        u = to_goal / dist
+        est = self._pose_est
+        if est is not None:
+            ba = est.to_parent(b)
+            if abs(ba[1]) > p.field.defense_width / 2 - 0.1:
+                out = np.array([0.5, 0.866 * math.copysign(1.0, ba[1])])  # attack frame
+                u = est.vector_to_local(out)
+        rel = -b  # the robot relative to the ball
+        along = float(rel @ u)
+        n = np.array([-u[1], u[0]])
+        across = float(rel @ n)
+        if along > p.ball_offset + 0.05 and abs(across) < math.tan(math.radians(20.0)) * along:
+            return True, None
+        if along < p.ball_offset + 0.1 and abs(across) < p.ball_offset + 0.2:
+            side = 1.0 if across >= 0 else -1.0
+            return True, b + n * side * (p.ball_offset + p.standoff)  # round the ball first
+        return True, b + u * (p.ball_offset + p.standoff)
+
     def _approach(self, slots: dict[str, SlotView]) -> RobotCommand:
         p = self.params
         ball = slots["ball"]
@@ -998,7 +1089,8 @@ class ScriptedPolicy:
         elif self._t - self._closest[1] > p.no_progress_time:
             self._relaxed = True  # the barriers keep the robot from a ball in a tight spot: accept the risk
         if self._state is State.APPROACH:
-            standoff = self._standoff_target(slots)
+            far, goal_side = self._goal_side_target(slots)
+            standoff = goal_side if far else self._standoff_target(slots)
             if standoff is not None and gap > 0.1:
                 # Go round to the standoff point first, facing the ball.
                 return self._drive(standoff, p.approach_speed, face=bearing, with_ball=False)
@@ -1111,6 +1203,13 @@ class ScriptedPolicy:
         # Towards the goal (not along the heading, which is still turning), and turning in place rather
         # than about the ball: unlocalised, a defense area or a line may be just beside the robot.
         ux, uy = to_goal / max(dist, 1e-6)
+        est, f = self._pose_est, p.field
+        if est is not None and est.x < -(f.half_length - f.defense_depth) + 0.1 \
+                and abs(est.y) < f.defense_width / 2 + 0.4:
+            # Beside the own defense area (by the pose estimate, however uncertain): the straight line to
+            # the goal cuts the area's corner, so first along the area's side (the estimate's heading is
+            # far better than its position there).
+            ux, uy = est.vector_to_local((1.0, 0.0))
         return RobotCommand(vx=v * ux, vy=v * uy, omega=omega, dribbler=True)
 
     def _carry(self, slots: dict[str, SlotView], proprio: Proprioception) -> RobotCommand:
@@ -1145,6 +1244,8 @@ class ScriptedPolicy:
             self._go(State.KICK, f"aligned (error {math.degrees(aim_err):.1f} deg, window {math.degrees(half):.1f})")
             self._kicks += 1
             return RobotCommand(dribbler=True, kick_speed=p.kick_fraction * p.limits.max_kick_speed)
+        if abs(aim_err) > p.in_place_turn and aim_dist >= p.far_ball_distance:
+            return RobotCommand(omega=_clip(p.carry_heading_gain * aim_err, p.hold_omega), dribbler=True)
         if far < 0.1:
             omega = _clip(p.carry_heading_gain * aim_err, p.hold_omega)
             if abs(aim_err) < 4 * tol:

@@ -423,3 +423,43 @@ def test_a_mirrored_goal_reading_is_undone_by_a_ball_it_puts_outside_the_field()
     pose = policy._pose
     assert pose is not None and math.hypot(pose.x - truth.x, pose.y - truth.y) < 0.1
     assert abs(pose.theta - truth.theta) < 0.05
+
+
+def test_a_ball_near_the_own_defense_area_is_taken_from_the_goal_side_after_sharpening_the_pose():
+    """Scoring, a ball 0.2 m in front of the own defense area, 3 m from the target goal, the robot beside it:
+    first back to ``localise`` until the pose's std is below ``precise_sigma`` (the goal seen from 3 m
+    places the robot only to a few decimetres), then round to the ball's goal side rather than straight at
+    it (which would put the footprint between the ball and the area)."""
+    field = CHALLENGE_2021
+    policy = make_scripted_policy("empty_goal", ScriptedParams(field=field))
+    p = policy.params
+    pose = Pose2D(-1.0, 0.5, -math.pi / 2)  # facing the ball at (-1.0, 0.0), 0.5 m ahead
+    ball = tuple(pose.to_local((-1.0, 0.0)))
+    t = 60.0
+    reasons = set()
+    action = None
+    for _ in range(60):
+        t -= 1 / 30
+        action = policy(_obs(time_left=t, ball=ball, **_goal_slots(pose, field)))
+        if policy.info["last_transition"]:
+            reasons.add(policy.info["last_transition"][2])
+    assert any("defense area" in r for r in reasons)
+    assert policy.state is State.APPROACH and policy.pose_sigma <= p.precise_sigma
+    # The goal-side standoff point is ahead-left (towards the target goal); the direct approach is straight on.
+    assert action[0] > 0 and action[1] > 0.5 * action[0]
+
+
+def test_unlocalised_carry_beside_the_own_defense_area_follows_its_side():
+    """Holding the ball beside the own defense area with only an uncertain pose estimate: the dribble goes
+    along the area's side (+x), not straight at the goal across the area's corner."""
+    from policies.scripted import Proprioception
+
+    field = CHALLENGE_2021
+    policy = make_scripted_policy("empty_goal", ScriptedParams(field=field))
+    est = Pose2D(-1.5, 1.15, -0.3)
+    policy._pose_est = est
+    goal = est.to_local((field.half_length, 0.0))
+    cmd = policy._carry_towards(goal, Proprioception())
+    v = np.array([math.cos(est.theta) * cmd.vx - math.sin(est.theta) * cmd.vy,
+                  math.sin(est.theta) * cmd.vx + math.cos(est.theta) * cmd.vy])  # attack frame
+    assert v[0] > 0.1 and abs(v[1]) < 0.05 * v[0]
