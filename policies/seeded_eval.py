@@ -6,6 +6,8 @@ noise is larger than most improvements).
 the deterministic policy on trials ``seeds`` of a plain env, logs ``eval/success_rate`` and
 ``eval/mean_time_s``, appends a row to ``<log_dir>/evaluations.jsonl`` and saves the model to
 ``<best_dir>/best_model.zip`` when it beats the best so far: more successes, or as many in less mean time.
+With ``success_floor=True`` (for a model that starts good, like a residual at zero) the first evaluation's
+successes are a floor instead: a later model is kept if it reaches the floor in less mean time.
 """
 
 from __future__ import annotations
@@ -28,9 +30,17 @@ class EvalScore:
     mean_time_s: float
     mean_return: float
 
-    def beats(self, other: "EvalScore | None") -> bool:
+    def beats(self, other: "EvalScore | None", floor: int | None = None) -> bool:
+        """Better than ``other``: more successes, or as many in less time; with ``floor``, at least ``floor``
+        successes and less time (as fast: more successes)."""
         if other is None:
             return True
+        if floor is not None:
+            if self.successes < floor:
+                return False
+            if self.mean_time_s != other.mean_time_s:
+                return self.mean_time_s < other.mean_time_s
+            return self.successes > other.successes
         if self.successes != other.successes:
             return self.successes > other.successes
         return self.mean_time_s < other.mean_time_s
@@ -64,7 +74,7 @@ class SeededEvaluation(BaseCallback):
     """See the module docstring."""
 
     def __init__(self, make_env: Callable[[], object], seeds: Sequence[int], eval_freq: int, best_dir: str | Path,
-                 log_dir: str | Path, verbose: int = 0) -> None:
+                 log_dir: str | Path, success_floor: bool = False, verbose: int = 0) -> None:
         super().__init__(verbose)
         if not seeds:
             raise ValueError("SeededEvaluation needs at least one seed")
@@ -76,11 +86,15 @@ class SeededEvaluation(BaseCallback):
         self.best_dir = Path(best_dir)
         self.log_dir = Path(log_dir)
         self.best: EvalScore | None = None
+        self.success_floor = bool(success_floor)
+        self.floor: int | None = None
 
     def evaluate_and_keep(self, model, timesteps: int) -> EvalScore:
         """Evaluate ``model`` now; save it as the best if it is; log the row."""
         score = evaluate_on_seeds(model, self.make_env, self.seeds)
-        improved = score.beats(self.best)
+        improved = score.beats(self.best, self.floor)
+        if self.success_floor and self.floor is None:
+            self.floor = score.successes
         if improved:
             self.best = score
             self.best_dir.mkdir(parents=True, exist_ok=True)

@@ -331,7 +331,8 @@ def train(config: TrainConfig) -> dict[str, Any]:
     per_env = lambda steps: max(1, steps // config.n_envs)  # noqa: E731
     # Fixed evaluation starts (far from the benchmark's seeds from 0 and the demonstrations' from 1e6).
     eval_seeds = [2_000_000 + config.seed * 10_000 + i for i in range(config.eval_episodes)]
-    evaluation = SeededEvaluation(factory, eval_seeds, per_env(config.eval_freq), out / "best", out / "eval")
+    evaluation = SeededEvaluation(factory, eval_seeds, per_env(config.eval_freq), out / "best", out / "eval",
+                                  success_floor=config.residual)
     callbacks = CallbackList(
         [
             evaluation,

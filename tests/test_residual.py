@@ -204,11 +204,19 @@ def test_seeded_evaluation_is_repeatable_and_keeps_the_best(tmp_path):
     assert EvalScore(2, 2, 3.0, 0).beats(EvalScore(1, 2, 1.0, 0))
     assert EvalScore(2, 2, 3.0, 0).beats(EvalScore(2, 2, 4.0, 0))
     assert not EvalScore(2, 2, 4.0, 0).beats(EvalScore(2, 2, 3.0, 0))
+    # With a floor of 2 successes: faster wins if it keeps the floor, more successes do not buy time.
+    assert EvalScore(2, 3, 2.0, 0).beats(EvalScore(3, 3, 2.5, 0), floor=2)
+    assert not EvalScore(1, 3, 1.0, 0).beats(EvalScore(2, 3, 2.5, 0), floor=2)
+    assert not EvalScore(3, 3, 2.6, 0).beats(EvalScore(2, 3, 2.5, 0), floor=2)
     cb = SeededEvaluation(make, [5], eval_freq=1, best_dir=tmp_path / "best", log_dir=tmp_path / "eval")
     first = cb.evaluate_and_keep(model, 0)
     assert (tmp_path / "best" / "best_model.zip").is_file() and cb.best == first
     cb.evaluate_and_keep(model, 10)  # same score: not better, the best stays
     rows = (tmp_path / "eval" / "evaluations.jsonl").read_text().splitlines()
     assert len(rows) == 2 and '"best": true' in rows[0] and '"best": false' in rows[1]
+    floored = SeededEvaluation(make, [5], eval_freq=1, best_dir=tmp_path / "b2", log_dir=tmp_path / "e2",
+                               success_floor=True)
+    floored.evaluate_and_keep(model, 0)
+    assert floored.floor == 1
     with pytest.raises(ValueError, match="seed"):
         SeededEvaluation(make, [], eval_freq=1, best_dir=tmp_path, log_dir=tmp_path)
