@@ -220,3 +220,18 @@ def test_seeded_evaluation_is_repeatable_and_keeps_the_best(tmp_path):
     assert floored.floor == 1
     with pytest.raises(ValueError, match="seed"):
         SeededEvaluation(make, [], eval_freq=1, best_dir=tmp_path, log_dir=tmp_path)
+
+
+def test_the_robot_program_builds_a_residual_policy_for_its_field(tmp_path):
+    from types import SimpleNamespace
+
+    from hardware.cli import build_policy
+    from hardware.config import PolicyConfig
+    from policies.residual import ResidualPolicy
+
+    path = _export(_ppo(_residual_env(), zero=True), tmp_path / "empty_goal.onnx")
+    division_b = get_field("division_b")
+    cfg = SimpleNamespace(policy=PolicyConfig(str(path), path), field=division_b)
+    policy = build_policy(cfg)
+    assert isinstance(policy, ResidualPolicy) and policy.field is division_b
+    assert policy.scripted.params.field is division_b
