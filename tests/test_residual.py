@@ -235,3 +235,17 @@ def test_the_robot_program_builds_a_residual_policy_for_its_field(tmp_path):
     policy = build_policy(cfg)
     assert isinstance(policy, ResidualPolicy) and policy.field is division_b
     assert policy.scripted.params.field is division_b
+
+
+@pytest.mark.parametrize("task", ["grab_ball", "empty_goal"])
+def test_shipped_residual_policies_load_and_complete_a_trial(task):
+    from pathlib import Path
+
+    from policies.benchmark import load_policy, make_env, run_trial
+    from policies.residual import ResidualPolicy
+
+    path = Path(__file__).resolve().parents[1] / "models" / "policies" / "residual" / f"{task}.onnx"
+    policy = load_policy(str(path), task)
+    assert isinstance(policy, ResidualPolicy) and policy.task == task and policy.field.name == "challenge_2021"
+    result = run_trial(make_env(task, "state", "challenge_2021"), policy, task, seed=0)
+    assert result.success, result
