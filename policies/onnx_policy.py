@@ -28,6 +28,16 @@ class PolicyFileError(ValueError):
     """A policy file that cannot be used; the message names the file and the problem."""
 
 
+def as_observation(observation) -> np.ndarray:
+    """``observation`` as a float32 (OBS_SIZE,) array; ``ValueError`` for a wrong shape or non-finite values."""
+    obs = np.asarray(observation, dtype=np.float32)
+    if obs.shape != (OBS_SIZE,):
+        raise ValueError(f"observation must have shape ({OBS_SIZE},), got {obs.shape}")
+    if not np.all(np.isfinite(obs)):
+        raise ValueError("observation contains non-finite values")
+    return obs
+
+
 class OnnxNetwork:
     """An ONNX model with one float32 input (batch, ``input_size``) and an output (batch, ``output_size``).
 
@@ -122,10 +132,7 @@ class OnnxPolicy:
 
     def act(self, observation: np.ndarray) -> np.ndarray:
         """One action, float32 (5,), for one observation (OBS_SIZE,)."""
-        obs = np.asarray(observation, dtype=np.float32)
-        if obs.shape != (OBS_SIZE,):
-            raise ValueError(f"observation must have shape ({OBS_SIZE},), got {obs.shape}")
-        return self.act_batch(obs[None])[0]
+        return self.act_batch(as_observation(observation)[None])[0]
 
     def act_batch(self, observations: np.ndarray) -> np.ndarray:
         """Actions (n, 5) for observations (n, OBS_SIZE)."""

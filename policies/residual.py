@@ -29,7 +29,7 @@ import numpy as np
 
 from perception.field import FieldGeometry, get_field
 from perception.observation import OBS_SIZE
-from policies.onnx_policy import OnnxNetwork, PolicyFileError
+from policies.onnx_policy import OnnxNetwork, PolicyFileError, as_observation
 from policies.scripted import ScriptedParams, ScriptedPolicy, State, canonical_task
 from ssl_blackout_env.action import ACTION_SIZE
 
@@ -112,11 +112,7 @@ class ResidualPolicy:
         return self.act(observation)
 
     def act(self, observation: np.ndarray) -> np.ndarray:
-        obs = np.asarray(observation, dtype=np.float32)
-        if obs.shape != (OBS_SIZE,):
-            raise ValueError(f"observation must have shape ({OBS_SIZE},), got {obs.shape}")
-        if not np.all(np.isfinite(obs)):
-            raise ValueError("observation contains non-finite values")
+        obs = as_observation(observation)
         base = self.scripted(obs)
         features = residual_features(obs, base, self.scripted.info, self.field)
         delta = np.clip(self._net.run(features[None])[0], -1.0, 1.0)
