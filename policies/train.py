@@ -4,7 +4,8 @@
 
 * Vectorised envs (``DummyVecEnv``, or ``SubprocVecEnv`` with ``--subproc``), each wrapped in ``Monitor``;
   SB3's progress bar; ``policies.seeded_eval.SeededEvaluation`` (deterministic, the same held-out starts
-  at every evaluation, best model kept: more successes, then less time) and ``CheckpointCallback``; TensorBoard logs with ``--tensorboard DIR``; everything seeded from ``--seed``.
+  at every evaluation, best model kept: more successes, then less time) and ``CheckpointCallback``;
+  TensorBoard logs with ``--tensorboard DIR``; everything seeded from ``--seed``.
 * Observations enter the network raw; ``policies.features.ScaledObservation`` scales them inside it, so
   the ONNX export takes the same vector the robot builds.
 * The env's dense shaped reward is used as is (its terms are documented in the env). The long-horizon
@@ -92,6 +93,8 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.gamma must be in (0, 1), got {self.gamma!r}")
         if not (math.isfinite(self.residual_scale) and 0 < self.residual_scale <= 2):
             raise ValueError(f"TrainConfig.residual_scale must be in (0, 2], got {self.residual_scale!r}")
+        if self.residual and self.algo != "ppo":
+            raise ValueError("residual policies are trained with PPO (--algo ppo)")
         if self.residual and (self.bc_episodes or self.dagger_rounds):
             raise ValueError("a residual policy starts at the scripted policy: it takes no --bc-episodes or "
                              "--dagger-rounds")
@@ -231,6 +234,15 @@ def pretrain(model, demos: dict[str, np.ndarray], config: TrainConfig) -> dict[s
     return last
 
 
+def zero_actor_output(model) -> None:
+    """Zero a PPO model's action layer: its mean action is 0 everywhere (for a residual: the scripted policy)."""
+    import torch
+
+    with torch.no_grad():
+        model.policy.action_net.weight.zero_()
+        model.policy.action_net.bias.zero_()
+
+
 def build_model(config: TrainConfig, env):
     import torch
     from stable_baselines3 import PPO, SAC
@@ -265,9 +277,7 @@ def build_model(config: TrainConfig, env):
             **common,
         )
         if config.residual:
-            with torch.no_grad():  # a zero correction: training starts at the scripted policy
-                model.policy.action_net.weight.zero_()
-                model.policy.action_net.bias.zero_()
+            zero_actor_output(model)
         return model
     return SAC(
         "MlpPolicy",

@@ -36,14 +36,13 @@ def main(argv: list[str] | None = None) -> int:
     if args.episodes < 1:
         parser.error("--episodes must be >= 1")
 
-    import torch
     from tqdm import tqdm
 
     from policies.export import export_onnx
     from policies.residual import STATE_NAMES
     from policies.sb3_policy import load_model
     from policies.seeded_eval import evaluate_on_seeds
-    from policies.train import _env_factory
+    from policies.train import _env_factory, zero_actor_output
 
     train_json = json.loads((args.run / "train.json").read_text())
     config = train_json["config"]
@@ -58,9 +57,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"{args.run} has no best/best_model.zip or checkpoints/*.zip")
 
     zero = load_model(candidates[0])
-    with torch.no_grad():
-        zero.policy.action_net.weight.zero_()
-        zero.policy.action_net.bias.zero_()
+    zero_actor_output(zero)
     reference = evaluate_on_seeds(zero, factory, seeds)
     print(f"zero residual (scripted): {reference.successes}/{reference.trials}, mean time {reference.mean_time_s:.3f} s")
     rows = [{"model": "zero residual", **asdict(reference)}]

@@ -174,6 +174,8 @@ def test_train_config_refuses_a_warm_started_residual():
         TrainConfig(task="empty_goal", residual=True, bc_episodes=5)
     with pytest.raises(ValueError, match="residual_scale"):
         TrainConfig(task="empty_goal", residual=True, residual_scale=0.0)
+    with pytest.raises(ValueError, match="PPO"):
+        TrainConfig(task="empty_goal", residual=True, algo="sac")
     with pytest.raises(ValueError, match="gamma"):
         TrainConfig(task="empty_goal", gamma=1.0)
 
