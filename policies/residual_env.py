@@ -20,6 +20,7 @@ from perception.observation import OBS_SIZE
 from policies.residual import (DEFAULT_SCALE, RESIDUAL_FEATURE_SIZE, RESIDUAL_SIZE, combine,
                                residual_features)
 from policies.scripted import ScriptedParams, make_scripted_policy
+from ssl_blackout_env.action import ACTION_SIZE
 
 
 def feature_space(observation_space: spaces.Box) -> spaces.Box:
@@ -45,7 +46,7 @@ class ResidualEnv(gym.Wrapper):
         self.scripted = make_scripted_policy(task, ScriptedParams(field=field))
         self.observation_space = feature_space(env.observation_space)
         self.action_space = spaces.Box(-1.0, 1.0, (RESIDUAL_SIZE,), dtype=np.float32)
-        self._base = np.zeros(5, dtype=np.float32)
+        self._base = np.zeros(ACTION_SIZE, dtype=np.float32)
 
     def _features(self, obs: np.ndarray) -> np.ndarray:
         self._base = self.scripted(obs)

@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from perception.field import CHALLENGE_FIELD
+from policies.residual import DEFAULT_SCALE
 from policies.scripted import TASK_NAMES, canonical_task
 
 ALGOS = ("ppo", "sac")
@@ -68,7 +69,7 @@ class TrainConfig:
     residual: bool = False
     """Learn a correction of the scripted policy's motion (``policies.residual``) instead of a whole policy;
     the network starts at zero, i.e. at the scripted policy."""
-    residual_scale: float = 0.5
+    residual_scale: float = DEFAULT_SCALE
     gamma: float = 0.99
 
     def __post_init__(self) -> None:
@@ -234,6 +235,25 @@ def pretrain(model, demos: dict[str, np.ndarray], config: TrainConfig) -> dict[s
     return last
 
 
+def export_trained(model, path: str | Path, config: TrainConfig, **extra: Any) -> Path:
+    """Export a model trained with ``config`` to ONNX (a residual one as ``kind="residual"``), its metadata
+    recording the task, obs mode, field, budget and seed, plus ``extra``."""
+    from policies.export import export_onnx
+    from policies.residual import STATE_NAMES
+
+    meta: dict[str, Any] = {
+        "task": config.task,
+        "obs_mode": config.obs_mode,
+        "field": config.field_name,
+        "timesteps": config.timesteps,
+        "seed": config.seed,
+        "bc_episodes": config.bc_episodes,
+    }
+    if config.residual:
+        meta.update(residual_scale=config.residual_scale, states=list(STATE_NAMES))
+    return export_onnx(model, path, {**meta, **extra}, kind="residual" if config.residual else "policy")
+
+
 def zero_actor_output(model) -> None:
     """Zero a PPO model's action layer: its mean action is 0 everywhere (for a residual: the scripted policy)."""
     import torch
@@ -302,7 +322,6 @@ def train(config: TrainConfig) -> dict[str, Any]:
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    from policies.export import export_onnx
     from policies.sb3_policy import load_model
 
     torch.set_num_threads(1)
@@ -363,19 +382,7 @@ def train(config: TrainConfig) -> dict[str, Any]:
     model.save(str(final))
     best_path = out / "best" / "best_model.zip"
     best = load_model(best_path) if best_path.is_file() else model
-    meta: dict[str, Any] = {
-        "task": config.task,
-        "obs_mode": config.obs_mode,
-        "field": config.field_name,
-        "timesteps": config.timesteps,
-        "seed": config.seed,
-        "bc_episodes": config.bc_episodes,
-    }
-    if config.residual:
-        from policies.residual import STATE_NAMES
-
-        meta.update(residual_scale=config.residual_scale, states=list(STATE_NAMES))
-    onnx_path = export_onnx(best, out / f"{config.task}.onnx", meta, kind="residual" if config.residual else "policy")
+    onnx_path = export_trained(best, out / f"{config.task}.onnx", config)
     summary.update(
         final_model=str(final),
         best_model=str(best_path) if best_path.is_file() else None,
@@ -444,7 +451,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--init-from", default=None, help="SB3 zip to continue from (skips the warm start)")
     parser.add_argument("--residual", action="store_true",
                         help="learn a correction of the scripted policy's motion (starts at the scripted policy)")
-    parser.add_argument("--residual-scale", type=float, default=0.5,
+    parser.add_argument("--residual-scale", type=float, default=DEFAULT_SCALE,
                         help="with --residual: the correction's full scale, in action units (default %(default)s)")
     parser.add_argument("--gamma", type=float, default=0.99, help="discount factor (default %(default)s)")
     parser.add_argument("--no-progress", action="store_true")

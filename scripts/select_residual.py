@@ -1,6 +1,6 @@
 """Pick the shipped residual policy of a training run on more held-out starts than training evaluates.
 
-    python scripts/select_residual.py runs/res3_empty_goal --task empty_goal --episodes 200 \
+    python scripts/select_residual.py runs/res3_empty_goal --episodes 200 \
         --out models/policies/residual/empty_goal.onnx
 
 Candidates: the run's ``best/best_model.zip`` and every ``checkpoints/*.zip``; the reference is the zero
@@ -21,14 +21,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from perception.field import CHALLENGE_FIELD  # noqa: E402
-from policies.scripted import TASK_NAMES  # noqa: E402
-
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("run", type=Path, help="training output folder (ssl-blackout train policy --residual)")
-    parser.add_argument("--task", required=True, choices=list(TASK_NAMES))
     parser.add_argument("--episodes", type=int, default=200)
     parser.add_argument("--seed", type=int, default=3_000_000)
     parser.add_argument("--out", type=Path, default=None, help="write the winner's ONNX here")
@@ -38,18 +34,14 @@ def main(argv: list[str] | None = None) -> int:
 
     from tqdm import tqdm
 
-    from policies.export import export_onnx
-    from policies.residual import STATE_NAMES
     from policies.sb3_policy import load_model
     from policies.seeded_eval import evaluate_on_seeds
-    from policies.train import _env_factory, zero_actor_output
+    from policies.train import TrainConfig, _env_factory, export_trained, zero_actor_output
 
-    train_json = json.loads((args.run / "train.json").read_text())
-    config = train_json["config"]
-    if not config.get("residual"):
+    config = TrainConfig(**json.loads((args.run / "train.json").read_text())["config"])
+    if not config.residual:
         parser.error(f"{args.run} is not a residual run")
-    field_name = config.get("field_name", CHALLENGE_FIELD)
-    factory = _env_factory(args.task, config["obs_mode"], field_name, config["residual_scale"])
+    factory = _env_factory(config.task, config.obs_mode, config.field_name, config.residual_scale)
     seeds = [args.seed + i for i in range(args.episodes)]
     candidates = [args.run / "best" / "best_model.zip", *sorted((args.run / "checkpoints").glob("*.zip"))]
     candidates = [c for c in candidates if c.is_file()]
@@ -66,14 +58,11 @@ def main(argv: list[str] | None = None) -> int:
         score = evaluate_on_seeds(load_model(path), factory, seeds)
         rows.append({"model": str(path), **asdict(score)})
         tqdm.write(f"{path}: {score.successes}/{score.trials}, mean time {score.mean_time_s:.3f} s")
-        if score.successes >= reference.successes and score.mean_time_s < best.mean_time_s:
+        if score.beats(best, floor=reference.successes):
             winner, best = path, score
     print(f"winner: {winner or 'the zero residual (nothing written)'}")
     if winner is not None and args.out is not None:
-        meta = {"task": args.task, "obs_mode": config["obs_mode"], "field": field_name, "seed": config["seed"],
-                "timesteps": config["timesteps"], "bc_episodes": 0, "residual_scale": config["residual_scale"],
-                "states": list(STATE_NAMES), "source": f"{args.run.name}/{winner.relative_to(args.run)}"}
-        export_onnx(load_model(winner), args.out, meta, kind="residual")
+        export_trained(load_model(winner), args.out, config, source=f"{args.run.name}/{winner.relative_to(args.run)}")
         selection = {"run": str(args.run), "seeds": [seeds[0], seeds[-1]], "winner": str(winner), "rows": rows}
         args.out.with_suffix(".selection.json").write_text(json.dumps(selection, indent=2) + "\n")
         print(f"wrote {args.out}")
