@@ -6,7 +6,7 @@ scaling of ``policies.features``) -> actor MLP -> mean action (PPO) or tanh of t
 Metadata (``custom_metadata_map``, JSON values): kind, obs_size, action_size, action_names, algo, task, source.
 
 A residual model (``kind="residual"``, ``policies.residual``) is exported the same way: ``features``
-(batch, RESIDUAL_FEATURE_SIZE) -> ``delta`` (batch, 3).
+(batch, residual_feature_size(gated)) -> ``delta`` (batch, 3, or 4 gated); ``metadata["gate"]`` says which.
 """
 
 from __future__ import annotations
@@ -65,13 +65,17 @@ def export_onnx(model, path: str | Path, metadata: dict[str, Any] | None = None,
     import onnx
     import torch
 
-    from policies.residual import RESIDUAL_FEATURE_SIZE, RESIDUAL_SIZE
+    from policies.residual import residual_feature_size, residual_output_size
     from policies.sb3_policy import ALGOS
 
     if kind == "policy":
         in_size, out_size, in_name, out_name = OBS_SIZE, ACTION_SIZE, "obs", "action"
+        names = list(ACTION_NAMES)
     elif kind == "residual":
-        in_size, out_size, in_name, out_name = RESIDUAL_FEATURE_SIZE, RESIDUAL_SIZE, "features", "delta"
+        gated = bool((metadata or {}).get("gate", False))
+        in_size, out_size = residual_feature_size(gated), residual_output_size(gated)
+        in_name, out_name = "features", "delta"
+        names = [*ACTION_NAMES[:3], *(["trust_pose"] if gated else [])]
     else:
         raise ValueError(f"unknown kind {kind!r}; choose 'policy' or 'residual'")
     if model.observation_space.shape != (in_size,):
@@ -104,7 +108,7 @@ def export_onnx(model, path: str | Path, metadata: dict[str, Any] | None = None,
         "kind": kind,
         "obs_size": OBS_SIZE,
         "action_size": ACTION_SIZE,
-        "action_names": list(ACTION_NAMES[:out_size]),
+        "action_names": names,
         "algo": algo if algo in ALGOS else type(model).__name__,
         **(metadata or {}),
     }

@@ -22,14 +22,15 @@ _PROPRIO_SCALE = {"odom_vx": 2.5, "odom_vy": 2.5, "odom_omega": 6.0, "ball_senso
 
 def input_scale(size: int) -> np.ndarray:
     """Divisors of a network input of ``size`` elements: the observation, or a residual feature vector."""
-    from policies.residual import RESIDUAL_FEATURE_SIZE
+    from policies.residual import residual_feature_size
 
     if size == OBS_SIZE:
         return observation_scale()
-    if size == RESIDUAL_FEATURE_SIZE:
+    residual_sizes = (residual_feature_size(False), residual_feature_size(True))
+    if size in residual_sizes:
         return np.concatenate([observation_scale(), np.ones(size - OBS_SIZE, dtype=np.float32)])
     raise ValueError(f"ScaledObservation needs observations of shape ({OBS_SIZE},) or residual features of "
-                     f"shape ({RESIDUAL_FEATURE_SIZE},), got ({size},)")
+                     f"size {' or '.join(map(str, residual_sizes))}, got ({size},)")
 
 
 def observation_scale() -> np.ndarray:

@@ -11,12 +11,19 @@ Each step::
 
 The network sees what the memoryless learned policies lack: the state machine's stage and its localised
 pose (``ScriptedPolicy.info``). A zero network is the scripted policy itself, which is where training
-starts (``policies.residual_train``).
+starts (``policies.residual_env``).
 
-Feature layout (``RESIDUAL_FEATURE_SIZE`` float32): the observation (``OBS_SIZE``, raw; the network scales
-it), the scripted action (5), a one-hot of the scripted state (``STATE_NAMES``), then ``localised`` (1 if
-the scripted policy has a pose), the pose's x / half length, y / half width, cos and sin of its heading
-(attack frame: the target goal at +x; zeros when not localised).
+A *gated* residual (metadata ``gate: true``) also takes one decision of the state machine's: a fourth output
+above ``TRUST_THRESHOLD`` in approach or localise calls ``ScriptedPolicy.trust_pose`` (go for the ball with
+the pose as it is instead of stopping to watch the goal, the longest phase of a scoring trial). It acts from
+the next step on and, as every output, is 0 for a zero network: the scripted policy.
+
+Feature layout (``residual_feature_size(gated)`` float32): the observation (``OBS_SIZE``, raw; the network
+scales it), the scripted action (5), a one-hot of the scripted state (``STATE_NAMES``), then ``localised`` (1
+if the scripted policy has a pose), the pose's x / half length, y / half width, cos and sin of its heading
+(attack frame: the target goal at +x; zeros when not localised); gated, then ``GATE_FEATURES``: the pose fit's
+position std (m, clipped to 1; 1 without a fit) and the time spent in localise / ``LOOK_TIME_SCALE``
+(clipped to 1).
 """
 
 from __future__ import annotations
@@ -36,33 +43,65 @@ from ssl_blackout_env.action import ACTION_SIZE
 STATE_NAMES: tuple[str, ...] = tuple(s.value for s in State)
 POSE_FEATURES: tuple[str, ...] = ("localised", "pose_x", "pose_y", "pose_cos", "pose_sin")
 RESIDUAL_FEATURE_SIZE = OBS_SIZE + ACTION_SIZE + len(STATE_NAMES) + len(POSE_FEATURES)
+GATE_FEATURES: tuple[str, ...] = ("pose_std", "look_time")
 RESIDUAL_SIZE = 3
 """The corrected action elements: vx, vy, omega."""
+TRUST_THRESHOLD = 0.5
+"""A gated residual's fourth output above this trusts the pose (``ScriptedPolicy.trust_pose``)."""
+LOOK_TIME_SCALE = 10.0
 DEFAULT_SCALE = 0.5
+_GATE_STATES = (State.APPROACH.value, State.LOCALISE.value)
+
+
+def residual_feature_size(gated: bool = False) -> int:
+    return RESIDUAL_FEATURE_SIZE + (len(GATE_FEATURES) if gated else 0)
+
+
+def residual_output_size(gated: bool = False) -> int:
+    return RESIDUAL_SIZE + (1 if gated else 0)
 
 
 def residual_features(observation: np.ndarray, scripted_action: np.ndarray, scripted_info: Mapping[str, Any],
-                      field: FieldGeometry) -> np.ndarray:
-    """The network input (``RESIDUAL_FEATURE_SIZE``,) float32; see the module docstring."""
-    f = np.zeros(RESIDUAL_FEATURE_SIZE, dtype=np.float32)
+                      field: FieldGeometry, gated: bool = False) -> np.ndarray:
+    """The network input (``residual_feature_size(gated)``,) float32; see the module docstring."""
+    f = np.zeros(residual_feature_size(gated), dtype=np.float32)
     f[:OBS_SIZE] = observation
     f[OBS_SIZE : OBS_SIZE + ACTION_SIZE] = scripted_action
     base = OBS_SIZE + ACTION_SIZE
     f[base + STATE_NAMES.index(scripted_info["state"])] = 1.0
+    base += len(STATE_NAMES)
     pose = scripted_info.get("pose")
     if pose is not None:
-        base += len(STATE_NAMES)
         x, y, theta = pose
         f[base : base + 5] = (1.0, x / field.half_length, y / field.half_width, math.cos(theta), math.sin(theta))
+    if gated:
+        sigma = scripted_info.get("pose_sigma")
+        f[RESIDUAL_FEATURE_SIZE] = 1.0 if sigma is None else min(float(sigma), 1.0)
+        f[RESIDUAL_FEATURE_SIZE + 1] = min(float(scripted_info.get("look_time", 0.0)) / LOOK_TIME_SCALE, 1.0)
     return f
 
 
 def combine(scripted_action: np.ndarray, delta: np.ndarray, scale: float) -> np.ndarray:
-    """The executed action: the scripted one with ``scale * delta`` added to vx, vy and omega (clipped)."""
+    """The executed action: the scripted one with ``scale * delta[:3]`` added to vx, vy and omega (clipped);
+    ``delta`` is a residual's output, (3,) or gated (4,)."""
+    d = np.asarray(delta, dtype=np.float32)
+    if d.shape not in ((RESIDUAL_SIZE,), (RESIDUAL_SIZE + 1,)):
+        raise ValueError(f"a residual has {RESIDUAL_SIZE} or {RESIDUAL_SIZE + 1} outputs, got shape {d.shape}")
     action = np.array(scripted_action, dtype=np.float32, copy=True)
-    d = np.clip(np.asarray(delta, dtype=np.float32).reshape(RESIDUAL_SIZE), -1.0, 1.0)
+    d = np.clip(d[:RESIDUAL_SIZE], -1.0, 1.0)
     action[:RESIDUAL_SIZE] = np.clip(action[:RESIDUAL_SIZE] + scale * d, -1.0, 1.0)
     return action
+
+
+def apply_gate(scripted: ScriptedPolicy, delta: np.ndarray) -> bool:
+    """A gated residual's decision: trust the pose when the fourth output is above ``TRUST_THRESHOLD`` in
+    approach or localise. Returns whether it did (False for an ungated, three-output ``delta``)."""
+    if len(delta) <= RESIDUAL_SIZE or delta[RESIDUAL_SIZE] <= TRUST_THRESHOLD:
+        return False
+    if scripted.info["state"] not in _GATE_STATES:
+        return False
+    scripted.trust_pose()
+    return True
 
 
 class ResidualPolicy:
@@ -78,8 +117,13 @@ class ResidualPolicy:
         self.metadata = self._net.metadata
         if self._net.kind != "residual":
             raise PolicyFileError(f"ONNX policy {self.path} is not a residual policy (kind {self._net.kind!r})")
-        self._net.check_sizes(RESIDUAL_FEATURE_SIZE, RESIDUAL_SIZE, "residual feature vector", "residual")
         meta = self.metadata
+        gate = meta.get("gate", False)
+        if not isinstance(gate, bool):
+            raise PolicyFileError(f"residual policy {self.path}: metadata gate must be true or false, got {gate!r}")
+        self.gated = gate
+        self._net.check_sizes(residual_feature_size(gate), residual_output_size(gate), "residual feature vector",
+                              "gated residual" if gate else "residual")
         try:
             task = canonical_task(meta["task"])
             self.scale = float(meta["residual_scale"])
@@ -97,7 +141,7 @@ class ResidualPolicy:
         self.field = field
         self.task = task
         self.scripted = ScriptedPolicy(task, ScriptedParams(field=field))
-        self._last_delta = np.zeros(RESIDUAL_SIZE, dtype=np.float32)
+        self._last_delta = np.zeros(residual_output_size(self.gated), dtype=np.float32)
 
     def reset(self) -> None:
         self.scripted.reset()
@@ -114,7 +158,8 @@ class ResidualPolicy:
     def act(self, observation: np.ndarray) -> np.ndarray:
         obs = as_observation(observation)
         base = self.scripted(obs)
-        features = residual_features(obs, base, self.scripted.info, self.field)
+        features = residual_features(obs, base, self.scripted.info, self.field, self.gated)
         delta = np.clip(self._net.run(features[None])[0], -1.0, 1.0)
         self._last_delta = delta
+        apply_gate(self.scripted, delta)
         return combine(base, delta, self.scale)

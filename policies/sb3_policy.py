@@ -45,12 +45,13 @@ def load_model(path: str | Path, device: str = "cpu"):
 
     cls = PPO if algo == "ppo" else SAC
     model = cls.load(str(path), device=device)
-    from policies.residual import RESIDUAL_FEATURE_SIZE
+    from policies.residual import residual_feature_size
 
     shape = model.observation_space.shape
-    if shape not in ((OBS_SIZE,), (RESIDUAL_FEATURE_SIZE,)):
+    residual_shapes = ((residual_feature_size(False),), (residual_feature_size(True),))
+    if shape != (OBS_SIZE,) and shape not in residual_shapes:
         raise PolicyFileError(f"{path} was trained on observations of shape {shape}, not ({OBS_SIZE},) "
-                              f"(or a residual policy's ({RESIDUAL_FEATURE_SIZE},))")
+                              f"(or a residual policy's {residual_shapes[0]} or, gated, {residual_shapes[1]})")
     return model
 
 

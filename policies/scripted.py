@@ -423,6 +423,7 @@ class ScriptedPolicy:
         self._aim: dict[str, float] | None = None
         self._kicks = 0
         self._look_time = 0.0
+        self._pose_trusted = False
         self._search_dir = 1.0
         self._search_with_ball = False
         self._sensor_since: float | None = None
@@ -434,7 +435,9 @@ class ScriptedPolicy:
     @property
     def info(self) -> dict[str, Any]:
         """State, time in it, the last transition (from, to, reason, time), clock (s since reset),
-        localised pose (attack frame) if any, the current aim and the number of kicks."""
+        localised pose (attack frame) if any, the current aim, the number of kicks, the pose's position std
+        (m; None without a fit), the time spent in ``localise`` and whether the pose is trusted
+        (``trust_pose``)."""
         return {
             "state": self._state.value,
             "state_since": self._state_since,
@@ -443,7 +446,17 @@ class ScriptedPolicy:
             "pose": None if self._pose is None else (self._pose.x, self._pose.y, self._pose.theta),
             "aim": self._aim,
             "kicks": self._kicks,
+            "pose_sigma": None if self._pose_fit is None else float(self._pose_fit.position_sigma),
+            "look_time": self._look_time,
+            "pose_trusted": self._pose_trusted,
         }
+
+    def trust_pose(self) -> None:
+        """Approach the ball with the pose the policy has, however rough, without (more) ``localise``: a
+        decision taken from outside (``policies.residual``'s learned gate). It holds until the state
+        leaves approach / localise / capture; only those states take it."""
+        if self._state in (State.APPROACH, State.LOCALISE, State.CAPTURE):
+            self._pose_trusted = True
 
     def __call__(self, observation: np.ndarray) -> np.ndarray:
         return self.act(observation)
@@ -627,6 +640,8 @@ class ScriptedPolicy:
         self._last_transition = (self._state.value, state.value, reason, round(self._t, 3))
         self._state = state
         self._state_since = self._t
+        if state not in (State.APPROACH, State.CAPTURE, State.LOCALISE):
+            self._pose_trusted = False
         if state not in (State.APPROACH, State.CAPTURE):
             self._relaxed = False
             self._blocked_for = 0.0
@@ -758,12 +773,14 @@ class ScriptedPolicy:
             self._go(State.SEARCH, "ball lost from sight")
 
         s = self._state
-        if s is State.APPROACH and scoring and self._mapped_goal() is not None:
+        if s is State.APPROACH and scoring and self._mapped_goal() is not None and not self._pose_trusted:
             if self._pose is None and self._look_time < p.look_budget:
                 self._go(State.LOCALISE, "no pose: watch the goal before approaching")
             elif self._look_time < p.precise_look_budget and self.pose_sigma > p.precise_enter_sigma \
                     and self._ball_near_defense_area(slots):
                 self._go(State.LOCALISE, "ball near a defense area: sharpen the pose before approaching")
+        elif s is State.LOCALISE and self._pose_trusted:
+            self._go(State.APPROACH, "pose trusted (from outside)")
         elif s is State.LOCALISE:
             precise = self._ball_near_defense_area(slots)
             budget = p.precise_look_budget if precise else p.look_budget

@@ -4,10 +4,12 @@ noise is larger than most improvements).
 
 ``SeededEvaluation`` is an SB3 callback: every ``eval_freq`` calls (one call = one step of all envs) it runs
 the deterministic policy on trials ``seeds`` of a plain env, logs ``eval/success_rate`` and
-``eval/mean_time_s``, appends a row to ``<log_dir>/evaluations.jsonl`` and saves the model to
-``<best_dir>/best_model.zip`` when it beats the best so far: more successes, or as many in less mean time.
-With ``success_floor=True`` (for a model that starts good, like a residual at zero) the first evaluation's
-successes are a floor instead: a later model is kept if it reaches the floor in less mean time.
+``eval/median_time_s``, appends a row to ``<log_dir>/evaluations.jsonl`` and saves the model to
+``<best_dir>/best_model.zip`` when it beats the best so far: more successes, or as many in less median time
+(the benchmark's statistic; a mean over the successful trials alone penalises a model that rescues slow
+trials). With ``success_floor=True`` (for a model that starts good, like a residual at zero) the first
+evaluation's successes are a floor instead: a later model is kept if it reaches the floor in less median
+time.
 """
 
 from __future__ import annotations
@@ -23,27 +25,32 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 @dataclass(frozen=True)
 class EvalScore:
-    """``successes`` of ``trials``; ``mean_time_s`` over the successful ones (inf when none); ``mean_return``."""
+    """``successes`` of ``trials``; ``median_time_s`` and ``mean_time_s`` over the successful ones (inf when
+    none); ``mean_return``."""
 
     successes: int
     trials: int
+    median_time_s: float
     mean_time_s: float
     mean_return: float
 
     def beats(self, other: "EvalScore | None", floor: int | None = None) -> bool:
-        """Better than ``other``: more successes, or as many in less time; with ``floor``, at least ``floor``
-        successes and less time (as fast: more successes)."""
+        """Better than ``other``: more successes, or as many in less median time; with ``floor``, at least
+        ``floor`` successes and less median time (as fast: more successes, then less mean time)."""
         if other is None:
             return True
+        faster = (self.median_time_s, self.mean_time_s) < (other.median_time_s, other.mean_time_s)
         if floor is not None:
             if self.successes < floor:
                 return False
-            if self.mean_time_s != other.mean_time_s:
-                return self.mean_time_s < other.mean_time_s
-            return self.successes > other.successes
+            if self.median_time_s != other.median_time_s:
+                return self.median_time_s < other.median_time_s
+            if self.successes != other.successes:
+                return self.successes > other.successes
+            return faster
         if self.successes != other.successes:
             return self.successes > other.successes
-        return self.mean_time_s < other.mean_time_s
+        return faster
 
 
 def evaluate_on_seeds(model, make_env: Callable[[], object], seeds: Sequence[int]) -> EvalScore:
@@ -66,8 +73,9 @@ def evaluate_on_seeds(model, make_env: Callable[[], object], seeds: Sequence[int
                 times.append(float(info["elapsed"]))
     finally:
         env.close()
-    return EvalScore(successes, len(seeds), float(np.mean(times)) if times else float("inf"),
-                     float(np.mean(returns)) if returns else 0.0)
+    inf = float("inf")
+    return EvalScore(successes, len(seeds), float(np.median(times)) if times else inf,
+                     float(np.mean(times)) if times else inf, float(np.mean(returns)) if returns else 0.0)
 
 
 class SeededEvaluation(BaseCallback):
@@ -105,7 +113,8 @@ class SeededEvaluation(BaseCallback):
             fh.write(json.dumps(row) + "\n")
         if getattr(self, "model", None) is not None:  # inside model.learn (not for the first evaluation)
             self.logger.record("eval/success_rate", score.successes / score.trials)
-            if np.isfinite(score.mean_time_s):
+            if np.isfinite(score.median_time_s):
+                self.logger.record("eval/median_time_s", score.median_time_s)
                 self.logger.record("eval/mean_time_s", score.mean_time_s)
             self.logger.record("eval/mean_return", score.mean_return)
         return score

@@ -70,6 +70,9 @@ class TrainConfig:
     """Learn a correction of the scripted policy's motion (``policies.residual``) instead of a whole policy;
     the network starts at zero, i.e. at the scripted policy."""
     residual_scale: float = DEFAULT_SCALE
+    residual_gate: bool = False
+    """With ``residual``: a fourth output decides when to stop localising and trust the pose
+    (``policies.residual``, gated)."""
     gamma: float = 0.99
 
     def __post_init__(self) -> None:
@@ -96,13 +99,17 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.residual_scale must be in (0, 2], got {self.residual_scale!r}")
         if self.residual and self.algo != "ppo":
             raise ValueError("residual policies are trained with PPO (--algo ppo)")
+        if self.residual_gate and not self.residual:
+            raise ValueError("residual_gate needs residual (--residual-gate with --residual)")
         if self.residual and (self.bc_episodes or self.dagger_rounds):
             raise ValueError("a residual policy starts at the scripted policy: it takes no --bc-episodes or "
                              "--dagger-rounds")
 
 
-def _env_factory(task: str, obs_mode: str, field_name: str, residual_scale: float | None = None):
-    """Env constructor for SB3; with ``residual_scale`` the env is a ``ResidualEnv`` of that scale."""
+def _env_factory(task: str, obs_mode: str, field_name: str, residual_scale: float | None = None,
+                 residual_gate: bool = False):
+    """Env constructor for SB3; with ``residual_scale`` the env is a ``ResidualEnv`` of that scale (gated
+    with ``residual_gate``)."""
     import gymnasium as gym
 
     from perception.field import get_field
@@ -121,10 +128,16 @@ def _env_factory(task: str, obs_mode: str, field_name: str, residual_scale: floa
     def make():
         env = make_env(task, obs_mode, field_name)
         if residual_scale is not None:
-            env = ResidualEnv(env, task, get_field(field_name), residual_scale)
+            env = ResidualEnv(env, task, get_field(field_name), residual_scale, residual_gate)
         return SuccessInfo(env)
 
     return make
+
+
+def config_env_factory(config: TrainConfig):
+    """The env constructor a run of ``config`` trains and evaluates in."""
+    return _env_factory(config.task, config.obs_mode, config.field_name,
+                        config.residual_scale if config.residual else None, config.residual_gate)
 
 
 def collect_demonstrations(config: TrainConfig, gamma: float, learner=None, episodes: int | None = None,
@@ -250,7 +263,7 @@ def export_trained(model, path: str | Path, config: TrainConfig, **extra: Any) -
         "bc_episodes": config.bc_episodes,
     }
     if config.residual:
-        meta.update(residual_scale=config.residual_scale, states=list(STATE_NAMES))
+        meta.update(residual_scale=config.residual_scale, states=list(STATE_NAMES), gate=config.residual_gate)
     return export_onnx(model, path, {**meta, **extra}, kind="residual" if config.residual else "policy")
 
 
@@ -328,8 +341,7 @@ def train(config: TrainConfig) -> dict[str, Any]:
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.time()
-    factory = _env_factory(config.task, config.obs_mode, config.field_name,
-                           config.residual_scale if config.residual else None)
+    factory = config_env_factory(config)
     vec_cls = SubprocVecEnv if config.subproc else DummyVecEnv
     env = make_vec_env(factory, n_envs=config.n_envs, seed=config.seed, vec_env_cls=vec_cls)
     model = build_model(config, env)
@@ -419,6 +431,7 @@ def main_train_policy(args) -> int:
         progress_bar=not args.no_progress,
         residual=args.residual,
         residual_scale=args.residual_scale,
+        residual_gate=args.residual_gate,
         gamma=args.gamma,
     )
     summary = train(config)
@@ -453,5 +466,7 @@ def add_arguments(parser) -> None:
                         help="learn a correction of the scripted policy's motion (starts at the scripted policy)")
     parser.add_argument("--residual-scale", type=float, default=DEFAULT_SCALE,
                         help="with --residual: the correction's full scale, in action units (default %(default)s)")
+    parser.add_argument("--residual-gate", action="store_true",
+                        help="with --residual: also learn when to stop localising and trust the pose")
     parser.add_argument("--gamma", type=float, default=0.99, help="discount factor (default %(default)s)")
     parser.add_argument("--no-progress", action="store_true")

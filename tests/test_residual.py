@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import importlib.util
+import json
 import math
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -17,6 +20,7 @@ from policies.residual import (RESIDUAL_FEATURE_SIZE, RESIDUAL_SIZE, STATE_NAMES
 from policies.scripted import make_scripted_policy, ScriptedParams
 
 FIELD = get_field("challenge_2021")
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_features_layout():
@@ -43,10 +47,10 @@ def test_combine_corrects_only_the_motion():
         combine(base, np.zeros(5), 0.5)
 
 
-def _residual_env(task: str = "empty_goal", scale: float = 0.5):
+def _residual_env(task: str = "empty_goal", scale: float = 0.5, gated: bool = False):
     from policies.residual_env import ResidualEnv
 
-    return ResidualEnv(gym.make(ENV_IDS[task], field="challenge_2021"), task, FIELD, scale)
+    return ResidualEnv(gym.make(ENV_IDS[task], field="challenge_2021"), task, FIELD, scale, gated)
 
 
 def test_residual_env_executes_the_scripted_action_plus_the_correction():
@@ -98,6 +102,86 @@ def _export(model, path, **meta):
 
     return export_onnx(model, path, {"task": "empty_goal", "field": "challenge_2021", "residual_scale": 0.5,
                                      "states": list(STATE_NAMES), **meta}, kind="residual")
+
+
+def test_gated_features_add_the_pose_std_and_the_look_time():
+    from policies.residual import residual_feature_size
+
+    obs = np.zeros(OBS_SIZE, np.float32)
+    info = {"state": "localise", "pose": (1.0, 0.0, 0.0), "pose_sigma": 0.25, "look_time": 2.5}
+    f = residual_features(obs, np.zeros(5, np.float32), info, FIELD, gated=True)
+    assert f.shape == (residual_feature_size(True),) == (RESIDUAL_FEATURE_SIZE + 2,)
+    np.testing.assert_array_equal(f[:RESIDUAL_FEATURE_SIZE], residual_features(obs, np.zeros(5), info, FIELD))
+    np.testing.assert_allclose(f[-2:], [0.25, 0.25])
+    f = residual_features(obs, np.zeros(5, np.float32), {**info, "pose_sigma": None, "look_time": 40.0}, FIELD,
+                          gated=True)
+    np.testing.assert_array_equal(f[-2:], [1.0, 1.0])  # no fit: std 1; both clipped to 1
+
+
+def _localise_steps(seed: int, gate: float) -> tuple[int, int]:
+    """Control steps a gated residual env spends in localise with a constant gate output, and the trial's
+    steps (empty_goal, no motion correction)."""
+    env = _residual_env(gated=True)
+    env.reset(seed=seed)
+    localise = steps = 0
+    while True:
+        _, _, term, trunc, info = env.step(np.array([0, 0, 0, gate], np.float32))
+        steps += 1
+        localise += info["scripted_state"] == "localise"
+        if term or trunc:
+            return localise, steps
+
+
+def test_the_gate_trusts_the_pose_instead_of_localising():
+    from policies.residual import apply_gate
+
+    closed, steps_closed = _localise_steps(7, 0.0)
+    opened, steps_open = _localise_steps(7, 1.0)
+    assert closed > 30  # the scripted policy stops to watch the goal for over a second
+    assert opened <= 2 and steps_open < steps_closed  # the gate ends each localise at once
+    scripted = make_scripted_policy("empty_goal", ScriptedParams(field=FIELD))
+    assert not apply_gate(scripted, np.array([0, 0, 0, 1.0]))  # search: not a gated state
+    assert not scripted.info["pose_trusted"]
+    scripted._go(scripted.state.__class__("localise"), "test")
+    assert not apply_gate(scripted, np.array([0, 0, 0, 0.4]))  # below the threshold
+    assert not apply_gate(scripted, np.array([0, 0, 1.0]))  # an ungated residual has no gate
+    assert apply_gate(scripted, np.array([0, 0, 0, 0.6])) and scripted.info["pose_trusted"]
+    scripted._go(scripted.state.__class__("carry"), "test")
+    assert not scripted.info["pose_trusted"]  # holds until the state leaves approach / localise / capture
+
+
+def test_gated_residual_exports_and_loads(tmp_path):
+    from policies.onnx_policy import OnnxNetwork, PolicyFileError, load_onnx_policy
+    from policies.residual import ResidualPolicy
+
+    env = _residual_env(gated=True)
+    assert env.action_space.shape == (4,)
+    model = _ppo(env, zero=False)
+    path = _export(model, tmp_path / "g.onnx", gate=True)
+    net = OnnxNetwork(path)
+    assert net.metadata["action_names"] == ["vx", "vy", "omega", "trust_pose"]
+    f, _ = env.reset(seed=2)
+    sb3, _ = model.predict(f[None], deterministic=True)
+    np.testing.assert_allclose(np.clip(net.run(f[None]), -1, 1), sb3, atol=1e-5)
+    policy = load_onnx_policy(path, field=FIELD)
+    assert isinstance(policy, ResidualPolicy) and policy.gated
+    assert policy(np.zeros(OBS_SIZE, np.float32)).shape == (5,) and len(policy.info["delta"]) == 4
+    zero = _export(_ppo(_residual_env(gated=True), zero=True), tmp_path / "z.onnx", gate=True)
+    with pytest.raises(PolicyFileError, match="gate must be"):
+        ResidualPolicy(_export(_ppo(_residual_env(gated=True), zero=True), tmp_path / "b.onnx", gate="yes"))
+    with pytest.raises(PolicyFileError):  # a gated network in a file that says it is not gated
+        ResidualPolicy(_rewrite_gate(zero, tmp_path / "lie.onnx"))
+
+
+def _rewrite_gate(path, out):
+    import onnx
+
+    proto = onnx.load(str(path))
+    for entry in proto.metadata_props:
+        if entry.key == "gate":
+            entry.value = "false"
+    onnx.save(proto, str(out))
+    return out
 
 
 def test_zero_residual_is_the_scripted_policy(tmp_path):
@@ -178,9 +262,11 @@ def test_train_config_refuses_a_warm_started_residual():
         TrainConfig(task="empty_goal", residual=True, algo="sac")
     with pytest.raises(ValueError, match="gamma"):
         TrainConfig(task="empty_goal", gamma=1.0)
+    with pytest.raises(ValueError, match="residual_gate"):
+        TrainConfig(task="empty_goal", residual_gate=True)
 
 
-def test_train_residual_end_to_end(tmp_path):
+def test_train_residual_end_to_end_and_select(tmp_path, capsys):
     pytest.importorskip("stable_baselines3")
     from policies.benchmark import load_policy
     from policies.residual import ResidualPolicy
@@ -193,6 +279,28 @@ def test_train_residual_end_to_end(tmp_path):
     assert isinstance(policy, ResidualPolicy) and policy.scale == 0.5 and policy.metadata["kind"] == "residual"
     assert policy(np.zeros(OBS_SIZE, np.float32)).shape == (5,)
 
+    spec = importlib.util.spec_from_file_location("select_residual", ROOT / "scripts" / "select_residual.py")
+    select = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(select)
+    out = tmp_path / "selected" / "grab_ball.onnx"
+    assert select.main([str(tmp_path), "--episodes", "2", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    candidates = 1 + len(list((tmp_path / "checkpoints").glob("*.zip")))  # best_model.zip and the checkpoints
+    assert printed.count("median time") == candidates + 1  # and the zero residual
+    assert "zero residual: 2/2" in printed  # the scripted policy grabs the ball
+    if out.is_file():  # a candidate beat the zero residual
+        rows = json.loads(out.with_suffix(".selection.json").read_text())["rows"]
+        assert len(rows) == candidates + 1 and all("median_time_s" in r for r in rows)
+        assert isinstance(load_policy(out, "grab_ball"), ResidualPolicy)
+    else:
+        assert "nothing written" in printed
+    with pytest.raises(SystemExit):  # not a residual run
+        (tmp_path / "mlp").mkdir()
+        config = json.loads((tmp_path / "train.json").read_text())
+        config["config"]["residual"] = False
+        (tmp_path / "mlp" / "train.json").write_text(json.dumps(config))
+        select.main([str(tmp_path / "mlp")])
+
 
 def test_seeded_evaluation_is_repeatable_and_keeps_the_best(tmp_path):
     from policies.seeded_eval import EvalScore, SeededEvaluation, evaluate_on_seeds
@@ -203,13 +311,16 @@ def test_seeded_evaluation_is_repeatable_and_keeps_the_best(tmp_path):
     a = evaluate_on_seeds(model, make, [5, 6])
     assert a == evaluate_on_seeds(model, make, [5, 6])
     assert a.trials == 2 and a.successes == 2 and 0 < a.mean_time_s < 10
-    assert EvalScore(2, 2, 3.0, 0).beats(EvalScore(1, 2, 1.0, 0))
-    assert EvalScore(2, 2, 3.0, 0).beats(EvalScore(2, 2, 4.0, 0))
-    assert not EvalScore(2, 2, 4.0, 0).beats(EvalScore(2, 2, 3.0, 0))
+    assert 0 < a.median_time_s < 10
+    assert EvalScore(2, 2, 3.0, 3.0, 0).beats(EvalScore(1, 2, 1.0, 1.0, 0))
+    assert EvalScore(2, 2, 3.0, 5.0, 0).beats(EvalScore(2, 2, 4.0, 4.0, 0))  # the median decides
+    assert not EvalScore(2, 2, 4.0, 3.0, 0).beats(EvalScore(2, 2, 3.0, 4.0, 0))
+    assert EvalScore(2, 2, 3.0, 3.0, 0).beats(EvalScore(2, 2, 3.0, 3.5, 0))  # then the mean
     # With a floor of 2 successes: faster wins if it keeps the floor, more successes do not buy time.
-    assert EvalScore(2, 3, 2.0, 0).beats(EvalScore(3, 3, 2.5, 0), floor=2)
-    assert not EvalScore(1, 3, 1.0, 0).beats(EvalScore(2, 3, 2.5, 0), floor=2)
-    assert not EvalScore(3, 3, 2.6, 0).beats(EvalScore(2, 3, 2.5, 0), floor=2)
+    assert EvalScore(2, 3, 2.0, 2.0, 0).beats(EvalScore(3, 3, 2.5, 2.5, 0), floor=2)
+    assert not EvalScore(1, 3, 1.0, 1.0, 0).beats(EvalScore(2, 3, 2.5, 2.5, 0), floor=2)
+    assert not EvalScore(3, 3, 2.6, 2.0, 0).beats(EvalScore(2, 3, 2.5, 2.5, 0), floor=2)
+    assert EvalScore(3, 3, 2.5, 2.6, 0).beats(EvalScore(2, 3, 2.5, 2.5, 0), floor=2)  # as fast, more successes
     cb = SeededEvaluation(make, [5], eval_freq=1, best_dir=tmp_path / "best", log_dir=tmp_path / "eval")
     first = cb.evaluate_and_keep(model, 0)
     assert (tmp_path / "best" / "best_model.zip").is_file() and cb.best == first
