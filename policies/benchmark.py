@@ -139,14 +139,20 @@ def load_noise_model(path: str | Path):
     return NoiseModel.from_dict(values)
 
 
-def make_env(task: str, obs_mode: str, field_name: str, noise: bool | None = None, noise_model: str | None = None):
-    """The env of ``task``; ``noise`` switches the observation noise (None: the env's default) and
-    ``noise_model`` names a noise-model JSON file to use instead of the shipped one."""
+def make_env(task: str, obs_mode: str, field_name: str, noise: bool | None = None, noise_model: str | None = None,
+             reward=None):
+    """The env of ``task``; ``noise`` switches the observation noise (None: the env's default),
+    ``noise_model`` names a noise-model JSON file to use instead of the shipped one and ``reward`` (a
+    ``ssl_blackout_env.tasks.RewardConfig``) replaces the default reward weights."""
     import gymnasium as gym
 
     import ssl_blackout_env  # noqa: F401  (registers the ids)
+    from ssl_blackout_env import ENV_IDS as TASK_OF_ID
+    from ssl_blackout_env.tasks import TASKS
 
     kwargs: dict[str, Any] = {"obs_mode": obs_mode, "field": field_name}
+    if reward is not None:
+        kwargs["task"] = TASKS[TASK_OF_ID[ENV_IDS[task]]](reward=reward)
     if noise_model is not None:
         model = load_noise_model(noise_model)
         kwargs["noise"] = model if noise is None or noise else type(model)(enabled=False)

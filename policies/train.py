@@ -31,6 +31,7 @@ import numpy as np
 from perception.field import CHALLENGE_FIELD
 from policies.residual import DEFAULT_SCALE
 from policies.scripted import TASK_NAMES, canonical_task
+from ssl_blackout_env.tasks import RewardConfig
 
 ALGOS = ("ppo", "sac")
 
@@ -74,6 +75,9 @@ class TrainConfig:
     """With ``residual``: a fourth output decides when to stop localising and trust the pose
     (``policies.residual``, gated)."""
     gamma: float = 0.99
+    failure_reward: float = RewardConfig.failure
+    """The reward of a failed trial (``ssl_blackout_env.tasks.RewardConfig.failure``; the other weights
+    stay the defaults)."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "task", canonical_task(self.task))
@@ -99,6 +103,8 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.residual_scale must be in (0, 2], got {self.residual_scale!r}")
         if self.residual and self.algo != "ppo":
             raise ValueError("residual policies are trained with PPO (--algo ppo)")
+        if not (math.isfinite(self.failure_reward) and self.failure_reward <= 0):
+            raise ValueError(f"TrainConfig.failure_reward must be <= 0, got {self.failure_reward!r}")
         if self.residual_gate and not self.residual:
             raise ValueError("residual_gate needs residual (--residual-gate with --residual)")
         if self.residual and (self.bc_episodes or self.dagger_rounds):
@@ -107,9 +113,9 @@ class TrainConfig:
 
 
 def _env_factory(task: str, obs_mode: str, field_name: str, residual_scale: float | None = None,
-                 residual_gate: bool = False):
+                 residual_gate: bool = False, failure_reward: float = RewardConfig.failure):
     """Env constructor for SB3; with ``residual_scale`` the env is a ``ResidualEnv`` of that scale (gated
-    with ``residual_gate``)."""
+    with ``residual_gate``); ``failure_reward`` replaces the default reward of a failed trial."""
     import gymnasium as gym
 
     from perception.field import get_field
@@ -126,7 +132,8 @@ def _env_factory(task: str, obs_mode: str, field_name: str, residual_scale: floa
             return obs, reward, terminated, truncated, info
 
     def make():
-        env = make_env(task, obs_mode, field_name)
+        reward = None if failure_reward == RewardConfig.failure else RewardConfig(failure=failure_reward)
+        env = make_env(task, obs_mode, field_name, reward=reward)
         if residual_scale is not None:
             env = ResidualEnv(env, task, get_field(field_name), residual_scale, residual_gate)
         return SuccessInfo(env)
@@ -137,7 +144,8 @@ def _env_factory(task: str, obs_mode: str, field_name: str, residual_scale: floa
 def config_env_factory(config: TrainConfig):
     """The env constructor a run of ``config`` trains and evaluates in."""
     return _env_factory(config.task, config.obs_mode, config.field_name,
-                        config.residual_scale if config.residual else None, config.residual_gate)
+                        config.residual_scale if config.residual else None, config.residual_gate,
+                        config.failure_reward)
 
 
 def collect_demonstrations(config: TrainConfig, gamma: float, learner=None, episodes: int | None = None,
@@ -433,6 +441,7 @@ def main_train_policy(args) -> int:
         residual_scale=args.residual_scale,
         residual_gate=args.residual_gate,
         gamma=args.gamma,
+        failure_reward=args.failure_reward,
     )
     summary = train(config)
     print(f"trained {config.task} with {config.algo} for {config.timesteps} steps in {summary['wall_seconds']:.0f} s")
@@ -468,5 +477,7 @@ def add_arguments(parser) -> None:
                         help="with --residual: the correction's full scale, in action units (default %(default)s)")
     parser.add_argument("--residual-gate", action="store_true",
                         help="with --residual: also learn when to stop localising and trust the pose")
+    parser.add_argument("--failure-reward", type=float, default=RewardConfig.failure,
+                        help="reward of a failed trial (default %(default)s)")
     parser.add_argument("--gamma", type=float, default=0.99, help="discount factor (default %(default)s)")
     parser.add_argument("--no-progress", action="store_true")

@@ -264,6 +264,19 @@ def test_train_config_refuses_a_warm_started_residual():
         TrainConfig(task="empty_goal", gamma=1.0)
     with pytest.raises(ValueError, match="residual_gate"):
         TrainConfig(task="empty_goal", residual_gate=True)
+    with pytest.raises(ValueError, match="failure_reward"):
+        TrainConfig(task="empty_goal", failure_reward=1.0)
+
+
+def test_training_env_takes_the_failure_reward():
+    from policies.train import TrainConfig, config_env_factory
+
+    config = TrainConfig(task="defended_goal", residual=True, residual_gate=True, failure_reward=-20.0)
+    env = config_env_factory(config)()
+    assert env.unwrapped.task.reward.failure == -20.0 and env.unwrapped.task.name == "score_defended_goal"
+    assert env.observation_space.shape == (RESIDUAL_FEATURE_SIZE + 2,) and env.action_space.shape == (4,)
+    default = config_env_factory(TrainConfig(task="empty_goal"))()
+    assert default.unwrapped.task.reward.failure == -5.0 and default.observation_space.shape == (OBS_SIZE,)
 
 
 def test_train_residual_end_to_end_and_select(tmp_path, capsys):
