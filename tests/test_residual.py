@@ -363,7 +363,7 @@ def test_the_robot_program_builds_a_residual_policy_for_its_field(tmp_path):
     assert policy.scripted.params.field is division_b
 
 
-@pytest.mark.parametrize("task", ["grab_ball", "empty_goal"])
+@pytest.mark.parametrize("task", ["grab_ball", "empty_goal", "defended_goal"])
 def test_shipped_residual_policies_load_and_complete_a_trial(task):
     from pathlib import Path
 
