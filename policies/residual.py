@@ -50,7 +50,6 @@ TRUST_THRESHOLD = 0.5
 """A gated residual's fourth output above this trusts the pose (``ScriptedPolicy.trust_pose``)."""
 LOOK_TIME_SCALE = 10.0
 DEFAULT_SCALE = 0.5
-_GATE_STATES = (State.APPROACH.value, State.LOCALISE.value)
 
 
 def residual_feature_size(gated: bool = False) -> int:
@@ -98,10 +97,7 @@ def apply_gate(scripted: ScriptedPolicy, delta: np.ndarray) -> bool:
     approach or localise. Returns whether it did (False for an ungated, three-output ``delta``)."""
     if len(delta) <= RESIDUAL_SIZE or delta[RESIDUAL_SIZE] <= TRUST_THRESHOLD:
         return False
-    if scripted.info["state"] not in _GATE_STATES:
-        return False
-    scripted.trust_pose()
-    return True
+    return scripted.trust_pose()
 
 
 class ResidualPolicy:

@@ -451,12 +451,14 @@ class ScriptedPolicy:
             "pose_trusted": self._pose_trusted,
         }
 
-    def trust_pose(self) -> None:
+    def trust_pose(self) -> bool:
         """Approach the ball with the pose the policy has, however rough, without (more) ``localise``: a
-        decision taken from outside (``policies.residual``'s learned gate). It holds until the state
-        leaves approach / localise / capture; only those states take it."""
-        if self._state in (State.APPROACH, State.LOCALISE, State.CAPTURE):
-            self._pose_trusted = True
+        decision taken from outside (``policies.residual``'s learned gate). Taken in approach or localise
+        only (returns whether it was); it holds until the state leaves approach / localise / capture."""
+        if self._state not in (State.APPROACH, State.LOCALISE):
+            return False
+        self._pose_trusted = True
+        return True
 
     def __call__(self, observation: np.ndarray) -> np.ndarray:
         return self.act(observation)
