@@ -112,10 +112,9 @@ class TrainConfig:
                              "--dagger-rounds")
 
 
-def _env_factory(task: str, obs_mode: str, field_name: str, residual_scale: float | None = None,
-                 residual_gate: bool = False, failure_reward: float = RewardConfig.failure):
-    """Env constructor for SB3; with ``residual_scale`` the env is a ``ResidualEnv`` of that scale (gated
-    with ``residual_gate``); ``failure_reward`` replaces the default reward of a failed trial."""
+def config_env_factory(config: TrainConfig):
+    """The env constructor (for SB3) a run of ``config`` trains and evaluates in: the task env with
+    ``config.failure_reward``, a ``ResidualEnv`` around it for a residual run."""
     import gymnasium as gym
 
     from perception.field import get_field
@@ -132,20 +131,14 @@ def _env_factory(task: str, obs_mode: str, field_name: str, residual_scale: floa
             return obs, reward, terminated, truncated, info
 
     def make():
-        reward = None if failure_reward == RewardConfig.failure else RewardConfig(failure=failure_reward)
-        env = make_env(task, obs_mode, field_name, reward=reward)
-        if residual_scale is not None:
-            env = ResidualEnv(env, task, get_field(field_name), residual_scale, residual_gate)
+        env = make_env(config.task, config.obs_mode, config.field_name,
+                       reward=RewardConfig(failure=config.failure_reward))
+        if config.residual:
+            env = ResidualEnv(env, config.task, get_field(config.field_name), config.residual_scale,
+                              config.residual_gate)
         return SuccessInfo(env)
 
     return make
-
-
-def config_env_factory(config: TrainConfig):
-    """The env constructor a run of ``config`` trains and evaluates in."""
-    return _env_factory(config.task, config.obs_mode, config.field_name,
-                        config.residual_scale if config.residual else None, config.residual_gate,
-                        config.failure_reward)
 
 
 def collect_demonstrations(config: TrainConfig, gamma: float, learner=None, episodes: int | None = None,

@@ -23,16 +23,16 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 
-def _score(run: Path, candidate: Path, seeds: list[int], zero: bool):
-    """The seeded score of one candidate of ``run`` (``zero``: its actor's output zeroed, i.e. the script)."""
+def _score(config, candidate: Path, seeds: list[int], zero: bool):
+    """The seeded score of one candidate of a run of ``config`` (``zero``: its actor's output zeroed, i.e.
+    the script)."""
     import torch
 
     from policies.sb3_policy import load_model
     from policies.seeded_eval import evaluate_on_seeds
-    from policies.train import TrainConfig, config_env_factory, zero_actor_output
+    from policies.train import config_env_factory, zero_actor_output
 
     torch.set_num_threads(1)
-    config = TrainConfig(**json.loads((run / "train.json").read_text())["config"])
     model = load_model(candidate)
     if zero:
         zero_actor_output(model)
@@ -71,10 +71,10 @@ def main(argv: list[str] | None = None) -> int:
 
     jobs = [(candidates[0], True), *((c, False) for c in candidates)]
     if args.workers == 1:
-        scores = [_score(args.run, path, seeds, zero) for path, zero in tqdm(jobs, desc="candidates")]
+        scores = [_score(config, path, seeds, zero) for path, zero in tqdm(jobs, desc="candidates")]
     else:
         with ProcessPoolExecutor(args.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            futures = [pool.submit(_score, args.run, path, seeds, zero) for path, zero in jobs]
+            futures = [pool.submit(_score, config, path, seeds, zero) for path, zero in jobs]
             scores = [f.result() for f in tqdm(futures, desc="candidates")]
     reference, rows = scores[0], []
     winner, best = None, reference
