@@ -92,6 +92,13 @@ def combine(scripted_action: np.ndarray, delta: np.ndarray, scale: float) -> np.
     return action
 
 
+def residual_action(scripted: ScriptedPolicy, scripted_action: np.ndarray, delta: np.ndarray,
+                    scale: float) -> np.ndarray:
+    """The executed action: ``combine``, then ``scripted.shield``: the correction may not drive the robot
+    towards a field line or a defense area beyond the script's own limits (by the script's pose)."""
+    return scripted.shield(combine(scripted_action, delta, scale), scripted_action)
+
+
 def apply_gate(scripted: ScriptedPolicy, delta: np.ndarray) -> bool:
     """A gated residual's decision: trust the pose when the fourth output is above ``TRUST_THRESHOLD`` in
     approach or localise. Returns whether it did (False for an ungated, three-output ``delta``)."""
@@ -157,5 +164,6 @@ class ResidualPolicy:
         features = residual_features(obs, base, self.scripted.info, self.field, self.gated)
         delta = np.clip(self._net.run(features[None])[0], -1.0, 1.0)
         self._last_delta = delta
+        action = residual_action(self.scripted, base, delta, self.scale)
         apply_gate(self.scripted, delta)
-        return combine(base, delta, self.scale)
+        return action

@@ -19,8 +19,8 @@ from gymnasium import spaces
 
 from perception.field import FieldGeometry
 from perception.observation import OBS_SIZE
-from policies.residual import (DEFAULT_SCALE, apply_gate, combine, residual_feature_size, residual_features,
-                               residual_output_size)
+from policies.residual import (DEFAULT_SCALE, apply_gate, residual_action, residual_feature_size,
+                               residual_features, residual_output_size)
 from policies.scripted import ScriptedParams, make_scripted_policy
 from ssl_blackout_env.action import ACTION_SIZE
 
@@ -67,8 +67,9 @@ class ResidualEnv(gym.Wrapper):
             raise ValueError(f"ResidualEnv action must have shape {self.action_space.shape}, got {delta.shape}")
         if not np.all(np.isfinite(delta)):
             raise ValueError(f"ResidualEnv action must be finite, got {delta}")
+        executed = residual_action(self.scripted, self._base, delta, self.scale)
         trusted = apply_gate(self.scripted, delta)
-        obs, reward, terminated, truncated, info = self.env.step(combine(self._base, delta, self.scale))
+        obs, reward, terminated, truncated, info = self.env.step(executed)
         features = self._features(obs)
         info["scripted_state"] = self.scripted.info["state"]
         info["pose_trusted"] = trusted

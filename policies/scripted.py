@@ -55,7 +55,7 @@ import numpy as np
 from perception.field import BALL, DIVISION_B, ROBOT, BallSpec, FieldGeometry, RobotSpec
 from perception.observation import OBS_SIZE, Proprioception, SlotView, decode
 from policies.goal_map import GOAL_POINTS, GoalMap, PoseFit
-from ssl_blackout_env.action import CommandLimits, RobotCommand, command_to_action
+from ssl_blackout_env.action import CommandLimits, RobotCommand, action_to_command, command_to_action
 
 TASK_NAMES: tuple[str, ...] = ("grab_ball", "empty_goal", "defended_goal")
 _TASK_ALIASES: dict[str, str] = {
@@ -454,8 +454,9 @@ class ScriptedPolicy:
     def trust_pose(self) -> bool:
         """Approach the ball with the pose the policy has, however rough, without (more) ``localise``: a
         decision taken from outside (``policies.residual``'s learned gate). Taken in approach or localise
-        only (returns whether it was); it holds until the state leaves approach / localise / capture."""
-        if self._state not in (State.APPROACH, State.LOCALISE):
+        only and with a pose (returns whether it was): without one the robot would drive blind past the
+        defense areas and lines. It holds until the state leaves approach / localise / capture."""
+        if self._state not in (State.APPROACH, State.LOCALISE) or self._pose is None:
             return False
         self._pose_trusted = True
         return True
@@ -480,9 +481,7 @@ class ScriptedPolicy:
         self._update_pose(slots, motion, dt)
         self._update_ball_memory(slots, motion, dt)
         cmd = self._step(slots, proprio)
-        if not (self._state is State.CAPTURE and proprio.ball_sensor):
-            # (The last few centimetres onto a ball at the dribbler are safe by geometry: the ball lies in
-            # the field and outside the defense areas, the robot centre stays behind it.)
+        if not self._shield_exempt(proprio.ball_sensor):
             cmd = self._safe(cmd)
         return command_to_action(cmd, self.params.limits)
 
@@ -519,36 +518,69 @@ class ScriptedPolicy:
         p = self.params
         return (p.relaxed_margin, 0.0) if self._relaxed else (p.barrier_margin, p.defense_margin)
 
-    def _safe(self, cmd: RobotCommand) -> RobotCommand:
-        """Localised: limit the velocity towards each barrier (``_barriers``) to ``barrier_gain`` x
-        (clearance - ``barrier_margin``), so that the robot stops before its footprint crosses it."""
-        pose = self._pose
+    def _limit_to_barriers(self, cmd: RobotCommand, pose: Pose2D | None = None,
+                           floor: RobotCommand | None = None) -> tuple[RobotCommand, bool]:
+        """``cmd`` with its velocity towards each barrier (``_barriers`` around ``pose``, default the
+        localised pose) limited to ``barrier_gain`` x (clearance - barrier margin), so that the robot stops
+        before its footprint crosses it, but never below the velocity towards it of ``floor``; and whether
+        it was limited. Without a pose: ``cmd`` as it is."""
+        pose = pose or self._pose
         if pose is None:
-            return cmd
+            return cmd, False
         p = self.params
         c, s = math.cos(pose.theta), math.sin(pose.theta)
         v = np.array([c * cmd.vx - s * cmd.vy, s * cmd.vx + c * cmd.vy])  # attack frame
+        v_floor = None if floor is None else np.array([c * floor.vx - s * floor.vy, s * floor.vx + c * floor.vy])
         changed = False
         for n, clearance in self._barriers(np.array([pose.x, pose.y])):
             if clearance > 1.0:
                 continue
             towards = -float(v @ n)
             allowed = p.barrier_gain * (clearance - self._margins()[0])
+            if v_floor is not None:
+                allowed = max(allowed, -float(v_floor @ n))
             if towards > allowed:
                 v = v + (towards - allowed) * n
                 changed = True
+        if not changed:
+            return cmd, False
+        return RobotCommand(vx=float(c * v[0] + s * v[1]), vy=float(-s * v[0] + c * v[1]), omega=cmd.omega,
+                            dribbler=cmd.dribbler, kick_speed=cmd.kick_speed), True
+
+    def _shield_exempt(self, ball_sensor: bool) -> bool:
+        # (The last few centimetres onto a ball at the dribbler are safe by geometry: the ball lies in the
+        # field and outside the defense areas, the robot centre stays behind it.)
+        return self._state is State.CAPTURE and ball_sensor
+
+    def _safe(self, cmd: RobotCommand) -> RobotCommand:
+        """``_limit_to_barriers``, and a robot that a barrier keeps from moving in approach, capture or
+        explore for ``stuck_time`` relaxes its margins."""
+        p = self.params
+        limited, changed = self._limit_to_barriers(cmd)
         wanted = math.hypot(cmd.vx, cmd.vy)
-        got = float(np.hypot(*v))
+        got = math.hypot(limited.vx, limited.vy)
         if changed and wanted > 0.2 and got < 0.1 and self._state in (State.APPROACH, State.CAPTURE, State.EXPLORE):
             self._blocked_for += self._dt
             if self._blocked_for > p.stuck_time:
                 self._relaxed = True
         elif got > 0.2:
             self._blocked_for = 0.0
-        if not changed:
-            return cmd
-        return RobotCommand(vx=float(c * v[0] + s * v[1]), vy=float(-s * v[0] + c * v[1]), omega=cmd.omega,
-                            dribbler=cmd.dribbler, kick_speed=cmd.kick_speed)
+        return limited
+
+    def shield(self, action: np.ndarray, own_action: np.ndarray) -> np.ndarray:
+        """``action`` (e.g. ``own_action``, this policy's action, plus a learned correction) limited so
+        that it drives the robot no faster towards a field line or (scoring tasks) a defense area than this
+        policy's own limits allow (``_limit_to_barriers``) or than ``own_action`` does, whichever is more.
+        By the localised pose, else by the pose estimate however uncertain (its std widens the margins).
+        Call it after ``act`` on the same observation; it changes no state. Actions in the layout of
+        ``ssl_blackout_env.action``; returns a new array."""
+        out = np.array(action, dtype=np.float32, copy=True)
+        limits = self.params.limits
+        cmd, changed = self._limit_to_barriers(action_to_command(out, limits), self._pose or self._pose_est,
+                                               action_to_command(own_action, limits))
+        if changed:
+            out[:3] = command_to_action(cmd, limits)[:3]
+        return out
 
     def _update_pose(self, slots: dict[str, SlotView], proprio: Proprioception, dt: float) -> None:
         """Attack-frame pose from the goal points mapped in the odometry frame (``policies.goal_map``): every

@@ -463,3 +463,51 @@ def test_unlocalised_carry_beside_the_own_defense_area_follows_its_side():
     v = np.array([math.cos(est.theta) * cmd.vx - math.sin(est.theta) * cmd.vy,
                   math.sin(est.theta) * cmd.vx + math.cos(est.theta) * cmd.vy])  # attack frame
     assert v[0] > 0.1 and abs(v[1]) < 0.05 * v[0]
+
+
+def _facing_the_defense_area():
+    """An empty_goal policy localised 0.3 m in front of the target defense area, facing it (ball just
+    inside it), its own action and the observation."""
+    f = FIELD
+    pose = Pose2D(f.half_length - f.defense_depth - 0.3, 0.0, 0.0)
+    policy = make_scripted_policy("empty_goal")
+    obs = _obs(ball=(0.6, 0.0), **_goal_slots(pose))
+    for _ in range(3):
+        own = policy(obs)
+    assert policy.info["pose"] is not None
+    return policy, own, obs
+
+
+def test_shield_keeps_a_correction_from_driving_into_a_defense_area():
+    policy, own, _ = _facing_the_defense_area()
+    faster = own.copy()
+    faster[0] = 1.0  # full speed at the area
+    shielded = policy.shield(faster, own)
+    assert shielded[0] <= own[0] + 1e-5  # no faster towards it than the script's own limit
+    backwards = own.copy()
+    backwards[0] = -0.5
+    np.testing.assert_allclose(policy.shield(backwards, own), backwards, atol=1e-6)  # away: untouched
+    sideways = own.copy()
+    sideways[2] = 0.7  # a turn moves no footprint
+    np.testing.assert_allclose(policy.shield(sideways, own), sideways, atol=1e-6)
+
+
+def test_shield_never_cuts_the_scripts_own_motion():
+    policy, own, _ = _facing_the_defense_area()
+    own_fast = own.copy()
+    own_fast[0] = 0.8  # as in capture with the ball at the dribbler, which the script does not limit
+    np.testing.assert_allclose(policy.shield(own_fast, own_fast), own_fast, atol=1e-6)
+    more = own_fast.copy()
+    more[0] = 1.0
+    assert policy.shield(more, own_fast)[0] == pytest.approx(0.8, abs=1e-5)
+
+
+def test_shield_uses_the_pose_estimate_without_a_pose():
+    f = FIELD
+    policy = make_scripted_policy("empty_goal")
+    toward = np.array([1.0, 0.0, 0.0, -1.0, -1.0], np.float32)
+    idle = np.array([0.0, 0.0, 0.0, -1.0, -1.0], np.float32)
+    np.testing.assert_array_equal(policy.shield(toward, idle), toward)  # nothing known: nothing to limit
+    policy._pose_est = Pose2D(f.half_length - f.defense_depth - 0.2, 0.0, 0.0)
+    assert policy.info["pose"] is None
+    assert policy.shield(toward, idle)[0] < 0.5

@@ -17,7 +17,7 @@ from perception.observation import OBS_SIZE
 from policies.benchmark import ENV_IDS
 from policies.residual import (RESIDUAL_FEATURE_SIZE, RESIDUAL_SIZE, STATE_NAMES, combine,
                                residual_features)
-from policies.scripted import make_scripted_policy, ScriptedParams
+from policies.scripted import Pose2D, ScriptedParams, make_scripted_policy
 
 FIELD = get_field("challenge_2021")
 ROOT = Path(__file__).resolve().parents[1]
@@ -53,7 +53,7 @@ def _residual_env(task: str = "empty_goal", scale: float = 0.5, gated: bool = Fa
     return ResidualEnv(gym.make(ENV_IDS[task], field="challenge_2021"), task, FIELD, scale, gated)
 
 
-def test_residual_env_executes_the_scripted_action_plus_the_correction():
+def test_residual_env_executes_the_scripted_action_plus_the_shielded_correction():
     env = _residual_env()
     shadow = make_scripted_policy("empty_goal", ScriptedParams(field=FIELD))
     base_env = gym.make(ENV_IDS["empty_goal"], field="challenge_2021")
@@ -67,7 +67,7 @@ def test_residual_env_executes_the_scripted_action_plus_the_correction():
         np.testing.assert_array_equal(feats[OBS_SIZE : OBS_SIZE + 5], base)
         delta = rng.uniform(-1, 1, RESIDUAL_SIZE).astype(np.float32)
         feats, r1, term, trunc, info = env.step(delta)
-        obs, r2, *_ = base_env.step(combine(base, delta, 0.5))
+        obs, r2, *_ = base_env.step(shadow.shield(combine(base, delta, 0.5), base))
         np.testing.assert_array_equal(feats[:OBS_SIZE], obs)
         assert r1 == r2 and info["scripted_state"] in STATE_NAMES
         if term or trunc:
@@ -143,6 +143,8 @@ def test_the_gate_trusts_the_pose_instead_of_localising():
     assert not apply_gate(scripted, np.array([0, 0, 0, 1.0]))  # search: not a gated state
     assert not scripted.info["pose_trusted"]
     scripted._go(scripted.state.__class__("localise"), "test")
+    assert not apply_gate(scripted, np.array([0, 0, 0, 1.0]))  # no pose to trust
+    scripted._pose = Pose2D(-1.0, 0.5, 0.0)
     assert not apply_gate(scripted, np.array([0, 0, 0, 0.4]))  # below the threshold
     assert not apply_gate(scripted, np.array([0, 0, 1.0]))  # an ungated residual has no gate
     assert apply_gate(scripted, np.array([0, 0, 0, 0.6])) and scripted.info["pose_trusted"]
