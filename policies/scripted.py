@@ -481,7 +481,9 @@ class ScriptedPolicy:
         self._update_pose(slots, motion, dt)
         self._update_ball_memory(slots, motion, dt)
         cmd = self._step(slots, proprio)
-        if not self._shield_exempt(proprio.ball_sensor):
+        if not (self._state is State.CAPTURE and proprio.ball_sensor):
+            # (The last few centimetres onto a ball at the dribbler are safe by geometry: the ball lies in
+            # the field and outside the defense areas, the robot centre stays behind it.)
             cmd = self._safe(cmd)
         return command_to_action(cmd, self.params.limits)
 
@@ -546,11 +548,6 @@ class ScriptedPolicy:
             return cmd, False
         return RobotCommand(vx=float(c * v[0] + s * v[1]), vy=float(-s * v[0] + c * v[1]), omega=cmd.omega,
                             dribbler=cmd.dribbler, kick_speed=cmd.kick_speed), True
-
-    def _shield_exempt(self, ball_sensor: bool) -> bool:
-        # (The last few centimetres onto a ball at the dribbler are safe by geometry: the ball lies in the
-        # field and outside the defense areas, the robot centre stays behind it.)
-        return self._state is State.CAPTURE and ball_sensor
 
     def _safe(self, cmd: RobotCommand) -> RobotCommand:
         """``_limit_to_barriers``, and a robot that a barrier keeps from moving in approach, capture or
