@@ -202,14 +202,22 @@ def test_defended_goal_aims_at_the_wider_gap():
     assert aim["error"] > 0  # the aim point is to the left of straight ahead (the goal centre)
 
 
-def test_defense_area_barrier_stops_the_robot_in_front_of_it():
-    # Localised 0.3 m in front of the target defense area, ball just inside it: the robot must not drive in.
+def _facing_the_defense_area():
+    """An empty_goal policy localised 0.3 m in front of the target defense area, facing it (ball just
+    inside it), and its own action."""
     f = FIELD
     pose = Pose2D(f.half_length - f.defense_depth - 0.3, 0.0, 0.0)
     policy = make_scripted_policy("empty_goal")
     obs = _obs(ball=(0.6, 0.0), **_goal_slots(pose))
     for _ in range(3):
-        action = policy(obs)
+        own = policy(obs)
+    assert policy.info["pose"] is not None
+    return policy, own
+
+
+def test_defense_area_barrier_stops_the_robot_in_front_of_it():
+    # Localised 0.3 m in front of the target defense area, ball just inside it: the robot must not drive in.
+    policy, action = _facing_the_defense_area()
     assert action[0] * policy.params.limits.max_speed <= policy.params.barrier_gain * 0.3 + 1e-6
 
 
@@ -465,21 +473,8 @@ def test_unlocalised_carry_beside_the_own_defense_area_follows_its_side():
     assert v[0] > 0.1 and abs(v[1]) < 0.05 * v[0]
 
 
-def _facing_the_defense_area():
-    """An empty_goal policy localised 0.3 m in front of the target defense area, facing it (ball just
-    inside it), its own action and the observation."""
-    f = FIELD
-    pose = Pose2D(f.half_length - f.defense_depth - 0.3, 0.0, 0.0)
-    policy = make_scripted_policy("empty_goal")
-    obs = _obs(ball=(0.6, 0.0), **_goal_slots(pose))
-    for _ in range(3):
-        own = policy(obs)
-    assert policy.info["pose"] is not None
-    return policy, own, obs
-
-
 def test_shield_keeps_a_correction_from_driving_into_a_defense_area():
-    policy, own, _ = _facing_the_defense_area()
+    policy, own = _facing_the_defense_area()
     faster = own.copy()
     faster[0] = 1.0  # full speed at the area
     shielded = policy.shield(faster, own)
@@ -493,7 +488,7 @@ def test_shield_keeps_a_correction_from_driving_into_a_defense_area():
 
 
 def test_shield_never_cuts_the_scripts_own_motion():
-    policy, own, _ = _facing_the_defense_area()
+    policy, own = _facing_the_defense_area()
     own_fast = own.copy()
     own_fast[0] = 0.8  # as in capture with the ball at the dribbler, which the script does not limit
     np.testing.assert_allclose(policy.shield(own_fast, own_fast), own_fast, atol=1e-6)
