@@ -8,6 +8,7 @@ Each step::
     delta = network(features)                                 # (3,) in [-1, 1]
     action[:3] = clip(scripted_action[:3] + scale * delta)    # vx, vy, omega
     action[3:] = scripted_action[3:]                          # dribbler and kick stay the script's
+    action = scripted.shield(action, scripted_action)         # no faster at a line or defense area
 
 The network sees what the memoryless learned policies lack: the state machine's stage and its localised
 pose (``ScriptedPolicy.info``). A zero network is the scripted policy itself, which is where training
@@ -95,7 +96,8 @@ def combine(scripted_action: np.ndarray, delta: np.ndarray, scale: float) -> np.
 def residual_action(scripted: ScriptedPolicy, scripted_action: np.ndarray, delta: np.ndarray,
                     scale: float) -> np.ndarray:
     """The executed action: ``combine``, then ``scripted.shield``: the correction may not drive the robot
-    towards a field line or a defense area beyond the script's own limits (by the script's pose)."""
+    towards a field line or a defense area beyond the script's own limits (by the script's pose, else its
+    pose estimate)."""
     return scripted.shield(combine(scripted_action, delta, scale), scripted_action)
 
 
