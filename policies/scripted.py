@@ -32,7 +32,8 @@ localise    (scoring tasks) about to approach the ball without a pose, or with a
 approach    drive to the ball facing it, slowing down as it gets near; a ball far from the target goal (near
             the own defense area) from the goal side, or from the field's side beside that area; otherwise,
             localised, from a direction that keeps the robot out of the defense areas and inside the field;
-capture     dribbler on, creep onto the ball with the flat front centred on it until the break-beam fires;
+capture     dribbler on, creep onto the ball with the flat front centred on it until the break-beam fires,
+            then on for ``secure_time`` (slower before a line or defense area: ``secure_min_speed``);
 hold        (GrabBall) stop with the ball on the dribbler;
 carry       holding the ball, goal known: localised, move the ball to the kick spot (at most
             ``kick_distance`` from the goal, outside the defense area) while turning about the ball to face
@@ -156,6 +157,10 @@ class ScriptedParams:
     ``localise`` until the std is below ``precise_sigma`` (the gap keeps it from flip-flopping)."""
     precise_look_budget: float = 8.0
     """At most this long per trial in ``localise`` in all (s), counting the sharpening."""
+    untrusted_own_area_distance: float = 0.3
+    """A pose trusted from outside (``trust_pose``) counts as untrusted while the ball lies this near the
+    own defense area (m, by the pose estimate): the pose, fixed from the far target goal, is roughest there
+    and the robot's footprint must pass within centimetres of the area."""
     far_ball_distance: float = 2.8
     """Scoring tasks: a ball at least this far (m) from the mapped target goal (near the own defense area,
     where the goal gives the worst pose) is approached from the goal side, and from the outside of the
@@ -209,6 +214,10 @@ class ScriptedParams:
     stale_time: float = 0.4
     secure_time: float = 0.2
     """Keep creeping forward this long after the break-beam fires (it sees the ball before contact)."""
+    secure_min_speed: float = 0.3
+    """That creep is limited like a barrier (by the pose, else the pose estimate; ``relaxed_margin``) but
+    never below this speed (m/s) towards a line or defense area: a ball within a robot radius of an area
+    needs the push to seat it, and at ``capture_speed`` the robot's own momentum carried it into the area."""
     hold_retry_time: float = 0.6
     """GrabBall: if the trial has not ended this long after stopping, creep onto the ball again."""
 
@@ -243,6 +252,9 @@ class ScriptedParams:
                     raise ValueError(f"ScriptedParams.{f.name} must be a non-negative finite number, got {v!r}")
         if not isinstance(self.field, FieldGeometry):
             raise ValueError(f"ScriptedParams.field must be a FieldGeometry, got {type(self.field).__name__}")
+        if not 0 < self.secure_min_speed <= self.capture_speed:
+            raise ValueError(f"ScriptedParams.secure_min_speed must be in (0, capture_speed], "
+                             f"got {self.secure_min_speed}")
         if not 0 < self.kick_fraction <= 1:
             raise ValueError(f"ScriptedParams.kick_fraction must be in (0, 1], got {self.kick_fraction}")
         if not 0 < self.camera_hfov < math.pi:
@@ -455,7 +467,8 @@ class ScriptedPolicy:
         """Approach the ball with the pose the policy has, however rough, without (more) ``localise``: a
         decision taken from outside (``policies.residual``'s learned gate). Taken in approach or localise
         only and with a pose (returns whether it was): without one the robot would drive blind past the
-        defense areas and lines. It holds until the state leaves approach / localise / capture."""
+        defense areas and lines. It holds until the state leaves approach / localise / capture, and counts
+        for nothing while the ball lies within ``untrusted_own_area_distance`` of the own defense area."""
         if self._state not in (State.APPROACH, State.LOCALISE) or self._pose is None:
             return False
         self._pose_trusted = True
@@ -481,9 +494,12 @@ class ScriptedPolicy:
         self._update_pose(slots, motion, dt)
         self._update_ball_memory(slots, motion, dt)
         cmd = self._step(slots, proprio)
-        if not (self._state is State.CAPTURE and proprio.ball_sensor):
-            # (The last few centimetres onto a ball at the dribbler are safe by geometry: the ball lies in
-            # the field and outside the defense areas, the robot centre stays behind it.)
+        if self._state is State.CAPTURE and proprio.ball_sensor:
+            # The ball at the dribbler lies in the field and outside the defense areas, the robot centre
+            # behind it: the push only needs to stay slow enough that the robot stops short of an area.
+            cmd, _ = self._limit_to_barriers(cmd, self._pose or self._pose_est, margin=self.params.relaxed_margin,
+                                             min_speed=self.params.secure_min_speed)
+        else:
             cmd = self._safe(cmd)
         return command_to_action(cmd, self.params.limits)
 
@@ -521,11 +537,13 @@ class ScriptedPolicy:
         return (p.relaxed_margin, 0.0) if self._relaxed else (p.barrier_margin, p.defense_margin)
 
     def _limit_to_barriers(self, cmd: RobotCommand, pose: Pose2D | None = None,
-                           floor: RobotCommand | None = None) -> tuple[RobotCommand, bool]:
+                           floor: RobotCommand | None = None, margin: float | None = None,
+                           min_speed: float | None = None) -> tuple[RobotCommand, bool]:
         """``cmd`` with its velocity towards each barrier (``_barriers`` around ``pose``, default the
-        localised pose) limited to ``barrier_gain`` x (clearance - barrier margin), so that the robot stops
-        before its footprint crosses it, but never below the velocity towards it of ``floor``; and whether
-        it was limited. Without a pose: ``cmd`` as it is."""
+        localised pose) limited to ``barrier_gain`` x (clearance - ``margin``, default the barrier
+        margin), so that the robot stops before its footprint crosses it, but never below the velocity
+        towards it of ``floor`` nor (if given) below ``min_speed`` (m/s); and whether it was limited.
+        Without a pose: ``cmd`` as it is."""
         pose = pose or self._pose
         if pose is None:
             return cmd, False
@@ -534,11 +552,14 @@ class ScriptedPolicy:
         v = np.array([c * cmd.vx - s * cmd.vy, s * cmd.vx + c * cmd.vy])  # attack frame
         v_floor = None if floor is None else np.array([c * floor.vx - s * floor.vy, s * floor.vx + c * floor.vy])
         changed = False
+        margin = self._margins()[0] if margin is None else margin
         for n, clearance in self._barriers(np.array([pose.x, pose.y])):
             if clearance > 1.0:
                 continue
             towards = -float(v @ n)
-            allowed = p.barrier_gain * (clearance - self._margins()[0])
+            allowed = p.barrier_gain * (clearance - margin)
+            if min_speed is not None:
+                allowed = max(allowed, min_speed)
             if v_floor is not None:
                 allowed = max(allowed, -float(v_floor @ n))
             if towards > allowed:
@@ -804,13 +825,15 @@ class ScriptedPolicy:
             self._go(State.SEARCH, "ball lost from sight")
 
         s = self._state
-        if s is State.APPROACH and scoring and self._mapped_goal() is not None and not self._pose_trusted:
+        trusted = self._pose_trusted and not self._ball_near_defense_area(slots, p.untrusted_own_area_distance,
+                                                                          own_only=True)
+        if s is State.APPROACH and scoring and self._mapped_goal() is not None and not trusted:
             if self._pose is None and self._look_time < p.look_budget:
                 self._go(State.LOCALISE, "no pose: watch the goal before approaching")
             elif self._look_time < p.precise_look_budget and self.pose_sigma > p.precise_enter_sigma \
                     and self._ball_near_defense_area(slots):
                 self._go(State.LOCALISE, "ball near a defense area: sharpen the pose before approaching")
-        elif s is State.LOCALISE and self._pose_trusted:
+        elif s is State.LOCALISE and trusted:
             self._go(State.APPROACH, "pose trusted (from outside)")
         elif s is State.LOCALISE:
             precise = self._ball_near_defense_area(slots)
@@ -848,16 +871,19 @@ class ScriptedPolicy:
         v *= max(0.0, math.cos(bearing)) ** 2
         return RobotCommand(vx=v * goal[0] / dist, vy=v * goal[1] / dist, omega=omega)
 
-    def _ball_near_defense_area(self, slots: dict[str, SlotView]) -> bool:
-        """Scoring tasks: whether the known ball is within ``precise_ball_distance`` of a defense area, by
-        the pose estimate (used however uncertain; False without one)."""
+    def _ball_near_defense_area(self, slots: dict[str, SlotView], distance: float | None = None,
+                                own_only: bool = False) -> bool:
+        """Scoring tasks: whether the known ball is within ``distance`` (default ``precise_ball_distance``)
+        of a defense area (``own_only``: of the own one), by the pose estimate (used however uncertain;
+        False without one)."""
         est = self._pose_est
         ball = slots["ball"]
         if est is None or not ball.known or self.task == "grab_ball":
             return False
         b = est.to_parent((ball.x, ball.y))
-        return any(_point_rect_distance(b, r) < self.params.precise_ball_distance
-                   for r in defense_rects(self.params.field, 0.0))
+        distance = self.params.precise_ball_distance if distance is None else distance
+        rects = defense_rects(self.params.field, 0.0)
+        return any(_point_rect_distance(b, r) < distance for r in (rects[1:] if own_only else rects))
 
     def _mapped_goal(self) -> np.ndarray | None:
         """The target goal's centre (robot frame) from the goal map (the mean of the mapped posts if the

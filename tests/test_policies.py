@@ -506,3 +506,27 @@ def test_shield_uses_the_pose_estimate_without_a_pose():
     policy._pose_est = Pose2D(f.half_length - f.defense_depth - 0.2, 0.0, 0.0)
     assert policy.info["pose"] is None
     assert policy.shield(toward, idle)[0] < 0.5
+
+
+def _secure_push(x: float) -> float:
+    """Forward speed (m/s) of an empty_goal policy localised at attack-frame (x, 0) facing the target goal,
+    in capture with the break-beam just fired."""
+    pose = Pose2D(x, 0.0, 0.0)
+    policy = make_scripted_policy("empty_goal")
+    slots = {**_goal_slots(pose), "ball": (policy.params.ball_offset, 0.0)}
+    _run(policy, [_obs(**slots)] * 10)
+    assert policy.info["pose"] is not None
+    policy._go(State.CAPTURE, "test")
+    action = policy(_obs(sensor=True, **slots))
+    assert policy.state is State.CAPTURE
+    return float(action[0]) * policy.params.limits.max_speed
+
+
+def test_the_secure_push_slows_before_a_defense_area_but_never_stops():
+    # 0.15 m in front of the target defense area the push drops to secure_min_speed (at capture_speed the
+    # robot's momentum carried it into the area); in the open field it stays at capture_speed.
+    p = ScriptedParams()
+    assert _secure_push(FIELD.half_length - FIELD.defense_depth - 0.15) == pytest.approx(p.secure_min_speed, abs=1e-3)
+    assert _secure_push(FIELD.half_length - FIELD.defense_depth - 1.5) == pytest.approx(p.capture_speed, abs=1e-3)
+    with pytest.raises(ValueError, match="secure_min_speed"):
+        ScriptedParams(secure_min_speed=p.capture_speed + 0.1)

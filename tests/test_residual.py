@@ -118,10 +118,12 @@ def test_gated_features_add_the_pose_std_and_the_look_time():
     np.testing.assert_array_equal(f[-2:], [1.0, 1.0])  # no fit: std 1; both clipped to 1
 
 
-def _localise_steps(seed: int, gate: float) -> tuple[int, int]:
+def _localise_steps(seed: int, gate: float, params: ScriptedParams | None = None) -> tuple[int, int]:
     """Control steps a gated residual env spends in localise with a constant gate output, and the trial's
-    steps (empty_goal, no motion correction)."""
+    steps (empty_goal, no motion correction; ``params`` for the scripted policy)."""
     env = _residual_env(gated=True)
+    if params is not None:
+        env.scripted = make_scripted_policy("empty_goal", params)
     env.reset(seed=seed)
     localise = steps = 0
     while True:
@@ -135,8 +137,8 @@ def _localise_steps(seed: int, gate: float) -> tuple[int, int]:
 def test_the_gate_trusts_the_pose_instead_of_localising():
     from policies.residual import apply_gate
 
-    closed, steps_closed = _localise_steps(7, 0.0)
-    opened, steps_open = _localise_steps(7, 1.0)
+    closed, steps_closed = _localise_steps(11, 0.0)
+    opened, steps_open = _localise_steps(11, 1.0)
     assert closed > 30  # the scripted policy stops to watch the goal for over a second
     assert opened <= 2 and steps_open < steps_closed  # the gate ends each localise at once
     scripted = make_scripted_policy("empty_goal", ScriptedParams(field=FIELD))
@@ -150,6 +152,14 @@ def test_the_gate_trusts_the_pose_instead_of_localising():
     assert apply_gate(scripted, np.array([0, 0, 0, 0.6])) and scripted.info["pose_trusted"]
     scripted._go(scripted.state.__class__("carry"), "test")
     assert not scripted.info["pose_trusted"]  # holds until the state leaves approach / localise / capture
+
+
+def test_a_trusted_pose_counts_for_nothing_with_the_ball_near_the_own_defense_area():
+    # Seed 7 puts the ball beside the own defense area: the open gate no longer cuts the looks there,
+    # unless the distance is set to 0.
+    opened, _ = _localise_steps(7, 1.0)
+    anywhere, _ = _localise_steps(7, 1.0, ScriptedParams(field=FIELD, untrusted_own_area_distance=0.0))
+    assert opened > 30 and anywhere <= 2
 
 
 def test_gated_residual_exports_and_loads(tmp_path):
