@@ -326,7 +326,8 @@ def mirrored_reading(readings: dict[str, tuple[float, float, float]]) -> dict[st
 
 
 def defense_rects(f: FieldGeometry, grow: float) -> list[tuple[float, float, float, float]]:
-    """Both defense areas as (x_lo, x_hi, y_lo, y_hi) in the attack frame, grown by ``grow`` (m)."""
+    """Both defense areas, the target's then the own, as (x_lo, x_hi, y_lo, y_hi) in the attack frame, grown
+    by ``grow`` (m)."""
     hl, d, w = f.half_length, f.defense_depth, f.defense_width / 2
     return [
         (hl - d - grow, hl + grow, -w - grow, w + grow),
