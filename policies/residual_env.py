@@ -5,8 +5,8 @@
 ``residual_features(obs, scripted action, scripted info, field, gated)``, the action it takes is the
 correction (``Box(-1, 1, (3,))``, gated ``(4,)``: the fourth output is the trust-the-pose decision,
 ``policies.residual.apply_gate``) and the action the task env executes is ``residual_action(scripted,
-scripted action, correction, scale)`` (the shielded sum). ``info["scripted_state"]`` names the script's state after each step and
-``info["pose_trusted"]`` whether the gate fired this step.
+scripted action, correction, scale)`` (the shielded sum). ``info["scripted_state"]`` names the script's
+state after each step and ``info["pose_trusted"]`` whether the gate fired this step.
 """
 
 from __future__ import annotations

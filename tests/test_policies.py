@@ -490,7 +490,7 @@ def test_shield_keeps_a_correction_from_driving_into_a_defense_area():
 def test_shield_never_cuts_the_scripts_own_motion():
     policy, own = _facing_the_defense_area()
     own_fast = own.copy()
-    own_fast[0] = 0.8  # as in capture with the ball at the dribbler, which the script does not limit
+    own_fast[0] = 0.8  # faster than the barrier allows, as the script's own secure push may be
     np.testing.assert_allclose(policy.shield(own_fast, own_fast), own_fast, atol=1e-6)
     more = own_fast.copy()
     more[0] = 1.0
