@@ -303,12 +303,7 @@ def run_benchmark(
     on_result: Callable[[TrialResult], None] | None = None,
 ) -> dict[str, Any]:
     """Run every policy x task of ``config``; returns the report (see ``write_report`` for its files)."""
-    jobs = [
-        _Job(spec, task, config.seed + i, config.obs_mode, config.field_name, config.noise, config.noise_model)
-        for spec in config.policies
-        for task in config.tasks
-        for i in range(config.episodes)
-    ]
+    jobs = trial_jobs(config)
     workers = config.workers or (os.cpu_count() or 1)
     workers = min(workers, len(jobs))
     results: dict[tuple[str, str], list[TrialResult]] = {}
@@ -340,7 +335,21 @@ def run_benchmark(
         if bar is not None:
             bar.close()
         _WORKER_CACHE.clear()
+    return build_report(config, results)
 
+
+def trial_jobs(config: BenchmarkConfig) -> list[_Job]:
+    """The trials of ``config``, policy by policy, task by task, seed by seed."""
+    return [
+        _Job(spec, task, config.seed + i, config.obs_mode, config.field_name, config.noise, config.noise_model)
+        for spec in config.policies
+        for task in config.tasks
+        for i in range(config.episodes)
+    ]
+
+
+def build_report(config: BenchmarkConfig, results: dict[tuple[str, str], list[TrialResult]]) -> dict[str, Any]:
+    """The report of ``config`` from its trial results, keyed by (policy spec, task), in any order."""
     report: dict[str, Any] = {
         "config": {
             "policies": list(config.policies),

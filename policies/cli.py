@@ -24,7 +24,13 @@ def _benchmark(args: argparse.Namespace) -> int:
         noise=None if args.noise is None else args.noise == "on",
         noise_model=args.noise_model,
     )
-    report = run_benchmark(config, progress=not args.no_progress and not args.json)
+    progress = not args.no_progress and not args.json
+    if args.ray is not None:
+        from policies.ray_benchmark import run_benchmark_ray
+
+        report = run_benchmark_ray(config, address=args.ray or None, progress=progress)
+    else:
+        report = run_benchmark(config, progress=progress)
     if args.out:
         paths = write_report(report, Path(args.out))
         print(f"wrote {', '.join(str(p) for p in paths.values())}", file=sys.stderr)
@@ -62,6 +68,9 @@ def register(groups: dict) -> None:
     p.add_argument("--noise-model", default=None,
                    help="noise-model JSON file (format of ssl_blackout_env/noise_model.json) instead of the shipped one")
     p.add_argument("--workers", type=int, default=0, help="processes (0: one per CPU core)")
+    p.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",
+                   help="run the trials as Ray tasks: on a local Ray of --workers CPUs (no ADDRESS) or on a cluster "
+                   "(auto, HOST:PORT, ray://HOST:10001); needs pip install -e '.[ray]' (docs/scale.md)")
     p.add_argument("--json", action="store_true", help="print the JSON summary instead of the table")
     p.add_argument("--out", default=None, help="write benchmark.json, benchmark.md and success_vs_time.png here")
     p.add_argument("--no-progress", action="store_true")
