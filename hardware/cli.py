@@ -162,7 +162,7 @@ def build_policy(cfg):
         from policies.scripted import ScriptedParams, make_scripted_policy
 
         return make_scripted_policy(cfg.policy.scripted_task, ScriptedParams(field=cfg.field))
-    from policies.onnx_policy import load_onnx_policy
+    from policies.loader import load_onnx_policy
 
     return load_onnx_policy(cfg.policy.onnx_path, field=cfg.field)
 

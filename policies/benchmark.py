@@ -15,9 +15,9 @@ import math
 import multiprocessing as mp
 import os
 from collections import Counter
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterable, Protocol, Sequence
+from typing import Any, Callable, Protocol, Sequence
 
 import numpy as np
 
@@ -90,7 +90,7 @@ def load_policy(spec: str, task: str, field_name: str = CHALLENGE_FIELD) -> Poli
         return make_scripted_policy(task, ScriptedParams(field=get_field(field_name)))
     if path.suffix == ".onnx":
         from perception.field import get_field
-        from policies.onnx_policy import load_onnx_policy
+        from policies.loader import load_onnx_policy
 
         return load_onnx_policy(path, field=get_field(field_name))
     from policies.sb3_policy import SB3Policy
@@ -449,9 +449,3 @@ def write_report(report: dict[str, Any], out_dir: Path) -> dict[str, Path]:
 
 def expand_tasks(task: str) -> tuple[str, ...]:
     return TASK_NAMES if task == "all" else (canonical_task(task),)
-
-
-def iter_summaries(report: dict[str, Any]) -> Iterable[tuple[str, str, dict[str, Any]]]:
-    for label, per_task in report["results"].items():
-        for task, summary in per_task.items():
-            yield label, task, summary

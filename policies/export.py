@@ -120,13 +120,3 @@ def export_onnx(model, path: str | Path, metadata: dict[str, Any] | None = None,
     onnx.checker.check_model(proto)
     onnx.save(proto, str(path))
     return path
-
-
-def export_zip(zip_path: str | Path, onnx_path: str | Path | None = None, metadata: dict[str, Any] | None = None) -> Path:
-    """Load an SB3 zip and export it (default: same name with ``.onnx``)."""
-    from policies.sb3_policy import load_model
-
-    zip_path = Path(zip_path)
-    model = load_model(zip_path)
-    out = Path(onnx_path) if onnx_path is not None else zip_path.with_suffix(".onnx")
-    return export_onnx(model, out, {"source": zip_path.name, **(metadata or {})})

@@ -7,7 +7,7 @@ Two kinds of file, told apart by the ``kind`` metadata entry (written by ``polic
   (batch, 5) in [-1, 1], the deterministic action in the layout of ``ssl_blackout_env.action``.
   ``OnnxPolicy`` runs it.
 * ``residual``: a correction of the scripted policy's motion command; ``policies.residual.ResidualPolicy``
-  runs it (``load_onnx_policy`` picks the class).
+  runs it (``policies.loader.load_onnx_policy`` picks the class by the file's kind).
 """
 
 from __future__ import annotations
@@ -114,7 +114,7 @@ class OnnxPolicy:
         self.metadata = self._net.metadata
         if self._net.kind != "policy":
             raise PolicyFileError(f"ONNX policy {self.path} is a {self._net.kind} model: load it with "
-                                  "policies.onnx_policy.load_onnx_policy")
+                                  "policies.loader.load_onnx_policy")
         self._net.check_sizes(OBS_SIZE, ACTION_SIZE, "observation", "action")
         size = self.metadata.get("obs_size")
         if size is not None and int(size) != OBS_SIZE:
@@ -140,15 +140,3 @@ class OnnxPolicy:
         if obs.ndim != 2 or obs.shape[1] != OBS_SIZE:
             raise ValueError(f"observations must have shape (n, {OBS_SIZE}), got {obs.shape}")
         return np.clip(self._net.run(obs), -1.0, 1.0)
-
-
-def load_onnx_policy(path: str | Path, field=None, intra_op_threads: int = 1):
-    """The policy object for an exported ONNX file: an ``OnnxPolicy``, or a ``ResidualPolicy`` (which
-    needs the ``field`` the robot plays on, a ``perception.field.FieldGeometry``; default the one
-    recorded in the file)."""
-    net = OnnxNetwork(path, intra_op_threads)
-    if net.kind == "residual":
-        from policies.residual import ResidualPolicy
-
-        return ResidualPolicy(path, field=field, network=net)
-    return OnnxPolicy(path, network=net)

@@ -4,14 +4,14 @@ its motion command. numpy + onnxruntime only (the robot runs it without torch).
 Each step::
 
     scripted_action = scripted(observation)                  # the state machine, with its memory
-    features = residual_features(observation, scripted_action, scripted.info, field)
+    features = residual_features(observation, scripted_action, scripted.snapshot, field)
     delta = network(features)                                 # (3,) in [-1, 1]
     action[:3] = clip(scripted_action[:3] + scale * delta)    # vx, vy, omega
     action[3:] = scripted_action[3:]                          # dribbler and kick stay the script's
     action = scripted.shield(action, scripted_action)         # no faster at a line or defense area
 
 The network sees what the memoryless learned policies lack: the state machine's stage and its localised
-pose (``ScriptedPolicy.info``). A zero network is the scripted policy itself, which is where training
+pose (``ScriptedPolicy.snapshot``). A zero network is the scripted policy itself, which is where training
 starts (``policies.residual_env``).
 
 A *gated* residual (metadata ``gate: true``) also takes one decision of the state machine's: a fourth output
@@ -31,14 +31,14 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
-from perception.field import FieldGeometry, get_field
+from perception.field import FieldGeometry
 from perception.observation import OBS_SIZE
 from policies.onnx_policy import OnnxNetwork, PolicyFileError, as_observation
-from policies.scripted import ScriptedParams, ScriptedPolicy, State, canonical_task
+from policies.scripted import ScriptedParams, ScriptedPolicy, Snapshot, State, canonical_task
 from ssl_blackout_env.action import ACTION_SIZE
 
 STATE_NAMES: tuple[str, ...] = tuple(s.value for s in State)
@@ -61,23 +61,24 @@ def residual_output_size(gated: bool = False) -> int:
     return RESIDUAL_SIZE + (1 if gated else 0)
 
 
-def residual_features(observation: np.ndarray, scripted_action: np.ndarray, scripted_info: Mapping[str, Any],
+def residual_features(observation: np.ndarray, scripted_action: np.ndarray, snapshot: Snapshot,
                       field: FieldGeometry, gated: bool = False) -> np.ndarray:
-    """The network input (``residual_feature_size(gated)``,) float32; see the module docstring."""
+    """The network input (``residual_feature_size(gated)``,) float32 from the observation, the scripted
+    action and the scripted policy's ``snapshot`` after that action; see the module docstring."""
     f = np.zeros(residual_feature_size(gated), dtype=np.float32)
     f[:OBS_SIZE] = observation
     f[OBS_SIZE : OBS_SIZE + ACTION_SIZE] = scripted_action
     base = OBS_SIZE + ACTION_SIZE
-    f[base + STATE_NAMES.index(scripted_info["state"])] = 1.0
+    f[base + STATE_NAMES.index(snapshot.state.value)] = 1.0
     base += len(STATE_NAMES)
-    pose = scripted_info.get("pose")
+    pose = snapshot.pose
     if pose is not None:
-        x, y, theta = pose
-        f[base : base + 5] = (1.0, x / field.half_length, y / field.half_width, math.cos(theta), math.sin(theta))
+        f[base : base + 5] = (1.0, pose.x / field.half_length, pose.y / field.half_width, math.cos(pose.theta),
+                              math.sin(pose.theta))
     if gated:
-        sigma = scripted_info.get("pose_sigma")
+        sigma = snapshot.pose_sigma
         f[RESIDUAL_FEATURE_SIZE] = 1.0 if sigma is None else min(float(sigma), 1.0)
-        f[RESIDUAL_FEATURE_SIZE + 1] = min(float(scripted_info.get("look_time", 0.0)) / LOOK_TIME_SCALE, 1.0)
+        f[RESIDUAL_FEATURE_SIZE + 1] = min(float(snapshot.look_time) / LOOK_TIME_SCALE, 1.0)
     return f
 
 
@@ -112,10 +113,11 @@ def apply_gate(scripted: ScriptedPolicy, delta: np.ndarray) -> bool:
 class ResidualPolicy:
     """``action = policy(observation)``: the scripted policy of the file's task plus the file's correction.
 
-    ``field`` must be the field the robot plays on (the scripted part plans with its lines); default the
-    field recorded in the file. ``reset()`` resets the scripted part (call it between trials)."""
+    ``field`` must be the field the robot plays on (the scripted part plans with its lines; the field the
+    file was trained on is in its metadata, but the robot may play elsewhere). ``reset()`` resets the
+    scripted part (call it between trials)."""
 
-    def __init__(self, path: str | Path, field: FieldGeometry | None = None, network: OnnxNetwork | None = None,
+    def __init__(self, path: str | Path, field: FieldGeometry, network: OnnxNetwork | None = None,
                  intra_op_threads: int = 1) -> None:
         self._net = network or OnnxNetwork(path, intra_op_threads)
         self.path = self._net.path
@@ -141,8 +143,6 @@ class ResidualPolicy:
                                   f"this version has {list(STATE_NAMES)}: retrain it")
         if not (math.isfinite(self.scale) and 0 < self.scale <= 2):
             raise PolicyFileError(f"residual policy {self.path}: residual_scale {self.scale} is not in (0, 2]")
-        if field is None:
-            field = get_field(str(meta.get("field", "division_b")))
         self.field = field
         self.task = task
         self.scripted = ScriptedPolicy(task, ScriptedParams(field=field))
@@ -163,7 +163,7 @@ class ResidualPolicy:
     def act(self, observation: np.ndarray) -> np.ndarray:
         obs = as_observation(observation)
         base = self.scripted(obs)
-        features = residual_features(obs, base, self.scripted.info, self.field, self.gated)
+        features = residual_features(obs, base, self.scripted.snapshot, self.field, self.gated)
         delta = np.clip(self._net.run(features[None])[0], -1.0, 1.0)
         self._last_delta = delta
         action = residual_action(self.scripted, base, delta, self.scale)

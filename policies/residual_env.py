@@ -2,7 +2,7 @@
 
 ``ResidualEnv(env, task, field, scale, gated)`` runs the scripted policy on every observation, exactly as
 ``policies.residual.ResidualPolicy`` does on the robot: the observation it returns is
-``residual_features(obs, scripted action, scripted info, field, gated)``, the action it takes is the
+``residual_features(obs, scripted action, scripted snapshot, field, gated)``, the action it takes is the
 correction (``Box(-1, 1, (3,))``, gated ``(4,)``: the fourth output is the trust-the-pose decision,
 ``policies.residual.apply_gate``) and the action the task env executes is ``residual_action(scripted,
 scripted action, correction, scale)`` (the shielded sum). ``info["scripted_state"]`` names the script's
@@ -54,7 +54,7 @@ class ResidualEnv(gym.Wrapper):
 
     def _features(self, obs: np.ndarray) -> np.ndarray:
         self._base = self.scripted(obs)
-        return residual_features(obs, self._base, self.scripted.info, self.field, self.gated)
+        return residual_features(obs, self._base, self.scripted.snapshot, self.field, self.gated)
 
     def reset(self, **kwargs) -> tuple[np.ndarray, dict[str, Any]]:
         obs, info = self.env.reset(**kwargs)
@@ -71,6 +71,6 @@ class ResidualEnv(gym.Wrapper):
         trusted = apply_gate(self.scripted, delta)
         obs, reward, terminated, truncated, info = self.env.step(executed)
         features = self._features(obs)
-        info["scripted_state"] = self.scripted.info["state"]
+        info["scripted_state"] = self.scripted.state.value
         info["pose_trusted"] = trusted
         return features, reward, terminated, truncated, info

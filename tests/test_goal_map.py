@@ -7,7 +7,7 @@ import pytest
 
 from perception.camera import DEFAULT_CAMERA
 from perception.field import CHALLENGE_2021
-from policies.goal_map import GoalMap, fit_pose
+from policies.scripted.goal_map import GoalMap, fit_pose
 from ssl_blackout_env.sensor import DetectionModel, IdealSensor, NoiseModel, NormalStream
 
 F = CHALLENGE_2021

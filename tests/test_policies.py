@@ -4,6 +4,7 @@ the SB3 -> ONNX export."""
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 
 import gymnasium as gym
 import numpy as np
@@ -14,14 +15,12 @@ from perception.field import CHALLENGE_2021, DIVISION_B
 from perception.observation import OBS_SIZE, Proprioception, encode
 from perception.percept import Percept
 from policies.benchmark import ENV_IDS
-from policies.scripted import (
-    Pose2D,
-    ScriptedParams,
-    State,
-    canonical_task,
-    make_scripted_policy,
-    open_gaps,
-)
+from policies.scripted import ScriptedParams, State, canonical_task, make_scripted_policy
+from policies.scripted.carry import Carry
+from policies.scripted.estimator import mirrored_reading
+from policies.scripted.geometry import Pose2D, open_gaps
+from policies.scripted.params import ApproachParams, CarryParams, MotionParams, ShieldParams
+from policies.scripted.shield import Shield
 
 FIELD = DIVISION_B
 
@@ -67,16 +66,16 @@ def test_canonical_task_names():
 
 def test_params_validation():
     with pytest.raises(ValueError, match="kick_fraction"):
-        ScriptedParams(kick_fraction=0.0)
+        ScriptedParams(field=FIELD, carry=CarryParams(kick_fraction=0.0))
     with pytest.raises(ValueError, match="hold_omega"):
-        ScriptedParams(hold_omega=10.0)
+        ScriptedParams(field=FIELD, motion=MotionParams(hold_omega=10.0))
     with pytest.raises(ValueError, match="non-negative"):
-        ScriptedParams(approach_speed=float("nan"))
+        ScriptedParams(field=FIELD, approach=ApproachParams(approach_speed=float("nan")))
 
 
 # ------------------------------------------------------------------------------------------- state machine
 def test_search_turns_in_place_when_nothing_is_known():
-    policy = make_scripted_policy("grab_ball")
+    policy = make_scripted_policy("grab_ball", ScriptedParams(field=FIELD))
     action = policy(_obs())
     assert policy.state is State.SEARCH
     assert action.dtype == np.float32 and action.shape == (5,)
@@ -84,43 +83,43 @@ def test_search_turns_in_place_when_nothing_is_known():
 
 
 def test_explores_after_a_full_turn_without_the_ball():
-    p = ScriptedParams()
+    p = ScriptedParams(field=FIELD)
     policy = make_scripted_policy("grab_ball", p)
     dt = 1 / 30
-    n = int(math.ceil(p.search_turn / (p.search_omega * dt))) + 2
+    n = int(math.ceil(p.search.search_turn / (p.search.search_omega * dt))) + 2
     for i in range(n):
-        action = policy(_obs(time_left=60 - i * dt, omega=p.search_omega))
+        action = policy(_obs(time_left=60 - i * dt, omega=p.search.search_omega))
     assert policy.state is State.EXPLORE
     assert policy.info["last_transition"][:2] == ("search", "explore")
     assert action[0] > 0  # drives off (the first star leg is straight ahead)
 
 
 def test_approach_drives_at_a_visible_ball_and_slows_down_near_it():
-    far = make_scripted_policy("grab_ball")
+    far = make_scripted_policy("grab_ball", ScriptedParams(field=FIELD))
     a_far = _see(far, _obs(ball=(2.0, 0.0)))
     assert far.state is State.APPROACH
-    near = make_scripted_policy("grab_ball")
+    near = make_scripted_policy("grab_ball", ScriptedParams(field=FIELD))
     a_near = _see(near, _obs(ball=(0.5, 0.0)))
     assert a_far[0] > a_near[0] > 0
     assert abs(a_far[1]) < 1e-6 and abs(a_far[2]) < 1e-6
 
 
 def test_approach_turns_towards_a_ball_on_the_left():
-    policy = make_scripted_policy("grab_ball")
+    policy = make_scripted_policy("grab_ball", ScriptedParams(field=FIELD))
     action = _see(policy, _obs(ball=(1.0, 1.0)))
     assert action[2] > 0 and action[1] > 0
 
 
 def test_capture_with_the_dribbler_then_hold_still():
-    p = ScriptedParams()
+    p = ScriptedParams(field=FIELD)
     policy = make_scripted_policy("grab_ball", p)
-    close = p.ball_offset + 0.5 * p.capture_distance
+    close = p.ball_offset + 0.5 * p.approach.capture_distance
     action = _see(policy, _obs(ball=(close, 0.0)))
     assert policy.state is State.CAPTURE
     assert action[3] > 0 and action[0] > 0
     dt = 1 / 30
     t = 60.0
-    for _ in range(int(p.secure_time / dt) + 3):
+    for _ in range(int(p.approach.secure_time / dt) + 3):
         t -= dt
         action = policy(_obs(time_left=t, sensor=True, ball=(p.ball_offset, 0.0, False, 0.1)))
     assert policy.state is State.HOLD
@@ -129,7 +128,7 @@ def test_capture_with_the_dribbler_then_hold_still():
 
 
 def test_losing_the_ball_goes_back_to_approach():
-    p = ScriptedParams()
+    p = ScriptedParams(field=FIELD)
     policy = make_scripted_policy("grab_ball", p)
     t = 60.0
     for _ in range(12):
@@ -152,7 +151,7 @@ def _holding(policy, pose: Pose2D, steps: int = 12, field=FIELD, **extra):
 
 
 def test_kicks_when_aligned_with_the_goal():
-    policy = make_scripted_policy("empty_goal")
+    policy = make_scripted_policy("empty_goal", ScriptedParams(field=FIELD))
     pose = Pose2D(FIELD.half_length - 2.0, 0.0, 0.0)  # 2 m in front of the goal, facing it
     kicked = False
     t = 60.0
@@ -169,7 +168,7 @@ def test_kicks_when_aligned_with_the_goal():
 
 
 def test_turns_towards_a_goal_on_the_left_before_kicking():
-    policy = make_scripted_policy("empty_goal")
+    policy = make_scripted_policy("empty_goal", ScriptedParams(field=FIELD))
     pose = Pose2D(FIELD.half_length - 2.0, -0.5, -math.pi / 2)  # goal to the robot's left
     action = _holding(policy, pose)
     assert policy.state is State.CARRY
@@ -179,7 +178,7 @@ def test_turns_towards_a_goal_on_the_left_before_kicking():
 
 
 def test_holding_without_the_goal_turns_in_place_to_look_for_it():
-    p = ScriptedParams()
+    p = ScriptedParams(field=FIELD)
     policy = make_scripted_policy("empty_goal", p)
     t = 60.0
     for _ in range(12):
@@ -187,7 +186,7 @@ def test_holding_without_the_goal_turns_in_place_to_look_for_it():
         action = policy(_obs(time_left=t, sensor=True, ball=(p.ball_offset, 0.0, False, 0.1)))
     assert policy.state is State.SEARCH
     assert action[3] > 0 and abs(action[2]) > 0 and action[0] == 0 and action[1] == 0
-    assert abs(action[2]) * p.limits.max_angular_speed <= p.hold_omega + 1e-6
+    assert abs(action[2]) * p.limits.max_angular_speed <= p.motion.hold_omega + 1e-6
 
 
 def test_defended_goal_aims_at_the_wider_gap():
@@ -195,7 +194,7 @@ def test_defended_goal_aims_at_the_wider_gap():
     f = FIELD
     pose = Pose2D(f.half_length - 2.0, 0.0, 0.0)
     defender = (f.half_length - 0.5, -0.15)
-    policy = make_scripted_policy("defended_goal")
+    policy = make_scripted_policy("defended_goal", ScriptedParams(field=FIELD))
     _holding(policy, pose, robot=tuple(pose.to_local(defender)))
     assert policy.state is State.CARRY
     aim = policy.info["aim"]
@@ -207,7 +206,7 @@ def _facing_the_defense_area():
     inside it), and its own action."""
     f = FIELD
     pose = Pose2D(f.half_length - f.defense_depth - 0.3, 0.0, 0.0)
-    policy = make_scripted_policy("empty_goal")
+    policy = make_scripted_policy("empty_goal", ScriptedParams(field=FIELD))
     obs = _obs(ball=(0.6, 0.0), **_goal_slots(pose))
     for _ in range(3):
         own = policy(obs)
@@ -218,18 +217,18 @@ def _facing_the_defense_area():
 def test_defense_area_barrier_stops_the_robot_in_front_of_it():
     # Localised 0.3 m in front of the target defense area, ball just inside it: the robot must not drive in.
     policy, action = _facing_the_defense_area()
-    assert action[0] * policy.params.limits.max_speed <= policy.params.barrier_gain * 0.3 + 1e-6
+    assert action[0] * policy.params.limits.max_speed <= policy.params.shield.barrier_gain * 0.3 + 1e-6
 
 
 def test_rejects_wrong_observation_shape():
-    policy = make_scripted_policy("grab_ball")
+    policy = make_scripted_policy("grab_ball", ScriptedParams(field=FIELD))
     with pytest.raises(ValueError, match="shape"):
         policy(np.zeros(OBS_SIZE + 1, dtype=np.float32))
 
 
 def test_a_single_detection_is_not_trusted():
     # A false positive is one frame at a random spot: the robot keeps searching.
-    policy = make_scripted_policy("grab_ball")
+    policy = make_scripted_policy("grab_ball", ScriptedParams(field=FIELD))
     policy(_obs(ball=(1.5, 0.3)))
     assert policy.state is State.SEARCH
     policy(_obs(time_left=60 - 1 / 30))
@@ -237,7 +236,7 @@ def test_a_single_detection_is_not_trusted():
 
 
 def test_reset_clears_the_state():
-    policy = make_scripted_policy("grab_ball")
+    policy = make_scripted_policy("grab_ball", ScriptedParams(field=FIELD))
     _see(policy, _obs(ball=(1.0, 0.0)))
     assert policy.state is State.APPROACH
     policy.reset()
@@ -247,15 +246,15 @@ def test_reset_clears_the_state():
 
 # ------------------------------------------------------------------------------------------- geometry
 def test_open_gaps_split_by_the_defender():
-    p = ScriptedParams()
     posts = ((4.5, 0.5), (4.5, -0.5))
-    full = open_gaps(posts, None, (2.5, 0.0), p)
+    full = open_gaps(posts, None, (2.5, 0.0), 0.0615, 0.1415)
     assert len(full) == 1 and full[0][0] < 0 < full[0][1]
-    split = open_gaps(posts, (4.0, -0.1), (2.5, 0.0), p)
+    split = open_gaps(posts, (4.0, -0.1), (2.5, 0.0), 0.0615, 0.1415)
     assert len(split) == 2
     widths = [b - a for a, b in split]
     assert split[int(np.argmax(widths))][0] > 0  # the wider gap is on the left of the defender
-    assert open_gaps(posts, (4.0, 0.0), (-4.0, 0.0), ScriptedParams(defender_margin=0.6)) == []
+    assert open_gaps(posts, (4.0, 0.0), (-4.0, 0.0), 0.0615, 0.7115) == []
+    assert open_gaps(((4.5, 0.05), (4.5, -0.05)), None, (0.0, 0.0), 0.0615, 0.1415) == []  # narrower than the ball
 
 
 # ------------------------------------------------------------------------------------------- episodes
@@ -391,8 +390,6 @@ def test_train_policy_end_to_end(tmp_path):
 
 
 def test_mirrored_reading_swaps_the_post_ranges():
-    from policies.scripted import mirrored_reading
-
     r = {"goal_post_left": (1.0, 1.0, 0.1), "goal_post_right": (3.0, 0.0, 0.2), "goal_centre": (2.0, 0.5, 0.1)}
     m = mirrored_reading(r)
     assert math.hypot(*m["goal_post_left"][:2]) == pytest.approx(3.0)
@@ -404,8 +401,6 @@ def test_mirrored_reading_swaps_the_post_ranges():
 def test_a_mirrored_goal_reading_is_undone_by_a_ball_it_puts_outside_the_field():
     """The pipeline guessed the nearer post wrongly (posts' ranges swapped): the pose is mirrored until a ball
     that can only lie inside the field under the other reading shows which one is true."""
-    from policies.scripted import mirrored_reading
-
     field = CHALLENGE_2021
     truth = Pose2D(1.0, -1.0, 0.55)
     true_slots = {k: (x, y, 0.05) for k, (x, y) in _goal_slots(truth, field).items()}
@@ -415,7 +410,7 @@ def test_a_mirrored_goal_reading_is_undone_by_a_ball_it_puts_outside_the_field()
     for _ in range(20):
         t -= 1 / 30
         policy(_obs(time_left=t, **wrong))
-    mirrored = policy._pose
+    mirrored = policy.estimator.pose
     assert mirrored is not None and math.hypot(mirrored.x - truth.x, mirrored.y - truth.y) > 0.5
     ball = None
     for bx in np.linspace(-1.8, 1.2, 13):
@@ -428,7 +423,7 @@ def test_a_mirrored_goal_reading_is_undone_by_a_ball_it_puts_outside_the_field()
     for _ in range(30):
         t -= 1 / 30
         policy(_obs(time_left=t, ball=ball, **wrong))
-    pose = policy._pose
+    pose = policy.estimator.pose
     assert pose is not None and math.hypot(pose.x - truth.x, pose.y - truth.y) < 0.1
     assert abs(pose.theta - truth.theta) < 0.05
 
@@ -452,7 +447,7 @@ def test_a_ball_near_the_own_defense_area_is_taken_from_the_goal_side_after_shar
         if policy.info["last_transition"]:
             reasons.add(policy.info["last_transition"][2])
     assert any("defense area" in r for r in reasons)
-    assert policy.state is State.APPROACH and policy.pose_sigma <= p.precise_sigma
+    assert policy.state is State.APPROACH and policy.pose_sigma <= p.localise.precise_sigma
     # The goal-side standoff point is ahead-left (towards the target goal); the direct approach is straight on.
     assert action[0] > 0 and action[1] > 0.5 * action[0]
 
@@ -460,14 +455,11 @@ def test_a_ball_near_the_own_defense_area_is_taken_from_the_goal_side_after_shar
 def test_unlocalised_carry_beside_the_own_defense_area_follows_its_side():
     """Holding the ball beside the own defense area with only an uncertain pose estimate: the dribble goes
     along the area's side (+x), not straight at the goal across the area's corner."""
-    from policies.scripted import Proprioception
-
     field = CHALLENGE_2021
-    policy = make_scripted_policy("empty_goal", ScriptedParams(field=field))
     est = Pose2D(-1.5, 1.15, -0.3)
-    policy._pose_est = est
+    carry = Carry(ScriptedParams(field=field), False, SimpleNamespace(pose_estimate=est), motion=None, go=None)
     goal = est.to_local((field.half_length, 0.0))
-    cmd = policy._carry_towards(goal, Proprioception())
+    cmd = carry.carry_towards(goal, Proprioception())
     v = np.array([math.cos(est.theta) * cmd.vx - math.sin(est.theta) * cmd.vy,
                   math.sin(est.theta) * cmd.vx + math.cos(est.theta) * cmd.vy])  # attack frame
     assert v[0] > 0.1 and abs(v[1]) < 0.05 * v[0]
@@ -499,20 +491,20 @@ def test_shield_never_cuts_the_scripts_own_motion():
 
 def test_shield_uses_the_pose_estimate_without_a_pose():
     f = FIELD
-    policy = make_scripted_policy("empty_goal")
+    estimate = SimpleNamespace(pose=None, pose_estimate=None, pose_sigma=float("inf"))
+    shield = Shield(ScriptedParams(field=FIELD), True, estimate)
     toward = np.array([1.0, 0.0, 0.0, -1.0, -1.0], np.float32)
     idle = np.array([0.0, 0.0, 0.0, -1.0, -1.0], np.float32)
-    np.testing.assert_array_equal(policy.shield(toward, idle), toward)  # nothing known: nothing to limit
-    policy._pose_est = Pose2D(f.half_length - f.defense_depth - 0.2, 0.0, 0.0)
-    assert policy.info["pose"] is None
-    assert policy.shield(toward, idle)[0] < 0.5
+    np.testing.assert_array_equal(shield.shield_action(toward, idle), toward)  # nothing known: nothing to limit
+    estimate.pose_estimate = Pose2D(f.half_length - f.defense_depth - 0.2, 0.0, 0.0)  # rough: no pose
+    assert shield.shield_action(toward, idle)[0] < 0.5
 
 
 def _secure_push(x: float) -> float:
     """Forward speed (m/s) of an empty_goal policy localised at attack-frame (x, 0) facing the target goal,
     in capture with the break-beam just fired."""
     pose = Pose2D(x, 0.0, 0.0)
-    policy = make_scripted_policy("empty_goal")
+    policy = make_scripted_policy("empty_goal", ScriptedParams(field=FIELD))
     slots = {**_goal_slots(pose), "ball": (policy.params.ball_offset, 0.0)}
     _run(policy, [_obs(**slots)] * 10)
     assert policy.info["pose"] is not None
@@ -525,8 +517,8 @@ def _secure_push(x: float) -> float:
 def test_the_secure_push_slows_before_a_defense_area_but_never_stops():
     # 0.15 m in front of the target defense area the push drops to secure_min_speed (at capture_speed the
     # robot's momentum carried it into the area); in the open field it stays at capture_speed.
-    p = ScriptedParams()
-    assert _secure_push(FIELD.half_length - FIELD.defense_depth - 0.15) == pytest.approx(p.secure_min_speed, abs=1e-3)
-    assert _secure_push(FIELD.half_length - FIELD.defense_depth - 1.5) == pytest.approx(p.capture_speed, abs=1e-3)
+    p = ScriptedParams(field=FIELD)
+    assert _secure_push(FIELD.half_length - FIELD.defense_depth - 0.15) == pytest.approx(p.shield.secure_min_speed, abs=1e-3)
+    assert _secure_push(FIELD.half_length - FIELD.defense_depth - 1.5) == pytest.approx(p.approach.capture_speed, abs=1e-3)
     with pytest.raises(ValueError, match="secure_min_speed"):
-        ScriptedParams(secure_min_speed=p.capture_speed + 0.1)
+        ScriptedParams(field=FIELD, shield=ShieldParams(secure_min_speed=p.approach.capture_speed + 0.1))

@@ -13,27 +13,36 @@ import pytest
 
 import ssl_blackout_env  # noqa: F401
 from perception.field import get_field
-from perception.observation import OBS_SIZE
+from perception.observation import OBS_SIZE, Proprioception, encode
+from perception.percept import Percept
 from policies.benchmark import ENV_IDS
 from policies.residual import (RESIDUAL_FEATURE_SIZE, RESIDUAL_SIZE, STATE_NAMES, combine,
                                residual_features)
-from policies.scripted import Pose2D, ScriptedParams, make_scripted_policy
+from policies.scripted import ScriptedParams, Snapshot, State, make_scripted_policy
+from policies.scripted.geometry import Pose2D
+from policies.scripted.params import LocaliseParams
 
 FIELD = get_field("challenge_2021")
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def _snapshot(state: str, pose=None, pose_sigma=None, look_time=0.0) -> Snapshot:
+    return Snapshot(state=State(state), state_since=0.0, last_transition=None, time=0.0,
+                    pose=None if pose is None else Pose2D(*pose), pose_sigma=pose_sigma, look_time=look_time,
+                    pose_trusted=False, aim=None, kicks=0)
+
+
 def test_features_layout():
     obs = np.arange(OBS_SIZE, dtype=np.float32)
     action = np.array([0.1, -0.2, 0.3, 1.0, -1.0], np.float32)
-    f = residual_features(obs, action, {"state": "carry", "pose": None}, FIELD)
+    f = residual_features(obs, action, _snapshot("carry"), FIELD)
     assert f.shape == (RESIDUAL_FEATURE_SIZE,) and f.dtype == np.float32
     np.testing.assert_array_equal(f[:OBS_SIZE], obs)
     np.testing.assert_array_equal(f[OBS_SIZE : OBS_SIZE + 5], action)
     onehot = f[OBS_SIZE + 5 : OBS_SIZE + 5 + len(STATE_NAMES)]
     assert onehot.sum() == 1 and onehot[STATE_NAMES.index("carry")] == 1
     assert np.all(f[-5:] == 0)  # not localised
-    f = residual_features(obs, action, {"state": "search", "pose": (1.0, -0.75, math.pi / 2)}, FIELD)
+    f = residual_features(obs, action, _snapshot("search", (1.0, -0.75, math.pi / 2)), FIELD)
     np.testing.assert_allclose(f[-5:], [1.0, 1.0 / FIELD.half_length, -0.75 / FIELD.half_width, 0.0, 1.0],
                                atol=1e-6)
 
@@ -108,12 +117,12 @@ def test_gated_features_add_the_pose_std_and_the_look_time():
     from policies.residual import residual_feature_size
 
     obs = np.zeros(OBS_SIZE, np.float32)
-    info = {"state": "localise", "pose": (1.0, 0.0, 0.0), "pose_sigma": 0.25, "look_time": 2.5}
+    info = _snapshot("localise", (1.0, 0.0, 0.0), pose_sigma=0.25, look_time=2.5)
     f = residual_features(obs, np.zeros(5, np.float32), info, FIELD, gated=True)
     assert f.shape == (residual_feature_size(True),) == (RESIDUAL_FEATURE_SIZE + 2,)
     np.testing.assert_array_equal(f[:RESIDUAL_FEATURE_SIZE], residual_features(obs, np.zeros(5), info, FIELD))
     np.testing.assert_allclose(f[-2:], [0.25, 0.25])
-    f = residual_features(obs, np.zeros(5, np.float32), {**info, "pose_sigma": None, "look_time": 40.0}, FIELD,
+    f = residual_features(obs, np.zeros(5, np.float32), _snapshot("localise", (1.0, 0.0, 0.0), None, 40.0), FIELD,
                           gated=True)
     np.testing.assert_array_equal(f[-2:], [1.0, 1.0])  # no fit: std 1; both clipped to 1
 
@@ -144,13 +153,20 @@ def test_the_gate_trusts_the_pose_instead_of_localising():
     scripted = make_scripted_policy("empty_goal", ScriptedParams(field=FIELD))
     assert not apply_gate(scripted, np.array([0, 0, 0, 1.0]))  # search: not a gated state
     assert not scripted.info["pose_trusted"]
-    scripted._go(scripted.state.__class__("localise"), "test")
+    scripted._go(State.LOCALISE, "test")
     assert not apply_gate(scripted, np.array([0, 0, 0, 1.0]))  # no pose to trust
-    scripted._pose = Pose2D(-1.0, 0.5, 0.0)
+    scripted.reset()
+    g = FIELD.goal_width / 2
+    goal = {"goal_centre": (1.5, 0.0), "goal_post_left": (1.5, g), "goal_post_right": (1.5, -g)}  # 1.5 m ahead
+    for i in range(10):
+        scripted(encode({k: Percept(x, y, cov=np.eye(2) * 1e-4) for k, (x, y) in goal.items()},
+                        Proprioception(time_left=60.0 - i / 30)))
+    assert scripted.snapshot.pose is not None
+    scripted._go(State.LOCALISE, "test")
     assert not apply_gate(scripted, np.array([0, 0, 0, 0.4]))  # below the threshold
     assert not apply_gate(scripted, np.array([0, 0, 1.0]))  # an ungated residual has no gate
     assert apply_gate(scripted, np.array([0, 0, 0, 0.6])) and scripted.info["pose_trusted"]
-    scripted._go(scripted.state.__class__("carry"), "test")
+    scripted._go(State.CARRY, "test")
     assert not scripted.info["pose_trusted"]  # holds until the state leaves approach / localise / capture
 
 
@@ -158,12 +174,13 @@ def test_a_trusted_pose_counts_for_nothing_with_the_ball_near_the_own_defense_ar
     # Seed 7 puts the ball beside the own defense area: the open gate no longer cuts the looks there,
     # unless the distance is set to 0.
     opened, _ = _localise_steps(7, 1.0)
-    anywhere, _ = _localise_steps(7, 1.0, ScriptedParams(field=FIELD, untrusted_own_area_distance=0.0))
+    anywhere, _ = _localise_steps(7, 1.0, ScriptedParams(field=FIELD, localise=LocaliseParams(untrusted_own_area_distance=0.0)))
     assert opened > 30 and anywhere <= 2
 
 
 def test_gated_residual_exports_and_loads(tmp_path):
-    from policies.onnx_policy import OnnxNetwork, PolicyFileError, load_onnx_policy
+    from policies.loader import load_onnx_policy
+    from policies.onnx_policy import OnnxNetwork, PolicyFileError
     from policies.residual import ResidualPolicy
 
     env = _residual_env(gated=True)
@@ -180,9 +197,9 @@ def test_gated_residual_exports_and_loads(tmp_path):
     assert policy(np.zeros(OBS_SIZE, np.float32)).shape == (5,) and len(policy.info["delta"]) == 4
     zero = _export(_ppo(_residual_env(gated=True), zero=True), tmp_path / "z.onnx", gate=True)
     with pytest.raises(PolicyFileError, match="gate must be"):
-        ResidualPolicy(_export(_ppo(_residual_env(gated=True), zero=True), tmp_path / "b.onnx", gate="yes"))
+        ResidualPolicy(_export(_ppo(_residual_env(gated=True), zero=True), tmp_path / "b.onnx", gate="yes"), FIELD)
     with pytest.raises(PolicyFileError):  # a gated network in a file that says it is not gated
-        ResidualPolicy(_rewrite_gate(zero, tmp_path / "lie.onnx"))
+        ResidualPolicy(_rewrite_gate(zero, tmp_path / "lie.onnx"), FIELD)
 
 
 def _rewrite_gate(path, out):
@@ -197,7 +214,7 @@ def _rewrite_gate(path, out):
 
 
 def test_zero_residual_is_the_scripted_policy(tmp_path):
-    from policies.onnx_policy import load_onnx_policy
+    from policies.loader import load_onnx_policy
     from policies.residual import ResidualPolicy
 
     path = _export(_ppo(_residual_env(), zero=True), tmp_path / "zero.onnx")
@@ -238,7 +255,8 @@ def test_residual_onnx_matches_sb3(tmp_path):
 
 
 def test_residual_files_are_checked(tmp_path):
-    from policies.onnx_policy import OnnxPolicy, PolicyFileError, load_onnx_policy
+    from policies.loader import load_onnx_policy
+    from policies.onnx_policy import OnnxPolicy, PolicyFileError
     from policies.residual import ResidualPolicy
     from policies.sb3_policy import SB3Policy
 
@@ -247,13 +265,14 @@ def test_residual_files_are_checked(tmp_path):
     with pytest.raises(PolicyFileError, match="residual"):
         OnnxPolicy(good)
     with pytest.raises(PolicyFileError, match="retrain"):
-        ResidualPolicy(_export(model, tmp_path / "old.onnx", states=["search", "approach"]))
+        ResidualPolicy(_export(model, tmp_path / "old.onnx", states=["search", "approach"]), FIELD)
     with pytest.raises(PolicyFileError, match="residual_scale"):
-        load_onnx_policy(_export(model, tmp_path / "s.onnx", residual_scale=7.0))
+        load_onnx_policy(_export(model, tmp_path / "s.onnx", residual_scale=7.0), FIELD)
     with pytest.raises(PolicyFileError, match="task"):
-        load_onnx_policy(_export(model, tmp_path / "t.onnx", task="juggle"))
-    policy = load_onnx_policy(good)  # the field recorded in the file
-    assert policy.field.name == FIELD.name
+        load_onnx_policy(_export(model, tmp_path / "t.onnx", task="juggle"), FIELD)
+    division_b = get_field("division_b")
+    policy = load_onnx_policy(good, division_b)  # trained on challenge_2021, played on Division B
+    assert policy.field is division_b and policy.scripted.params.field is division_b
     with pytest.raises(ValueError, match="shape"):
         policy(np.zeros(7, np.float32))
     with pytest.raises(ValueError, match="non-finite"):

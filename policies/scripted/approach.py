@@ -1,0 +1,196 @@
+"""Getting to the ball: watch the goal first (``localise``, scoring tasks), approach, capture.
+
+The approach drives to the ball facing it, slowing down as it gets near. A ball far from the target goal
+(near the own defense area) is taken from the goal side, or from the field's side beside that area;
+otherwise, localised, from a direction that keeps the robot out of the defense areas and inside the field.
+The capture creeps onto the ball with the dribbler on and the flat front centred on it."""
+
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+import numpy as np
+
+from perception.observation import SlotView
+from policies.scripted.estimator import Estimator
+from policies.scripted.geometry import clip
+from policies.scripted.motion import Motion
+from policies.scripted.params import ScriptedParams
+from policies.scripted.shield import Shield
+from policies.scripted.states import State
+from ssl_blackout_env.action import RobotCommand
+
+
+class Approach:
+    """The ``localise``, ``approach`` and ``capture`` states. ``go(state, reason)`` is the state machine's
+    transition.
+
+    Its state: the nearest the ball has come in this approach (and when), and the approach plan (a standoff
+    point behind the ball, attack frame), kept until it is reached or the ball moves."""
+
+    def __init__(self, params: ScriptedParams, scoring: bool, estimator: Estimator, shield: Shield,
+                 motion: Motion, go: Callable[[State, str], None]) -> None:
+        self.params = params
+        self.scoring = bool(scoring)
+        self._est = estimator
+        self._shield = shield
+        self._motion = motion
+        self._go = go
+        self.reset()
+
+    def reset(self) -> None:
+        self.forget_progress()
+        self.forget_plan()
+
+    def forget_progress(self) -> None:
+        self._closest: tuple[float, float] | None = None  # (nearest gap to the ball, when) of this approach
+
+    def forget_plan(self) -> None:
+        self._approach_plan: dict | None = None
+
+    def localise(self) -> RobotCommand:
+        """Face the mapped goal and watch it; farther than ``localise_distance``, drive towards it."""
+        m, lp = self.params.motion, self.params.localise
+        goal = self._est.mapped_goal()
+        bearing = math.atan2(goal[1], goal[0])
+        omega = clip(m.heading_gain * bearing, lp.look_omega)
+        dist = float(np.hypot(*goal))
+        if dist <= lp.localise_distance:
+            return RobotCommand(omega=omega)
+        v = min(lp.localise_speed, math.sqrt(2 * m.approach_decel * (dist - lp.localise_distance)))
+        v *= max(0.0, math.cos(bearing)) ** 2
+        return RobotCommand(vx=v * goal[0] / dist, vy=v * goal[1] / dist, omega=omega)
+
+    def _approach_direction(self, slots: dict[str, SlotView]) -> tuple[np.ndarray, float] | None:
+        """Localised: (unit approach direction in the robot frame, standoff distance) for which the capture
+        spot and the standoff point behind the ball are allowed, nearest to the direct approach (longest
+        standoff first); None for the direct approach (also when nothing is allowed)."""
+        pose = self._est.pose
+        if pose is None:
+            return None
+        p = self.params
+        a_p = p.approach
+        ball = slots["ball"]
+        b = pose.to_parent((ball.x, ball.y))
+        direct = math.atan2(ball.y, ball.x) + pose.theta
+        for k in range(0, 13):
+            for sign in ((1,) if k == 0 else (1, -1)):
+                a = direct + sign * k * math.radians(15.0)
+                u = np.array([math.cos(a), math.sin(a)])
+                if not self._shield.allows_spot(b - u * p.ball_offset):
+                    continue
+                for standoff in (a_p.standoff, 0.6 * a_p.standoff, 0.3 * a_p.standoff):
+                    if self._shield.allows_spot(b - u * (p.ball_offset + standoff)):
+                        return None if k == 0 else (pose.vector_to_local(u), standoff)
+        return None
+
+    def _standoff_target(self, slots: dict[str, SlotView]) -> np.ndarray | None:
+        """The standoff point (robot frame) to reach before the final approach, or None to approach the ball
+        directly. A plan (attack frame) is kept until it is reached or the ball moves, so that the choice
+        does not flip from step to step."""
+        pose = self._est.pose
+        if pose is None:
+            self._approach_plan = None
+            return None
+        ball = slots["ball"]
+        b = pose.to_parent((ball.x, ball.y))
+        plan = self._approach_plan
+        if plan is not None and float(np.hypot(*(plan["ball"] - b))) > 0.15:
+            plan = None
+        if plan is None:
+            choice = self._approach_direction(slots)
+            if choice is None:
+                plan = {"ball": b, "point": None}
+            else:
+                u_local, distance = choice
+                u = np.array([math.cos(pose.theta) * u_local[0] - math.sin(pose.theta) * u_local[1],
+                              math.sin(pose.theta) * u_local[0] + math.cos(pose.theta) * u_local[1]])
+                plan = {"ball": b, "point": b - u * (self.params.ball_offset + distance)}
+            self._approach_plan = plan
+        if plan["point"] is None:
+            return None
+        target = pose.to_local(plan["point"])
+        if float(np.hypot(*target)) < 0.08:
+            plan["point"] = None  # reached: the final approach is direct
+            return None
+        return target
+
+    def _goal_side_target(self, slots: dict[str, SlotView]) -> tuple[bool, np.ndarray | None]:
+        """(whether the ball is far from the target goal, the point (robot frame) to reach before the final
+        approach or None to approach directly). Scoring tasks, a ball at least ``far_ball_distance`` from
+        the mapped goal: the robot takes the ball from the goal side, so that its footprint is never between
+        the ball and the own defense area (which a pose fixed from the far goal places only to a few
+        decimetres), and then turns in place towards the goal. When the pose estimate (however uncertain)
+        puts the ball beside the own defense area (wider than its half-width less 0.1 m), the approach comes
+        from the field's side, 60 deg from the goal direction, instead. The final approach is direct once the
+        robot is in a 20 deg cone round that direction; from elsewhere it goes round the ball."""
+        p = self.params
+        goal = self._est.mapped_goal()
+        ball = slots["ball"]
+        if not self.scoring or goal is None or not ball.known:
+            return False, None
+        b = np.array([ball.x, ball.y])
+        to_goal = goal - b
+        dist = float(np.hypot(*to_goal))
+        if dist < p.approach.far_ball_distance:
+            return False, None
+        u = to_goal / dist
+        est = self._est.pose_estimate
+        if est is not None:
+            ba = est.to_parent(b)
+            if abs(ba[1]) > p.field.defense_width / 2 - 0.1:
+                out = np.array([0.5, 0.866 * math.copysign(1.0, ba[1])])  # attack frame
+                u = est.vector_to_local(out)
+        rel = -b  # the robot relative to the ball
+        along = float(rel @ u)
+        n = np.array([-u[1], u[0]])
+        across = float(rel @ n)
+        if along > p.ball_offset + 0.05 and abs(across) < math.tan(math.radians(20.0)) * along:
+            return True, None
+        if along < p.ball_offset + 0.1 and abs(across) < p.ball_offset + 0.2:
+            side = 1.0 if across >= 0 else -1.0
+            return True, b + n * side * (p.ball_offset + p.approach.standoff)  # round the ball first
+        return True, b + u * (p.ball_offset + p.approach.standoff)
+
+    def approach(self, slots: dict[str, SlotView], state: State) -> RobotCommand:
+        """One step of ``state`` (approach or capture)."""
+        p, a_p, m = self.params, self.params.approach, self.params.motion
+        ball = slots["ball"]
+        bearing = ball.bearing
+        gap = ball.distance - p.ball_offset  # how far the ball centre is beyond its held position
+        t = self._est.time
+        if self._closest is None or gap < self._closest[0] - 0.05:
+            self._closest = (gap, t)
+        elif t - self._closest[1] > a_p.distrust_time and self._est.pose_fit is not None:
+            # Still held off the ball with relaxed margins: the pose itself must be wrong. Map the goal again.
+            self._est.forget_pose()
+            self._closest = (gap, t)
+        elif t - self._closest[1] > a_p.no_progress_time:
+            self._shield.relax()  # the barriers keep the robot from a ball in a tight spot: accept the risk
+        if state is State.APPROACH:
+            far, goal_side = self._goal_side_target(slots)
+            standoff = goal_side if far else self._standoff_target(slots)
+            if standoff is not None and gap > 0.1:
+                # Go round to the standoff point first, facing the ball.
+                return self._motion.drive(standoff, a_p.approach_speed, face=bearing, with_ball=False)
+            if gap < a_p.capture_distance and abs(bearing) < a_p.capture_bearing:
+                self._go(State.CAPTURE, "close and facing the ball")
+                state = State.CAPTURE
+        elif gap > 2.5 * a_p.capture_distance or abs(bearing) > 3.0 * a_p.capture_bearing:
+            self._go(State.APPROACH, "ball moved away from the dribbler")
+            state = State.APPROACH
+
+        omega = clip(m.heading_gain * bearing, m.max_omega)
+        if state is State.CAPTURE:
+            vy = clip(a_p.lateral_gain * ball.y, 0.4)
+            vx = a_p.capture_speed * max(0.0, math.cos(bearing))
+            return RobotCommand(vx=vx, vy=vy, omega=omega, dribbler=True)
+        # Planned to arrive at the capture distance at the capture speed.
+        dist = max(gap - a_p.capture_distance, 0.0)
+        speed = min(a_p.approach_speed, math.sqrt(2 * m.approach_decel * dist) + a_p.capture_speed)
+        speed *= max(0.0, math.cos(bearing)) ** 2 if ball.distance < 1.0 else max(0.3, math.cos(bearing))
+        target = self._motion.avoid_defense_areas(np.array([ball.x, ball.y]))
+        n = max(float(np.hypot(*target)), 1e-6)
+        return RobotCommand(vx=speed * target[0] / n, vy=speed * target[1] / n, omega=omega,
+                            dribbler=gap < 3 * a_p.capture_distance)

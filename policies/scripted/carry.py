@@ -1,0 +1,190 @@
+"""With the ball: carry it to the kick spot, aim and kick.
+
+Localised, the ball goes to the kick spot (at most ``kick_distance`` from the goal, outside the defense area)
+while the robot turns about the ball to face the aim point: the goal centre, or in ScoreDefendedGoal the
+middle of the wider gap between the defender and a post; the flat kick comes once aligned and settled. Not
+yet localised, the robot dribbles towards the seen goal."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from perception.observation import Proprioception, SlotView
+from policies.scripted.estimator import Estimator
+from policies.scripted.geometry import clip, defense_rects, open_gaps, point_rect_distance, wrap
+from policies.scripted.motion import Motion
+from policies.scripted.params import ScriptedParams
+from policies.scripted.states import State
+from ssl_blackout_env.action import RobotCommand
+
+
+@dataclass(frozen=True)
+class Aim:
+    """Where the carry aims: the error of the robot's kick line (rad, counter-clockwise positive), the
+    open window's half-width (rad; 0 unlocalised), the distance to the aim point (m) and the distance the
+    ball still has to go to the kick spot (m)."""
+
+    error: float
+    window: float
+    distance: float
+    to_spot: float
+
+
+class Carry:
+    """The ``carry`` state and the kick. ``defended``: the task has a defender to aim past; ``go(state,
+    reason)`` is the state machine's transition.
+
+    Its state: the current ``aim`` (None outside ``carry``), the number of ``kicks``, and how long the robot
+    has been settled before a narrow window."""
+
+    def __init__(self, params: ScriptedParams, defended: bool, estimator: Estimator, motion: Motion,
+                 go: Callable[[State, str], None]) -> None:
+        self.params = params
+        self.defended = bool(defended)
+        self._est = estimator
+        self._motion = motion
+        self._go = go
+        self.reset()
+
+    def reset(self) -> None:
+        self.aim: Aim | None = None
+        self.kicks = 0
+        self._narrow_for = 0.0
+
+    def forget_aim(self) -> None:
+        self.aim = None
+
+    def _aim_point(self, slots: dict[str, SlotView], from_attack: np.ndarray) -> tuple[np.ndarray, float]:
+        """The aim point (attack frame) and the half-width (rad) of its open window, seen from
+        ``from_attack`` (the ball's position, attack frame)."""
+        p, f, c = self.params, self.params.field, self.params.carry
+        posts = ((f.half_length, f.goal_width / 2), (f.half_length, -f.goal_width / 2))
+        defender = None
+        pose = self._est.pose
+        if self.defended and slots["robot"].known and pose is not None:
+            d = pose.to_parent((slots["robot"].x, slots["robot"].y))
+            defender = (float(d[0]), float(d[1]))
+        rb = p.ball.radius
+        gaps = open_gaps(posts, defender, (float(from_attack[0]), float(from_attack[1])), rb + c.post_margin,
+                         p.robot.radius + rb + c.defender_margin)
+        if not gaps:
+            return np.array([f.half_length, 0.0]), 0.0
+        lo, hi = max(gaps, key=lambda g: g[1] - g[0])
+        mid = 0.5 * (lo + hi)
+        dx = f.half_length - from_attack[0]
+        dist = dx / max(math.cos(mid), 1e-3)
+        return from_attack + dist * np.array([math.cos(mid), math.sin(mid)]), 0.5 * (hi - lo)
+
+    def _kick_spot(self, slots: dict[str, SlotView], ball_attack: np.ndarray) -> np.ndarray:
+        """Where to kick from (attack frame, ball position): the current ball position if it is within
+        the kick distance and clear of the defense areas and the lines, else the nearest such point
+        (task 3: on an arc that keeps the wider gap open)."""
+        p, f, c = self.params, self.params.field, self.params.carry
+        kick_distance = c.kick_distance_defended if self.defended else c.kick_distance_empty
+        goal = np.array([f.half_length, 0.0])
+        clearance = p.robot.radius + p.ball_offset + p.shield.defense_margin + 0.1
+        rects = defense_rects(f, clearance)
+
+        def ok(q) -> bool:
+            if abs(q[0]) > f.half_length - 0.3 or abs(q[1]) > f.half_width - 0.3:
+                return False
+            return all(point_rect_distance(q, r) > 0.0 for r in rects)
+
+        def score(q) -> float:
+            _, half = self._aim_point(slots, q)
+            move = float(np.hypot(*(q - ball_attack)))
+            return half - 0.05 * move
+
+        rel = ball_attack - goal
+        r = float(np.hypot(*rel))
+        if r <= kick_distance and ok(ball_attack):
+            _, half = self._aim_point(slots, ball_attack)
+            if half >= c.min_gap:
+                return ball_attack
+        angle0 = math.atan2(rel[1], rel[0])
+        candidates = []
+        for dist in (kick_distance, 0.8 * kick_distance, 0.65 * kick_distance):
+            for k in range(-6, 7):
+                a = angle0 + math.radians(10.0) * k
+                if abs(wrap(a - math.pi)) > math.radians(70.0):
+                    continue
+                q = goal + dist * np.array([math.cos(a), math.sin(a)])
+                if ok(q):
+                    candidates.append(q)
+        if not candidates:
+            return ball_attack
+        if not self.defended:
+            return min(candidates, key=lambda q: float(np.hypot(*(q - ball_attack))))
+        return max(candidates, key=score)
+
+    def carry_towards(self, goal: np.ndarray, proprio: Proprioception) -> RobotCommand:
+        """Not localised but the goal (robot frame) seen: dribble the ball towards it (turning in place to
+        face it) until the robot is near enough to localise itself; the localised carry then takes over."""
+        p, m, c = self.params, self.params.motion, self.params.carry
+        to_goal = goal - np.array([p.ball_offset, 0.0])
+        dist = float(np.hypot(*to_goal))
+        aim_err = math.atan2(to_goal[1], to_goal[0])
+        self.aim = Aim(error=aim_err, window=0.0, distance=dist, to_spot=max(dist - c.raw_stop_distance, 0.0))
+        omega = clip(m.carry_heading_gain * aim_err, m.hold_omega)
+        v = 0.0
+        if dist > c.raw_stop_distance:
+            v = min(m.hold_speed, math.sqrt(2 * m.hold_accel * (dist - c.raw_stop_distance))) * max(0.0, math.cos(aim_err)) ** 2
+        # Towards the goal (not along the heading, which is still turning), and turning in place rather
+        # than about the ball: unlocalised, a defense area or a line may be just beside the robot.
+        ux, uy = to_goal / max(dist, 1e-6)
+        est, f = self._est.pose_estimate, p.field
+        if est is not None and est.x < -(f.half_length - f.defense_depth) + 0.1 \
+                and abs(est.y) < f.defense_width / 2 + 0.4:
+            # Beside the own defense area (by the pose estimate, however uncertain): the straight line to
+            # the goal cuts the area's corner, so first along the area's side (the estimate's heading is
+            # far better than its position there).
+            ux, uy = est.vector_to_local((1.0, 0.0))
+        return RobotCommand(vx=v * ux, vy=v * uy, omega=omega, dribbler=True)
+
+    def carry(self, slots: dict[str, SlotView], proprio: Proprioception) -> RobotCommand | None:
+        """One step of ``carry`` (or the kick); None when the goal is lost (neither localised nor seen)."""
+        p, m, c = self.params, self.params.motion, self.params.carry
+        pose = self._est.pose
+        if pose is None:
+            goal = self._est.raw_goal(slots)
+            if goal is None:
+                return None
+            return self.carry_towards(goal, proprio)
+        ball_attack = pose.to_parent((p.ball_offset, 0.0))
+        spot = self._kick_spot(slots, ball_attack)
+        aim, half = self._aim_point(slots, spot)
+        aim_local = pose.to_local(aim)
+        ball_local = np.array([p.ball_offset, 0.0])
+        aim_err = math.atan2(aim_local[1], aim_local[0] - p.ball_offset)
+        aim_dist = float(np.hypot(aim_local[0] - p.ball_offset, aim_local[1]))
+        to_spot = pose.to_local(spot) - ball_local
+        far = float(np.hypot(*to_spot))
+        self.aim = Aim(error=aim_err, window=half, distance=aim_dist, to_spot=far)
+        speed = math.hypot(proprio.vx, proprio.vy)
+        tol = min(math.atan2(c.aim_tolerance, aim_dist), c.aim_window_fraction * half) if half > 0 else 0.0
+        tol = max(tol, math.radians(0.5))
+        settled = far < 0.1 and abs(aim_err) < tol and abs(proprio.omega) < c.settle_omega and speed < c.settle_speed
+        if settled and half < c.min_gap:
+            self._narrow_for += self._est.dt  # the best spot found has a narrow gap only: kick after a while
+        else:
+            self._narrow_for = 0.0
+        if settled and (half >= c.min_gap or (half > 0 and self._narrow_for > c.narrow_gap_wait)):
+            self._go(State.KICK, f"aligned (error {math.degrees(aim_err):.1f} deg, window {math.degrees(half):.1f})")
+            self.kicks += 1
+            return RobotCommand(dribbler=True, kick_speed=c.kick_fraction * p.limits.max_kick_speed)
+        if abs(aim_err) > c.in_place_turn and aim_dist >= p.approach.far_ball_distance:
+            return RobotCommand(omega=clip(m.carry_heading_gain * aim_err, m.hold_omega), dribbler=True)
+        if far < 0.1:
+            omega = clip(m.carry_heading_gain * aim_err, m.hold_omega)
+            if abs(aim_err) < 4 * tol:
+                omega = clip(omega, 0.8)
+            return self._motion.orbit(omega)
+        # Move the ball towards the kick spot, turning about it towards the aim.
+        v = min(m.hold_speed, math.sqrt(2 * m.hold_accel * far))
+        omega = clip(m.carry_heading_gain * aim_err, m.hold_omega)
+        ux, uy = to_spot / far
+        return RobotCommand(vx=v * ux, vy=v * uy - omega * p.ball_offset, omega=omega, dribbler=True)

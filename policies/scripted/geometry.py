@@ -1,0 +1,108 @@
+"""Plane geometry of the scripted policies: angles, 2-D poses, the defense areas and the open gaps of a goal.
+
+Frames: the *attack frame* has its origin at the field centre and x towards the target goal (the field
+frame when the target is the positive goal); robot frames have x forward, y left. Metres and radians."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from perception.field import FieldGeometry
+
+
+def wrap(angle: float) -> float:
+    """``angle`` wrapped to [-pi, pi] (rad)."""
+    return math.atan2(math.sin(angle), math.cos(angle))
+
+
+def clip(v: float, lim: float) -> float:
+    """``v`` clipped to [-lim, lim]."""
+    return max(-lim, min(lim, v))
+
+
+@dataclass(frozen=True)
+class Pose2D:
+    """A pose (x, y, theta): m, m, rad."""
+
+    x: float
+    y: float
+    theta: float
+
+    def to_local(self, point) -> np.ndarray:
+        """A point of the pose's parent frame (2,) in the pose's own frame."""
+        c, s = math.cos(self.theta), math.sin(self.theta)
+        dx, dy = float(point[0]) - self.x, float(point[1]) - self.y
+        return np.array([c * dx + s * dy, -s * dx + c * dy])
+
+    def to_parent(self, point) -> np.ndarray:
+        """A point of the pose's own frame (2,) in the parent frame."""
+        c, s = math.cos(self.theta), math.sin(self.theta)
+        px, py = float(point[0]), float(point[1])
+        return np.array([self.x + c * px - s * py, self.y + s * px + c * py])
+
+    def vector_to_local(self, v) -> np.ndarray:
+        c, s = math.cos(self.theta), math.sin(self.theta)
+        return np.array([c * v[0] + s * v[1], -s * v[0] + c * v[1]])
+
+
+def defense_rects(f: FieldGeometry, grow: float) -> list[tuple[float, float, float, float]]:
+    """Both defense areas, the target's then the own, as (x_lo, x_hi, y_lo, y_hi) in the attack frame, grown
+    by ``grow`` (m)."""
+    hl, d, w = f.half_length, f.defense_depth, f.defense_width / 2
+    return [
+        (hl - d - grow, hl + grow, -w - grow, w + grow),
+        (-hl - grow, -hl + d + grow, -w - grow, w + grow),
+    ]
+
+
+def point_rect_distance(p, rect) -> float:
+    """Distance (m) from the point ``p`` to the rectangle (x_lo, x_hi, y_lo, y_hi); 0 inside."""
+    x_lo, x_hi, y_lo, y_hi = rect
+    dx = max(x_lo - p[0], 0.0, p[0] - x_hi)
+    dy = max(y_lo - p[1], 0.0, p[1] - y_hi)
+    return math.hypot(dx, dy)
+
+
+def segment_hits_rect(a, b, rect, samples: int = 24) -> bool:
+    """Whether one of ``samples`` evenly spaced points of the segment a-b lies in the rectangle."""
+    for t in np.linspace(0.0, 1.0, samples):
+        p = (a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1]))
+        if point_rect_distance(p, rect) == 0.0:
+            return True
+    return False
+
+
+def open_gaps(
+    posts: tuple[tuple[float, float], tuple[float, float]],
+    defender: tuple[float, float] | None,
+    origin: tuple[float, float],
+    post_clearance: float,
+    defender_clearance: float,
+) -> list[tuple[float, float]]:
+    """Open angular intervals (low, high), rad, of directions from ``origin`` into the goal between the
+    left post ``posts[0]``, the right post ``posts[1]`` and the defender's disc (any one frame; angles in
+    that frame). A ball's path must pass ``post_clearance`` from a post and ``defender_clearance`` from the
+    defender's centre (m: the ball radius plus a margin, and the defender's radius on top). Empty when the
+    goal is not open."""
+    ox, oy = origin
+
+    def bearing_halfwidth(p, radius: float) -> tuple[float, float]:
+        d = max(math.hypot(p[0] - ox, p[1] - oy), 1e-6)
+        return math.atan2(p[1] - oy, p[0] - ox), math.asin(min(1.0, radius / d))
+
+    bl, hl = bearing_halfwidth(posts[0], post_clearance)
+    br, hr = bearing_halfwidth(posts[1], post_clearance)
+    lo = br + hr
+    hi = lo + wrap(bl - hl - lo)  # the left post is counter-clockwise of the right one
+    if hi <= lo:
+        return []
+    intervals = [(lo, hi)]
+    if defender is not None:
+        bd, hd = bearing_halfwidth(defender, defender_clearance)
+        bd = lo + wrap(bd - lo)
+        if bd + hd > lo and bd - hd < hi:
+            intervals = [(a, b) for a, b in ((lo, bd - hd), (bd + hd, hi)) if b > a]
+    return intervals
