@@ -19,8 +19,9 @@ from policies.scripted import ScriptedParams, State, canonical_task, make_script
 from policies.scripted.carry import Carry
 from policies.scripted.estimator import mirrored_reading
 from policies.scripted.geometry import Pose2D, open_gaps
-from policies.scripted.params import ApproachParams, CarryParams, MotionParams, ShieldParams
+from policies.scripted.params import ApproachParams, CarryParams, EstimatorParams, MotionParams, ShieldParams
 from policies.scripted.shield import Shield
+from ssl_blackout_env.action import RobotCommand
 
 FIELD = DIVISION_B
 
@@ -71,6 +72,31 @@ def test_params_validation():
         ScriptedParams(field=FIELD, motion=MotionParams(hold_omega=10.0))
     with pytest.raises(ValueError, match="non-negative"):
         ScriptedParams(field=FIELD, approach=ApproachParams(approach_speed=float("nan")))
+    with pytest.raises(ValueError, match=r"EstimatorParams\.camera_hfov"):
+        EstimatorParams(camera_hfov=4.0)
+    with pytest.raises(ValueError, match=r"ScriptedParams\.search must be a SearchParams"):
+        ScriptedParams(field=FIELD, search=MotionParams())
+    with pytest.raises(TypeError, match="field"):
+        ScriptedParams()  # no default field: it would plan against another field's lines
+    with pytest.raises(ValueError, match="FieldGeometry"):
+        ScriptedParams(field="division_b")
+
+
+def test_the_line_barrier_limits_only_the_velocity_towards_the_line():
+    """Localised 0.3 m inside the line's barrier (field line + robot radius - line_margin_hard), facing
+    it: the speed towards it is at most barrier_gain x (clearance - barrier_margin); along it, untouched."""
+    p = ScriptedParams(field=FIELD)
+    s = p.shield
+    x = FIELD.half_length + p.robot.radius - s.line_margin_hard - 0.3
+    estimate = SimpleNamespace(pose=Pose2D(x, 0.0, 0.0), pose_estimate=None, pose_sigma=0.0)
+    shield = Shield(p, False, estimate)
+    cmd, changed = shield.limit(RobotCommand(vx=2.0, vy=1.0))
+    assert changed and cmd.vx == pytest.approx(s.barrier_gain * (0.3 - s.barrier_margin)) and cmd.vy == pytest.approx(1.0)
+    assert shield.limit(RobotCommand(vx=-2.0))[1] is False  # away from the line
+    estimate.pose_sigma = 0.1  # an uncertain pose keeps farther off
+    assert shield.limit(RobotCommand(vx=2.0))[0].vx == pytest.approx(s.barrier_gain * (0.2 - s.barrier_margin))
+    shield.relax()  # stuck: margins relaxed, the uncertainty ignored
+    assert shield.limit(RobotCommand(vx=2.0))[0].vx == pytest.approx(s.barrier_gain * (0.3 - s.relaxed_margin))
 
 
 # ------------------------------------------------------------------------------------------- state machine
