@@ -43,8 +43,16 @@ def _benchmark(args: argparse.Namespace) -> int:
 
 
 def _train_policy(args: argparse.Namespace) -> int:
-    from policies.train import main_train_policy
+    from policies.train import config_from_args, main_train_policy
 
+    if args.ray is not None:
+        from policies.ray_train import main_sweep
+
+        return main_sweep(args, config_from_args(args))
+    swept = [f"--{name.replace('_', '-')}" for name in ("sweep_seed", "sweep_learning_rate", "sweep_ent_coef",
+                                                         "sweep_bc_episodes", "asha_grace") if getattr(args, name)]
+    if swept:
+        raise ValueError(f"{', '.join(swept)} need --ray (a sweep on Ray Tune)")
     return main_train_policy(args)
 
 
@@ -81,4 +89,16 @@ def register(groups: dict) -> None:
     t = groups["train"].add_parser("policy", help="train a PPO/SAC policy with stable-baselines3",
                                    description="Train a policy for one task with stable-baselines3.")
     add_arguments(t)
+    sweep = t.add_argument_group("sweep on Ray Tune (pip install -e '.[ray]'; docs/scale.md)")
+    sweep.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",
+                       help="run a sweep, one trial per combination of the --sweep-* values, on a local Ray (no "
+                       "ADDRESS) or a cluster (auto, HOST:PORT, ray://HOST:10001); the best trial's ONNX goes to --out")
+    sweep.add_argument("--sweep-seed", type=int, nargs="+", help="seeds (default: --seed)")
+    sweep.add_argument("--sweep-learning-rate", type=float, nargs="+", help="learning rates (default: --learning-rate)")
+    sweep.add_argument("--sweep-ent-coef", type=float, nargs="+", help="entropy coefficients (default: --ent-coef)")
+    sweep.add_argument("--sweep-bc-episodes", type=int, nargs="+",
+                       help="warm-start sizes, the curriculum by demonstration (default: --bc-episodes)")
+    sweep.add_argument("--asha-grace", type=int, default=None,
+                       help="env steps before ASHA may stop a lagging trial (default: two --eval-freq)")
+    sweep.add_argument("--max-concurrent", type=int, default=0, help="trials at once (0: as many as the CPUs take)")
     t.set_defaults(func=_train_policy)

@@ -9,7 +9,8 @@ the deterministic policy on trials ``seeds`` of a plain env, logs ``eval/success
 (the benchmark's statistic; a mean over the successful trials alone penalises a model that rescues slow
 trials). With ``success_floor=True`` (for a model that starts good, like a residual at zero) the first
 evaluation's successes are a floor instead: a later model is kept if it reaches the floor in less median
-time.
+time. ``on_evaluation(timesteps, score, best)`` (optional) is called after every evaluation with the best
+score so far.
 """
 
 from __future__ import annotations
@@ -82,7 +83,8 @@ class SeededEvaluation(BaseCallback):
     """See the module docstring."""
 
     def __init__(self, make_env: Callable[[], object], seeds: Sequence[int], eval_freq: int, best_dir: str | Path,
-                 log_dir: str | Path, success_floor: bool = False, verbose: int = 0) -> None:
+                 log_dir: str | Path, success_floor: bool = False, verbose: int = 0,
+                 on_evaluation: Callable[[int, EvalScore, EvalScore], None] | None = None) -> None:
         super().__init__(verbose)
         if not seeds:
             raise ValueError("SeededEvaluation needs at least one seed")
@@ -96,6 +98,7 @@ class SeededEvaluation(BaseCallback):
         self.best: EvalScore | None = None
         self.success_floor = bool(success_floor)
         self.floor: int | None = None
+        self.on_evaluation = on_evaluation
 
     def evaluate_and_keep(self, model, timesteps: int) -> EvalScore:
         """Evaluate ``model`` now; save it as the best if it is; log the row."""
@@ -117,6 +120,8 @@ class SeededEvaluation(BaseCallback):
                 self.logger.record("eval/median_time_s", score.median_time_s)
                 self.logger.record("eval/mean_time_s", score.mean_time_s)
             self.logger.record("eval/mean_return", score.mean_return)
+        if self.on_evaluation is not None:
+            self.on_evaluation(int(timesteps), score, self.best)
         return score
 
     def _on_step(self) -> bool:

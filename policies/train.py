@@ -52,6 +52,9 @@ class TrainConfig:
     eval_freq: int = 50_000
     """Env steps (all envs together) between evaluations."""
     eval_episodes: int = 20
+    eval_seed: int | None = None
+    """Picks the evaluation starts (None: ``seed``); runs with the same ``eval_seed`` are compared on the
+    same starts."""
     checkpoint_freq: int = 100_000
     bc_episodes: int = 0
     """Scripted demonstrations for the warm start (0: learn from scratch)."""
@@ -63,6 +66,8 @@ class TrainConfig:
     init_log_std: float = -1.0
     """Initial log std of PPO's Gaussian (after a warm start a small value keeps the demonstrated skill)."""
     learning_rate: float = 3e-4
+    ent_coef: float = 0.0
+    """PPO's entropy coefficient."""
     subproc: bool = False
     init_from: str | None = None
     """An SB3 zip of the same algorithm to start from (skips the warm start)."""
@@ -95,6 +100,10 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.seed must be a non-negative integer, got {self.seed!r}")
         if not (math.isfinite(self.learning_rate) and self.learning_rate > 0):
             raise ValueError(f"TrainConfig.learning_rate must be positive, got {self.learning_rate!r}")
+        if not (math.isfinite(self.ent_coef) and self.ent_coef >= 0):
+            raise ValueError(f"TrainConfig.ent_coef must be >= 0, got {self.ent_coef!r}")
+        if self.eval_seed is not None and not (isinstance(self.eval_seed, int) and self.eval_seed >= 0):
+            raise ValueError(f"TrainConfig.eval_seed must be a non-negative integer, got {self.eval_seed!r}")
         if not math.isfinite(self.init_log_std):
             raise ValueError("TrainConfig.init_log_std must be finite")
         if not (math.isfinite(self.gamma) and 0 < self.gamma < 1):
@@ -306,7 +315,7 @@ def build_model(config: TrainConfig, env):
             gae_lambda=0.95,
             clip_range=0.1 if careful else 0.2,
             target_kl=0.02 if careful else None,
-            ent_coef=0.0,
+            ent_coef=config.ent_coef,
             policy_kwargs=policy_kwargs,
             **common,
         )
@@ -327,8 +336,9 @@ def build_model(config: TrainConfig, env):
     )
 
 
-def train(config: TrainConfig) -> dict[str, Any]:
-    """Train, keep the best evaluated model, export it to ONNX; returns the run summary (also train.json)."""
+def train(config: TrainConfig, *, on_evaluation=None) -> dict[str, Any]:
+    """Train, keep the best evaluated model, export it to ONNX; returns the run summary (also train.json).
+    ``on_evaluation`` (see ``SeededEvaluation``) sees every evaluation."""
     import torch
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
 
@@ -372,9 +382,10 @@ def train(config: TrainConfig) -> dict[str, Any]:
 
     per_env = lambda steps: max(1, steps // config.n_envs)  # noqa: E731
     # Fixed evaluation starts (far from the benchmark's seeds from 0 and the demonstrations' from 1e6).
-    eval_seeds = [2_000_000 + config.seed * 10_000 + i for i in range(config.eval_episodes)]
+    eval_seed = config.seed if config.eval_seed is None else config.eval_seed
+    eval_seeds = [2_000_000 + eval_seed * 10_000 + i for i in range(config.eval_episodes)]
     evaluation = SeededEvaluation(factory, eval_seeds, per_env(config.eval_freq), out / "best", out / "eval",
-                                  success_floor=config.residual)
+                                  success_floor=config.residual, on_evaluation=on_evaluation)
     callbacks = CallbackList(
         [
             evaluation,
@@ -408,8 +419,9 @@ def train(config: TrainConfig) -> dict[str, Any]:
     return summary
 
 
-def main_train_policy(args) -> int:
-    config = TrainConfig(
+def config_from_args(args) -> TrainConfig:
+    """The ``TrainConfig`` of ``ssl-blackout train policy``'s arguments."""
+    return TrainConfig(
         task=args.task,
         algo=args.algo,
         timesteps=args.timesteps,
@@ -435,7 +447,13 @@ def main_train_policy(args) -> int:
         residual_gate=args.residual_gate,
         gamma=args.gamma,
         failure_reward=args.failure_reward,
+        ent_coef=args.ent_coef,
+        eval_seed=args.eval_seed,
     )
+
+
+def main_train_policy(args) -> int:
+    config = config_from_args(args)
     summary = train(config)
     print(f"trained {config.task} with {config.algo} for {config.timesteps} steps in {summary['wall_seconds']:.0f} s")
     print(f"model: {summary['final_model']}  best: {summary['best_model']}  onnx: {summary['onnx']}")
@@ -454,6 +472,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--field", default=CHALLENGE_FIELD, help="field name (default %(default)s)")
     parser.add_argument("--eval-freq", type=int, default=50_000)
     parser.add_argument("--eval-episodes", type=int, default=20, help="fixed-seed trials per evaluation")
+    parser.add_argument("--eval-seed", type=int, default=None,
+                        help="picks the evaluation starts (default: --seed); equal for runs compared on the same starts")
     parser.add_argument("--checkpoint-freq", type=int, default=100_000)
     parser.add_argument("--bc-episodes", type=int, default=0,
                         help="warm start from this many scripted demonstrations (0: from scratch)")
@@ -462,6 +482,7 @@ def add_arguments(parser) -> None:
                         help="after the warm start, DAgger rounds (the learner acts, the scripted policy labels)")
     parser.add_argument("--init-log-std", type=float, default=-1.0)
     parser.add_argument("--learning-rate", type=float, default=3e-4)
+    parser.add_argument("--ent-coef", type=float, default=0.0, help="PPO's entropy coefficient (default %(default)s)")
     parser.add_argument("--subproc", action="store_true", help="one process per env (SubprocVecEnv)")
     parser.add_argument("--init-from", default=None, help="SB3 zip to continue from (skips the warm start)")
     parser.add_argument("--residual", action="store_true",

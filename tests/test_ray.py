@@ -13,7 +13,7 @@ import pytest
 ray = pytest.importorskip("ray", reason='Ray is not installed (pip install -e ".[ray]")')
 
 from policies import ray_benchmark  # noqa: E402
-from policies.benchmark import BenchmarkConfig, markdown_table, run_benchmark  # noqa: E402
+from policies.benchmark import BenchmarkConfig, make_env, markdown_table, run_benchmark  # noqa: E402
 from policies.ray_benchmark import connect, run_benchmark_ray  # noqa: E402
 from ssl_blackout_env.cli import main  # noqa: E402
 
@@ -25,6 +25,30 @@ def test_nothing_imports_ray_unless_asked():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          cwd=Path(__file__).resolve().parents[1])
     assert out.stdout.strip() == "False"
+
+
+def test_sweep_grid_and_bad_values():
+    from policies.ray_train import SweepConfig, trial_name
+    from policies.train import TrainConfig
+
+    base = TrainConfig(task="grab_ball", timesteps=4096, eval_freq=1024, seed=3, learning_rate=1e-4)
+    grid = SweepConfig(base, seeds=(0, 1), ent_coefs=(0.0, 0.01, 0.1)).grid()
+    assert len(grid) == 6 and grid[1] == {"seed": 0, "learning_rate": 1e-4, "ent_coef": 0.01, "bc_episodes": 0}
+    assert len({trial_name(g) for g in grid}) == 6
+    assert SweepConfig(base).grid() == [{"seed": 3, "learning_rate": 1e-4, "ent_coef": 0.0, "bc_episodes": 0}]
+    with pytest.raises(ValueError, match="entropy"):
+        SweepConfig(base, ent_coefs=(-1.0,))
+    with pytest.raises(ValueError, match="learning rates"):
+        SweepConfig(base, learning_rates=(0.0,))
+    with pytest.raises(ValueError, match="--eval-freq"):
+        SweepConfig(TrainConfig(task="grab_ball", timesteps=100, eval_freq=1024))
+    with pytest.raises(ValueError, match="--asha-grace"):
+        SweepConfig(base, grace=10_000)
+
+
+def test_cli_sweep_options_need_ray(capsys, tmp_path):
+    code = main(["train", "policy", "--task", "grab_ball", "--out", str(tmp_path), "--sweep-seed", "0", "1"])
+    assert code == 2 and "--sweep-seed need --ray" in capsys.readouterr().err
 
 
 class TestLocalRay:
@@ -57,8 +81,37 @@ class TestLocalRay:
         bad = tmp_path / "broken.onnx"
         bad.write_bytes(b"not a model")
         config = BenchmarkConfig(policies=(str(bad),), tasks=("grab_ball",), episodes=2)
-        with pytest.raises(RuntimeError, match="broken.onnx / grab_ball / seed 0 failed"):
+        with pytest.raises(RuntimeError, match=r"broken.onnx / grab_ball / seed [01] failed: .*cannot load ONNX policy"):
             run_benchmark_ray(config, progress=False, max_retries=0)
+
+    def test_sweep_stops_the_lagging_trial_and_exports_the_best(self, tmp_path):
+        """Two trials in turn: a warm start from 20 scripted demonstrations (1 of 4 evaluation starts
+        succeeds before RL) and one from scratch (none does); ASHA stops the second at its first rung (2048
+        steps, still the initial networks), the first runs to the end and is the sweep's ONNX."""
+        from policies.onnx_policy import load_onnx_policy
+        from policies.ray_train import SweepConfig, run_sweep
+        from policies.train import TrainConfig
+
+        base = TrainConfig(task="grab_ball", timesteps=4096, n_envs=2, eval_freq=2048, eval_episodes=4,
+                           checkpoint_freq=100_000, bc_epochs=30, out=str(tmp_path / "sweep"))
+        sweep = SweepConfig(base, bc_episodes=(20, 0), grace=2048, max_concurrent=1)
+        summary = run_sweep(sweep, verbose=0)
+        warm, cold = summary["trials"]
+        assert (warm["bc_episodes"], cold["bc_episodes"]) == (20, 0)
+        assert warm["finished"] and warm["timesteps"] == 4096 and warm["best_eval"]["successes"] >= 1
+        assert cold["stopped_early"] and not cold["finished"] and cold["timesteps"] == 2048
+        assert cold["best_eval"]["successes"] == 0
+        assert summary["best"] == warm["name"]
+        onnx = Path(summary["onnx"])
+        assert onnx.read_bytes() == (Path(warm["dir"]) / "grab_ball.onnx").read_bytes()
+        policy = load_onnx_policy(onnx)
+        assert policy.metadata["task"] == "grab_ball" and policy.metadata["bc_episodes"] == 20
+        obs, _ = make_env("grab_ball", "state", "challenge_2021").reset(seed=0)
+        assert policy(obs).shape == (5,)
+        saved = json.loads((onnx.parent / "sweep.json").read_text())
+        assert [t["name"] for t in saved["trials"]] == [warm["name"], cold["name"]]
+        with pytest.raises(ValueError, match="not empty"):
+            run_sweep(sweep, verbose=0)
 
 
 def test_a_worker_node_killed_mid_benchmark(monkeypatch):
