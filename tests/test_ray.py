@@ -88,7 +88,7 @@ class TestLocalRay:
         """Two trials in turn: a warm start from 20 scripted demonstrations (1 of 4 evaluation starts
         succeeds before RL) and one from scratch (none does); ASHA stops the second at its first rung (2048
         steps, still the initial networks), the first runs to the end and is the sweep's ONNX."""
-        from policies.onnx_policy import load_onnx_policy
+        from policies.onnx_policy import OnnxPolicy
         from policies.ray_train import SweepConfig, run_sweep
         from policies.train import TrainConfig
 
@@ -104,7 +104,7 @@ class TestLocalRay:
         assert summary["best"] == warm["name"]
         onnx = Path(summary["onnx"])
         assert onnx.read_bytes() == (Path(warm["dir"]) / "grab_ball.onnx").read_bytes()
-        policy = load_onnx_policy(onnx)
+        policy = OnnxPolicy(onnx)
         assert policy.metadata["task"] == "grab_ball" and policy.metadata["bc_episodes"] == 20
         obs, _ = make_env("grab_ball", "state", "challenge_2021").reset(seed=0)
         assert policy(obs).shape == (5,)
