@@ -107,8 +107,14 @@ def _ground_regression(args) -> int:
     camera = load_camera(args.camera)
     samples = read_samples(args.samples)
     unmarked = sum(s.ground is None for s in samples)
-    geometric = GroundLocalizer(camera, method="geometric").contact_pixels if has_mount(args.camera) else None
-    regression = fit_ground_regression(samples, (camera.width, camera.height), args.folds, geometric)
+    geo = GroundLocalizer(camera, method="geometric") if has_mount(args.camera) else None
+    regression = fit_ground_regression(
+        samples,
+        (camera.width, camera.height),
+        args.folds,
+        geometric_contact=None if geo is None else geo.contact_pixels,
+        floor=None if geo is None else geo.floor_from_camera,
+    )
     out = args.out or default_regression_path(args.camera)
     regression.save(out)
     folds = "leave-one-out" if args.folds is None else f"{args.folds}-fold"

@@ -24,6 +24,8 @@ FORMAT = "ssl-blackout ground regression"
 VERSION = 1
 N_FEATURES = 5
 MIN_ROWS = 6
+AUTO_BAND_EDGES_M = (1.0,)  # method="auto" chooses per band: [0, 1) m and [1, inf) m from the camera
+BAND_METHODS = ("regression", "geometric")
 
 
 class RegressionFileError(ValueError):
@@ -108,14 +110,23 @@ def cross_validated_residuals(boxes: np.ndarray, contacts: np.ndarray, folds: in
 class ClassFit:
     """Weights (5, 2) for one class plus held-out quality: ``cv_rmse_px`` (RMS of the residual vector
     length), ``cv_cov_px2`` (2x2 residual covariance) and, when a camera was given at fit time,
-    ``geometric_rmse_px``: the same figure for the geometric method (box centre cast on the object's
-    half-height plane), so that ``method="auto"`` can pick the better one."""
+    ``geometric_rmse_px``: the same figure for the geometric method.
+
+    ``band_edges_m`` / ``band_methods``: the choice ``method="auto"`` makes per distance band (edges
+    between bands, metres from the point below the camera; one method per band), from the held-out
+    floor errors of both methods on the fitted rows (``band_n``, ``band_regression_mm``,
+    ``band_geometric_mm``). Empty when no camera mount was known at fit time."""
 
     weights: np.ndarray
     n: int
     cv_rmse_px: float = float("nan")
     cv_cov_px2: np.ndarray = field(default_factory=lambda: np.zeros((2, 2)))
     geometric_rmse_px: float = float("nan")
+    band_edges_m: tuple[float, ...] = ()
+    band_methods: tuple[str, ...] = ()
+    band_n: tuple[int, ...] = ()
+    band_regression_mm: tuple[float, ...] = ()
+    band_geometric_mm: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         w = np.asarray(self.weights, dtype=float)
@@ -133,6 +144,28 @@ class ClassFit:
         object.__setattr__(self, "n", int(self.n))
         object.__setattr__(self, "cv_rmse_px", float(self.cv_rmse_px))
         object.__setattr__(self, "geometric_rmse_px", float(self.geometric_rmse_px))
+        edges = tuple(float(e) for e in self.band_edges_m)
+        methods = tuple(str(m) for m in self.band_methods)
+        if methods or edges:
+            if len(methods) != len(edges) + 1:
+                raise ValueError(f"ClassFit needs one band method per band ({len(edges) + 1}), got {len(methods)}")
+            if any(m not in BAND_METHODS for m in methods):
+                raise ValueError(f"ClassFit.band_methods must each be one of {BAND_METHODS}, got {methods}")
+            if any(not (math.isfinite(e) and e > 0) for e in edges) or any(b <= a for a, b in zip(edges, edges[1:])):
+                raise ValueError(f"ClassFit.band_edges_m must be increasing positive distances, got {edges}")
+        for name in ("band_n", "band_regression_mm", "band_geometric_mm"):
+            v = tuple(getattr(self, name))
+            if v and len(v) != len(methods):
+                raise ValueError(f"ClassFit.{name} needs one value per band ({len(methods)}), got {len(v)}")
+            object.__setattr__(self, name, tuple(int(x) for x in v) if name == "band_n" else tuple(float(x) for x in v))
+        object.__setattr__(self, "band_edges_m", edges)
+        object.__setattr__(self, "band_methods", methods)
+
+    def method_at(self, distance_m: float) -> str | None:
+        """The method ``auto`` uses at ``distance_m`` from the camera; None without a per-band choice."""
+        if not self.band_methods:
+            return None
+        return self.band_methods[int(np.searchsorted(self.band_edges_m, distance_m, side="right"))]
 
     def predict(self, boxes: np.ndarray) -> np.ndarray:
         """Boxes (..., 4) -> contact pixels (..., 2)."""
@@ -175,6 +208,12 @@ class GroundRegression:
         for cls, f in sorted(self.fits.items()):
             geo = "" if math.isnan(f.geometric_rmse_px) else f", geometric method {f.geometric_rmse_px:.2f} px"
             lines.append(f"{class_name(cls)}: n={f.n}, held-out residual {f.cv_rmse_px:.2f} px RMS{geo}")
+            edges = (0.0, *f.band_edges_m, math.inf)
+            for k, method in enumerate(f.band_methods):
+                lines.append(
+                    f"  auto in [{edges[k]:g}, {edges[k + 1]:g}) m: {method} (n={f.band_n[k]}, floor RMSE "
+                    f"regression {_mm(f.band_regression_mm[k])}, geometric {_mm(f.band_geometric_mm[k])})"
+                )
         return "\n".join(lines)
 
     # --- files -------------------------------------------------------------------------------------------
@@ -199,6 +238,12 @@ class GroundRegression:
                     fs.write(f"{name}_cv_rmse_px", float(f.cv_rmse_px))
                     fs.write(f"{name}_cv_cov_px2", np.asarray(f.cv_cov_px2, dtype=np.float64))
                     fs.write(f"{name}_geometric_rmse_px", float(f.geometric_rmse_px))
+                    if f.band_methods:
+                        fs.write(f"{name}_band_methods", ",".join(f.band_methods))
+                        fs.write(f"{name}_band_edges_m", np.asarray(f.band_edges_m, dtype=np.float64).reshape(1, -1))
+                        fs.write(f"{name}_band_n", np.asarray(f.band_n, dtype=np.float64).reshape(1, -1))
+                        fs.write(f"{name}_band_regression_mm", np.asarray(f.band_regression_mm, dtype=np.float64).reshape(1, -1))
+                        fs.write(f"{name}_band_geometric_mm", np.asarray(f.band_geometric_mm, dtype=np.float64).reshape(1, -1))
             finally:
                 fs.release()
             return
@@ -215,6 +260,19 @@ class GroundRegression:
                     "cv_rmse_px": None if math.isnan(f.cv_rmse_px) else f.cv_rmse_px,
                     "cv_cov_px2": np.asarray(f.cv_cov_px2).tolist(),
                     "geometric_rmse_px": None if math.isnan(f.geometric_rmse_px) else f.geometric_rmse_px,
+                    **(
+                        {
+                            "auto_bands": {
+                                "edges_m": list(f.band_edges_m),
+                                "methods": list(f.band_methods),
+                                "n": list(f.band_n),
+                                "regression_rmse_mm": [v if math.isfinite(v) else None for v in f.band_regression_mm],
+                                "geometric_rmse_mm": [v if math.isfinite(v) else None for v in f.band_geometric_mm],
+                            }
+                        }
+                        if f.band_methods
+                        else {}
+                    ),
                 }
                 for cls, f in sorted(self.fits.items())
             },
@@ -279,13 +337,26 @@ def load_regression(path: str | Path) -> GroundRegression:
         n = entry.get("n", 0)
         if not isinstance(n, int) or isinstance(n, bool) or n < 0:
             raise RegressionFileError(f"{where}: 'n' must be a non-negative integer")
-        fits[c] = ClassFit(
-            weights=w,
-            n=n,
-            cv_rmse_px=_opt_float(entry.get("cv_rmse_px"), f"{where}: 'cv_rmse_px'"),
-            cv_cov_px2=cov,
-            geometric_rmse_px=_opt_float(entry.get("geometric_rmse_px"), f"{where}: 'geometric_rmse_px'"),
-        )
+        bands = entry.get("auto_bands", {})
+        if not isinstance(bands, dict):
+            raise RegressionFileError(f"{where}: 'auto_bands' must be an object")
+        try:
+            fits[c] = ClassFit(
+                weights=w,
+                n=n,
+                cv_rmse_px=_opt_float(entry.get("cv_rmse_px"), f"{where}: 'cv_rmse_px'"),
+                cv_cov_px2=cov,
+                geometric_rmse_px=_opt_float(entry.get("geometric_rmse_px"), f"{where}: 'geometric_rmse_px'"),
+                band_edges_m=tuple(bands.get("edges_m", ())),
+                band_methods=tuple(bands.get("methods", ())),
+                band_n=tuple(bands.get("n", ())),
+                band_regression_mm=tuple(_opt_float(v, f"{where}: 'auto_bands'") for v in bands.get("regression_rmse_mm", ())),
+                band_geometric_mm=tuple(_opt_float(v, f"{where}: 'auto_bands'") for v in bands.get("geometric_rmse_mm", ())),
+            )
+        except RegressionFileError:
+            raise
+        except (TypeError, ValueError) as exc:
+            raise RegressionFileError(f"{where}: {exc}") from None
     return GroundRegression(fits=fits, image_width=doc["image_width"], image_height=doc["image_height"])
 
 
@@ -327,13 +398,28 @@ def _load_yaml(path: Path) -> GroundRegression:
             if cov is None or np.asarray(cov).shape != (2, 2):
                 raise RegressionFileError(f"{path}: key '{name}_cv_cov_px2' must be a 2x2 matrix")
             n_node = fs.getNode(f"{name}_n")
-            fits[c] = ClassFit(
-                weights=np.asarray(w, dtype=float),
-                n=0 if n_node.empty() else int(n_node.real()),
-                cv_rmse_px=fs.getNode(f"{name}_cv_rmse_px").real(),
-                cv_cov_px2=np.asarray(cov, dtype=float),
-                geometric_rmse_px=fs.getNode(f"{name}_geometric_rmse_px").real(),
-            )
+
+            def row(key: str) -> tuple[float, ...]:
+                node = fs.getNode(f"{name}_{key}")
+                m = None if node.empty() else node.mat()
+                return () if m is None else tuple(np.asarray(m, dtype=float).reshape(-1))
+
+            methods_node = fs.getNode(f"{name}_band_methods")
+            try:
+                fits[c] = ClassFit(
+                    weights=np.asarray(w, dtype=float),
+                    n=0 if n_node.empty() else int(n_node.real()),
+                    cv_rmse_px=fs.getNode(f"{name}_cv_rmse_px").real(),
+                    cv_cov_px2=np.asarray(cov, dtype=float),
+                    geometric_rmse_px=fs.getNode(f"{name}_geometric_rmse_px").real(),
+                    band_edges_m=row("band_edges_m"),
+                    band_methods=() if methods_node.empty() else tuple(m for m in methods_node.string().split(",") if m),
+                    band_n=row("band_n"),
+                    band_regression_mm=row("band_regression_mm"),
+                    band_geometric_mm=row("band_geometric_mm"),
+                )
+            except ValueError as exc:
+                raise RegressionFileError(f"{path}: class '{name}': {exc}") from None
         return GroundRegression(fits=fits, image_width=w_img, image_height=h_img)
     finally:
         fs.release()
@@ -417,11 +503,18 @@ def fit_ground_regression(
     image_size: tuple[int, int],
     folds: int | None = None,
     geometric_contact: Callable[[ObjectClass, np.ndarray], np.ndarray] | None = None,
+    floor: Callable[[np.ndarray], np.ndarray] | None = None,
+    band_edges_m: Sequence[float] = AUTO_BAND_EDGES_M,
 ) -> GroundRegression:
     """Fit one regression per class present among ``samples`` that have a marked ground pixel.
 
     ``geometric_contact(cls, boxes (n, 4)) -> pixels (n, 2)``, when given, is the geometric method's
     contact pixel; its RMS residual is stored beside the regression's held-out residual.
+    ``floor(pixels (n, 2)) -> (n, 2)``, when given too, back-projects floor pixels to floor positions
+    relative to the point below the camera (m). Then, per distance band (``band_edges_m``; a row's
+    distance is that of its geometric estimate, as at run time), the floor RMSE of the regression's
+    held-out contact pixels and of the geometric ones against the marked pixels decides which method
+    ``auto`` uses there (the smaller; the class-wide figures for a band without rows).
     Classes with fewer than ``MIN_ROWS`` marked rows raise ValueError.
     """
     by_class: dict[ObjectClass, list[Sample]] = {}
@@ -440,19 +533,67 @@ def fit_ground_regression(
         contacts = np.array([s.ground for s in rows], dtype=float)
         res = cross_validated_residuals(boxes, contacts, folds)
         geo = float("nan")
+        bands: dict = {}
         if geometric_contact is not None:
-            g = np.asarray(geometric_contact(cls, boxes), dtype=float) - contacts
+            geo_px = np.asarray(geometric_contact(cls, boxes), dtype=float)
+            g = geo_px - contacts
             ok = np.all(np.isfinite(g), axis=1)
             if np.any(ok):
                 geo = float(np.sqrt(np.mean(np.sum(g[ok] ** 2, axis=1))))
+            if floor is not None:
+                bands = _band_choice(floor, geo_px, contacts + res, contacts, tuple(band_edges_m))
         fits[cls] = ClassFit(
             weights=fit_linear(boxes, contacts),
             n=len(rows),
             cv_rmse_px=float(np.sqrt(np.mean(np.sum(res**2, axis=1)))),
             cv_cov_px2=np.cov(res.T, bias=True) if len(rows) > 1 else np.zeros((2, 2)),
             geometric_rmse_px=geo,
+            **bands,
         )
     return GroundRegression(fits=fits, image_width=int(image_size[0]), image_height=int(image_size[1]))
+
+
+def _band_choice(floor, geo_px: np.ndarray, reg_px: np.ndarray, marked_px: np.ndarray, edges: tuple[float, ...]) -> dict:
+    """ClassFit's per-band fields from the geometric and the held-out regression contact pixels."""
+    ref = np.asarray(floor(marked_px), dtype=float)
+    geo_xy = np.asarray(floor(geo_px), dtype=float)
+    reg_xy = np.asarray(floor(reg_px), dtype=float)
+    dist = np.hypot(geo_xy[:, 0], geo_xy[:, 1])
+    dist = np.where(np.isfinite(dist), dist, np.hypot(reg_xy[:, 0], reg_xy[:, 1]))
+    band = np.searchsorted(np.asarray(edges), np.nan_to_num(dist, nan=np.inf), side="right")
+
+    def rmse_mm(xy: np.ndarray, rows: np.ndarray) -> float:
+        if not np.any(rows):
+            return float("nan")
+        e = np.sum((xy[rows] - ref[rows]) ** 2, axis=1)
+        e = np.where(np.isfinite(e), e, np.inf)  # a row a method cannot place counts against it
+        return float(np.sqrt(np.mean(e)) * 1000)
+
+    everything = np.ones(len(ref), dtype=bool)
+    overall = _better(rmse_mm(reg_xy, everything), rmse_mm(geo_xy, everything))
+    methods, n, reg_mm, geo_mm = [], [], [], []
+    for k in range(len(edges) + 1):
+        rows = band == k
+        r, g = rmse_mm(reg_xy, rows), rmse_mm(geo_xy, rows)
+        methods.append(_better(r, g) if np.any(rows) else overall)
+        n.append(int(np.sum(rows)))
+        reg_mm.append(r)
+        geo_mm.append(g)
+    return {
+        "band_edges_m": edges,
+        "band_methods": tuple(methods),
+        "band_n": tuple(n),
+        "band_regression_mm": tuple(reg_mm),
+        "band_geometric_mm": tuple(geo_mm),
+    }
+
+
+def _better(regression_mm: float, geometric_mm: float) -> str:
+    return "geometric" if geometric_mm < regression_mm else "regression"
+
+
+def _mm(v: float) -> str:
+    return "n/a" if math.isnan(v) else ("inf" if math.isinf(v) else f"{v:.2f} mm")
 
 
 __all__ = [

@@ -12,9 +12,10 @@ Two ways from a box to a floor position (robot frame: x forward, y left, metres)
   object's centre is then removed by iterating on the box the model (sphere; upright cylinder)
   predicts for the estimate. A goal's box bottom-centre is cast onto the floor.
 
-``method="auto"`` uses, per class, the regression when one is fitted and its held-out residual is
-smaller than the geometric method's on the same samples (both recorded by
-``fit_ground_regression``); the geometric method otherwise.
+``method="auto"`` uses, per class and distance band, the method whose held-out floor error on the
+fitted samples was smaller in that band (``fit_ground_regression`` records the choice; a box's band is
+the distance of its geometric estimate from the camera). Regression files without per-band figures
+fall back to the class-wide contact-pixel residuals; without a regression, geometric.
 
 Covariance: each box coordinate gets independent pixel noise (``PixelNoise``); it is propagated
 linearly into the contact pixel, the regression's held-out residual covariance is added, and the sum
@@ -113,8 +114,9 @@ class GroundLocalizer:
         self.ball = ball
         self.robot = robot
 
-    def method_for(self, cls: ObjectClass) -> str:
-        """The method used for class ``cls``."""
+    def method_for(self, cls: ObjectClass, box: Iterable[float] | None = None) -> str:
+        """The method used for a box of class ``cls`` (with ``auto`` and a per-band choice the box's
+        distance band decides; without ``box`` the class-wide choice)."""
         cls = ObjectClass(cls)
         if self.method == "regression":
             if not self.regression.has(cls):
@@ -123,9 +125,27 @@ class GroundLocalizer:
         if self.method == "geometric" or self.regression is None or not self.regression.has(cls):
             return "geometric"
         fit = self.regression.fits[cls]
+        if fit.band_methods and box is not None:
+            d = self._band_distance(cls, np.asarray(box, dtype=float))
+            if d is not None:
+                return fit.method_at(d)
         if not math.isnan(fit.geometric_rmse_px) and fit.geometric_rmse_px < fit.cv_rmse_px:
             return "geometric"
         return "regression"
+
+    def _band_distance(self, cls: ObjectClass, box: np.ndarray) -> float | None:
+        """Distance (m) from the point below the camera of the box's geometric estimate (the
+        regression's where the geometric one fails), as ``fit_ground_regression`` measures it."""
+        for method in ("geometric", "regression"):
+            est = self._estimate(cls, method, box)
+            if est is not None:
+                return float(np.hypot(*(est[4] - self.camera.center_robot[:2])))
+        return None
+
+    def floor_from_camera(self, pixels: np.ndarray) -> np.ndarray:
+        """Floor pixels (n, 2) -> floor positions (n, 2, m) relative to the point below the camera (the
+        ``floor`` argument of ``fit_ground_regression``)."""
+        return self.camera.pixel_to_plane(np.asarray(pixels, dtype=float), 0.0)[..., :2] - self.camera.center_robot[:2]
 
     # --- the two maps: box -> pixel (+ its Jacobian in the box) and pixel -> robot-frame xy -------------
     def _pixel(self, cls: ObjectClass, method: str, box: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
@@ -204,7 +224,7 @@ class GroundLocalizer:
     def locate_detailed(self, det: Detection) -> Localization | None:
         """Localise one detection; None when its pixel lies at or above the horizon of its plane."""
         cls = ObjectClass(det.cls)
-        method = self.method_for(cls)
+        method = self.method_for(cls, det.box)
         est = self._estimate(cls, method, np.asarray(det.box, dtype=float))
         if est is None:
             return None

@@ -290,7 +290,11 @@ def evaluate_localization(samples: Sequence[Sample], camera: CameraModel, config
             if fittable:
                 geo = GroundLocalizer(cam, None, "geometric", config.noise)
                 regression = fit_ground_regression(
-                    fittable, (cam.width, cam.height), folds=config.folds, geometric_contact=geo.contact_pixels
+                    fittable,
+                    (cam.width, cam.height),
+                    folds=config.folds,
+                    geometric_contact=geo.contact_pixels,
+                    floor=geo.floor_from_camera,
                 )
         localizer = GroundLocalizer(cam, regression, config.method if regression is not None else "geometric", config.noise)
         for i in test:
@@ -298,7 +302,7 @@ def evaluate_localization(samples: Sequence[Sample], camera: CameraModel, config
             det = Detection(s.cls, 1.0, s.box)
             loc = localizer.locate_detailed(det)
             est = None if loc is None else (loc.percept.x, loc.percept.y)
-            rows[i] = EvalRow(s, est, localizer.method_for(s.cls), k)
+            rows[i] = EvalRow(s, est, localizer.method_for(s.cls, s.box) if loc is None else loc.method, k)
     return EvalReport(tuple(rows), config, "pnp per fold" if config.fit_pose else "camera file", tuple(mounts))
 
 

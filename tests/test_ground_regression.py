@@ -158,3 +158,29 @@ def test_read_samples(tmp_path):
     with pytest.raises(ValueError, match="finite"):
         read_samples(p)
     assert default_regression_path(tmp_path / "cam.yaml").name == "cam_ground.json"
+
+
+@pytest.mark.parametrize("suffix", [".json", ".yaml"])
+def test_band_choice_survives_save_and_load(tmp_path, suffix):
+    w = np.zeros((5, 2))
+    w[0, 0] = w[4, 1] = 1.0
+    fit = ClassFit(
+        weights=w, n=12, cv_rmse_px=1.5, geometric_rmse_px=1.0,
+        band_edges_m=(1.0,), band_methods=("geometric", "regression"), band_n=(4, 8),
+        band_regression_mm=(3.0, 9.0), band_geometric_mm=(2.0, float("inf")),
+    )
+    reg = GroundRegression({ObjectClass.BALL: fit}, 640, 480)
+    reg.save(tmp_path / f"r{suffix}")
+    back = load_regression(tmp_path / f"r{suffix}").fits[ObjectClass.BALL]
+    assert back.band_edges_m == (1.0,) and back.band_methods == ("geometric", "regression")
+    assert back.band_n == (4, 8) and back.band_regression_mm == (3.0, 9.0)
+    assert back.method_at(0.5) == "geometric" and back.method_at(1.0) == "regression" and back.method_at(7.0) == "regression"
+    assert "auto in [0, 1) m: geometric" in reg.summary()
+
+
+def test_band_choice_is_validated():
+    w = np.zeros((5, 2))
+    with pytest.raises(ValueError, match="one band method per band"):
+        ClassFit(weights=w, n=1, band_edges_m=(1.0,), band_methods=("geometric",))
+    with pytest.raises(ValueError, match="must each be one of"):
+        ClassFit(weights=w, n=1, band_edges_m=(1.0,), band_methods=("geometric", "magic"))

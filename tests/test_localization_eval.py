@@ -181,3 +181,73 @@ def test_paper_experiment_script_runs(tmp_path, capsys):
     line = next(l for l in out.splitlines() if l.startswith("ours, held out (LOO), geometric"))
     near, all30 = float(line.split()[5]), float(line.split()[8])
     assert near < 1.0 and all30 < 1.0
+
+
+def _banded_samples(biased_band: str, bias_px: float) -> list[Sample]:
+    """Balls at 0.45..2.3 m with exact boxes + N(0, 0.3 px), whose bottom edge is pushed down by
+    ``bias_px`` in one band only (``"near"``: < 1 m, ``"far"``: >= 1 m), like a detector that includes
+    the ball's shadow there. The geometric method cannot learn the bias; the regression (one linear
+    map for all rows) learns it in the band that dominates its fit but then misfits the other."""
+    camera = DEFAULT_CAMERA
+    rng = np.random.default_rng(0)
+    off = camera.center_robot[:2]
+    points = [(f, l) for f in (0.45, 0.6, 0.75, 0.9) for l in (-0.2, 0.0, 0.2)]
+    points += [(f, l) for f in (1.1, 1.3, 1.5, 1.7, 1.9, 2.1, 2.3) for l in (-0.4, 0.0, 0.4)]
+    out = []
+    for f, l in points:
+        p = off + (f, l)
+        box = np.array(sphere_box(camera, np.array([p[0], p[1], BALL.radius]), BALL.radius))
+        if (math.hypot(f, l) < 1.0) == (biased_band == "near"):
+            box[3] += bias_px
+        box += rng.normal(0.0, 0.3, 4)
+        g = camera.project(np.array([p[0], p[1], 0.0])) + rng.normal(0.0, 0.3, 2)
+        out.append(Sample(ObjectClass.BALL, tuple(box), tuple(g), (f, l)))
+    return out
+
+
+@pytest.mark.parametrize(
+    "biased_band, bias_px, near_winner, far_winner",
+    [("far", 3.0, "geometric", "regression"), ("near", 6.0, "regression", "geometric")],
+)
+def test_auto_is_as_good_as_the_better_method_in_each_band(biased_band, bias_px, near_winner, far_winner):
+    samples = _banded_samples(biased_band, bias_px)
+    by_method = {}
+    for method in ("regression", "geometric", "auto"):
+        rep = evaluate_localization(samples, DEFAULT_CAMERA, EvalConfig(method=method))
+        near = [r for r in rep.rows if r.distance < 1.0]
+        far = [r for r in rep.rows if r.distance >= 1.0]
+        by_method[method] = {
+            "near": rep._rmse_mm(near),
+            "far": rep._rmse_mm(far),
+            "all": rep._rmse_mm(rep.rows),
+            "methods": {(r.distance < 1.0, r.method) for r in rep.rows},
+        }
+    reg, geo, auto = by_method["regression"], by_method["geometric"], by_method["auto"]
+    # the data really do favour a different method in each band
+    assert by_method[near_winner]["near"] < 0.7 * by_method[far_winner]["near"]
+    assert by_method[far_winner]["far"] < 0.7 * by_method[near_winner]["far"]
+    # auto chose, inside every training fold, the better method for each band...
+    assert auto["methods"] == {(True, near_winner), (False, far_winner)}
+    assert auto["near"] == pytest.approx(min(reg["near"], geo["near"]), rel=1e-9)
+    assert auto["far"] == pytest.approx(min(reg["far"], geo["far"]), rel=1e-9)
+    # ...so over all rows it beats both
+    assert auto["all"] < min(reg["all"], geo["all"])
+
+
+def test_band_choice_for_a_held_out_row_comes_from_the_other_rows():
+    """The regression fitted for fold k (leave-one-out) carries the band choice; it must equal a fit
+    on exactly the other rows."""
+    from perception.ground_regression import fit_ground_regression
+    from perception.localization import GroundLocalizer
+    from perception.localization_eval import camera_ground_camera
+
+    samples = _banded_samples("far", 3.0)
+    cam = camera_ground_camera(DEFAULT_CAMERA)
+    geo = GroundLocalizer(cam, method="geometric")
+    others = samples[1:]
+    fit = fit_ground_regression(others, (cam.width, cam.height), None, geo.contact_pixels, geo.floor_from_camera)
+    f = fit.fits[ObjectClass.BALL]
+    assert f.band_edges_m == (1.0,) and f.band_methods == ("geometric", "regression")
+    assert f.band_n == (11, 21)
+    rep = evaluate_localization(samples, DEFAULT_CAMERA, EvalConfig(method="auto"))
+    assert rep.rows[0].method == GroundLocalizer(cam, fit, "auto").method_for(ObjectClass.BALL, samples[0].box)
