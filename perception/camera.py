@@ -365,96 +365,238 @@ def save_camera(camera: CameraModel, path: str | Path, include_mount: bool = Tru
 
 
 def has_mount(path: str | Path) -> bool:
-    """Whether a camera YAML file holds a mounting pose."""
-    fs = _open_storage(Path(path))
-    try:
-        return not fs.getNode("mount_height").empty()
-    finally:
-        fs.release()
+    """Whether a camera file holds a mounting pose."""
+    return "mount_height" in _read_entries(Path(path))
 
 
-def _open_storage(path: Path):
-    import cv2
+# Limits beyond which a value is a typo or a broken calibration, not a lens (the file is refused).
+MAX_ABS_DISTORTION = 1000.0
+MAX_FOCAL_PX = 1e6
+MAX_IMAGE_SIDE = 100_000
+_ROS_DISTORTION_MODELS = {"plumb_bob": (4, 5), "rational_polynomial": (8,)}
 
+
+def _read_entries(path: Path) -> dict:
+    """The camera file's keys: matrices as float arrays, numbers as float, text as str.
+
+    Two formats: OpenCV FileStorage (YAML starting with ``%YAML:1.0`` or using ``!!opencv-matrix``, or
+    XML), read with cv2; anything else is read as YAML, with matrices as ``{rows, cols, data}``
+    mappings (ROS ``camera_info``, as every ROS camera driver writes it) or lists."""
     if not path.is_file():
         raise CameraFileError(f"camera file {path} does not exist")
     try:
+        text = path.read_text(encoding="utf-8-sig")
+    except (UnicodeDecodeError, OSError) as exc:
+        raise CameraFileError(f"camera file {path} cannot be read as text: {exc}") from None
+    head = text.lstrip()
+    if head.startswith("%YAML:") or head.startswith("<?xml") or "!!opencv-matrix" in text:
+        return _read_opencv(path)
+    return _read_yaml(path, text)
+
+
+def _read_opencv(path: Path) -> dict:
+    import cv2
+
+    try:
         fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
     except (cv2.error, SystemError) as exc:  # the Python binding may surface parser errors as SystemError
-        raise CameraFileError(f"camera file {path} is not valid OpenCV YAML/XML: {exc}") from None
+        raise CameraFileError(f"camera file {path} is not valid OpenCV YAML/XML: {_first_line(exc)}") from None
     if not fs.isOpened():
         raise CameraFileError(f"camera file {path} cannot be opened as OpenCV FileStorage")
-    return fs
+    out: dict = {}
+    try:
+        root = fs.root()
+        if not root.isMap():
+            if root.empty() or root.isNone():
+                return out
+            raise CameraFileError(f"camera file {path}: expected a mapping of keys at the top level")
+        for key in root.keys():
+            node = fs.getNode(key)
+            if node.isMap():
+                try:
+                    m = node.mat()
+                except (cv2.error, SystemError):
+                    raise CameraFileError(
+                        f"camera file {path}: key '{key}' is not a valid matrix (rows x cols must match the "
+                        f"number of data values, and dt must be given)"
+                    ) from None
+                out[key] = None if m is None else np.asarray(m, dtype=float)
+            elif node.isReal() or node.isInt():
+                out[key] = float(node.real())
+            elif node.isString():
+                out[key] = node.string()
+            else:
+                out[key] = None
+    finally:
+        fs.release()
+    return out
+
+
+def _read_yaml(path: Path, text: str) -> dict:
+    import yaml
+
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise CameraFileError(f"camera file {path} is not valid YAML: {' '.join(str(exc).split())}") from None
+    if not isinstance(doc, dict):
+        raise CameraFileError(
+            f"camera file {path}: expected a mapping of keys (ROS camera_info or OpenCV FileStorage YAML), "
+            f"got {type(doc).__name__} {doc!r:.40}"
+        )
+    out: dict = {}
+    for key, value in doc.items():
+        key = str(key)
+        if isinstance(value, dict) and "data" in value:
+            out[key] = _yaml_matrix(path, key, value)
+        elif isinstance(value, list):
+            flat = np.asarray(value, dtype=object).reshape(-1) if value else np.zeros(0)
+            nums = [_yaml_number(v) for v in flat]
+            if any(v is None for v in nums):
+                raise CameraFileError(f"camera file {path}: key '{key}' must be a list of numbers")
+            out[key] = np.asarray(nums, dtype=float).reshape(np.shape(value))
+        elif isinstance(value, str):
+            v = _yaml_number(value)
+            out[key] = value if v is None or key in ("camera_name", "distortion_model") else v
+        else:
+            out[key] = _yaml_number(value) if isinstance(value, (int, float)) else None
+    return out
+
+
+def _yaml_number(v) -> float | None:
+    """A YAML scalar as a number; also text such as ``1e30``, which YAML 1.1 (PyYAML) reads as a string."""
+    if isinstance(v, bool):
+        return None
+    if isinstance(v, (int, float)):
+        return float(v)
+    if isinstance(v, str) and v.strip():
+        try:
+            return float(v)
+        except ValueError:
+            return None
+    return None
+
+
+def _yaml_matrix(path: Path, key: str, node: dict) -> np.ndarray:
+    """A ``{rows, cols, data}`` matrix (ROS camera_info / OpenCV layout) as a (rows, cols) array."""
+    rows, cols, data = node.get("rows"), node.get("cols"), node.get("data")
+    for name, v in (("rows", rows), ("cols", cols)):
+        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+            raise CameraFileError(f"camera file {path}: key '{key}': '{name}' must be a non-negative integer, got {v!r}")
+    if not isinstance(data, list):
+        raise CameraFileError(f"camera file {path}: key '{key}': 'data' must be a list of numbers")
+    nums = [_yaml_number(v) for v in data]
+    if any(v is None for v in nums):
+        raise CameraFileError(f"camera file {path}: key '{key}': 'data' must hold only numbers")
+    if len(data) != rows * cols:
+        raise CameraFileError(
+            f"camera file {path}: key '{key}': rows x cols = {rows} x {cols} = {rows * cols} but 'data' has {len(data)} values"
+        )
+    return np.asarray(nums, dtype=float).reshape(rows, cols)
+
+
+def _first_line(exc: BaseException) -> str:
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    return lines[-1] if lines else type(exc).__name__
 
 
 def load_camera(path: str | Path, default_mount: CameraMount | None = None, require_mount: bool = False) -> CameraModel:
-    """Read a camera YAML. Without mount keys the mount is ``default_mount`` (or the paper's default);
-    with ``require_mount`` a missing mount is an error."""
+    """Read a camera file: OpenCV FileStorage YAML/XML (as ``save_camera`` and OpenCV's calibration
+    sample write it) or ROS ``camera_info`` YAML. Without mount keys the mount is ``default_mount`` (or
+    the paper's default); with ``require_mount`` a missing mount is an error. Every problem raises
+    CameraFileError naming the file and the key."""
     path = Path(path)
-    fs = _open_storage(path)
-    try:
+    entries = _read_entries(path)
 
-        def matrix(key: str, shapes: tuple[tuple[int, ...], ...]) -> np.ndarray:
-            node = fs.getNode(key)
-            if node.empty():
+    def matrix(key: str, shapes: tuple[tuple[int, ...], ...]) -> np.ndarray:
+        if key not in entries:
+            raise CameraFileError(f"camera file {path}: missing key '{key}'")
+        m = entries[key]
+        if not isinstance(m, np.ndarray):
+            raise CameraFileError(f"camera file {path}: key '{key}' is not a matrix")
+        if m.shape not in shapes and m.reshape(-1).shape not in shapes:
+            raise CameraFileError(f"camera file {path}: key '{key}' has shape {m.shape}, expected one of {shapes}")
+        if not np.all(np.isfinite(m)):
+            raise CameraFileError(f"camera file {path}: key '{key}' has non-finite values")
+        return m
+
+    def number(key: str, required: bool = True) -> float | None:
+        if key not in entries:
+            if required:
                 raise CameraFileError(f"camera file {path}: missing key '{key}'")
-            m = node.mat()
-            if m is None:
-                raise CameraFileError(f"camera file {path}: key '{key}' is not a matrix")
-            m = np.asarray(m, dtype=float)
-            if m.shape not in shapes and m.reshape(-1).shape not in shapes:
-                raise CameraFileError(f"camera file {path}: key '{key}' has shape {m.shape}, expected one of {shapes}")
-            if not np.all(np.isfinite(m)):
-                raise CameraFileError(f"camera file {path}: key '{key}' has non-finite values")
-            return m
+            return None
+        v = entries[key]
+        if not isinstance(v, float):
+            raise CameraFileError(f"camera file {path}: key '{key}' must be a number, got {v!r:.40}")
+        if not math.isfinite(v):
+            raise CameraFileError(f"camera file {path}: key '{key}' is not finite")
+        return v
 
-        def number(key: str, required: bool = True) -> float | None:
-            node = fs.getNode(key)
-            if node.empty():
-                if required:
-                    raise CameraFileError(f"camera file {path}: missing key '{key}'")
-                return None
-            if not (node.isReal() or node.isInt()):
-                raise CameraFileError(f"camera file {path}: key '{key}' must be a number")
-            v = float(node.real())
-            if not math.isfinite(v):
-                raise CameraFileError(f"camera file {path}: key '{key}' is not finite")
-            return v
-
-        K = matrix("camera_matrix", ((3, 3),))
+    K = matrix("camera_matrix", ((3, 3),))
+    model = entries.get("distortion_model")
+    if model is not None and str(model) not in _ROS_DISTORTION_MODELS:
+        raise CameraFileError(
+            f"camera file {path}: key 'distortion_model' is {model!r}; supported: {', '.join(_ROS_DISTORTION_MODELS)}"
+        )
+    raw = entries.get("distortion_coefficients")
+    if isinstance(raw, np.ndarray) and raw.size == 0:
+        dist = np.zeros(5)  # ROS drivers write an empty D for a lens without distortion
+    else:
         dist = matrix("distortion_coefficients", ((4,), (5,), (8,))).reshape(-1)
-        w = number("image_width")
-        h = number("image_height")
-        if w <= 0 or h <= 0 or w != int(w) or h != int(h):
-            raise CameraFileError(f"camera file {path}: image_width/image_height must be positive integers")
-        values = {k: number(k, required=False) for k in _MOUNT_KEYS}
-        present = [k for k, v in values.items() if v is not None]
-        if present and len(present) != len(_MOUNT_KEYS):
-            missing = [k for k in _MOUNT_KEYS if values[k] is None]
-            raise CameraFileError(f"camera file {path}: mount pose incomplete, missing key '{missing[0]}'")
-        if present:
-            if values["mount_height"] <= 0:
-                raise CameraFileError(
-                    f"camera file {path}: key 'mount_height' = {values['mount_height']} puts the camera below the floor"
-                )
-            mount = CameraMount(
-                offset_x=values["mount_offset_x"],
-                offset_y=values["mount_offset_y"],
-                height=values["mount_height"],
-                pitch=math.radians(values["mount_pitch_deg"]),
-                roll=math.radians(values["mount_roll_deg"]),
-                yaw=math.radians(values["mount_yaw_deg"]),
+    if model is not None and dist.size not in _ROS_DISTORTION_MODELS[str(model)] and np.any(dist != 0):
+        raise CameraFileError(
+            f"camera file {path}: key 'distortion_coefficients' has {dist.size} values but "
+            f"distortion_model {model} takes {' or '.join(map(str, _ROS_DISTORTION_MODELS[str(model)]))}"
+        )
+    big = np.flatnonzero(np.abs(dist) > MAX_ABS_DISTORTION)
+    if big.size:
+        raise CameraFileError(
+            f"camera file {path}: key 'distortion_coefficients' value {dist[big[0]]:g} (index {big[0]}) is beyond "
+            f"+-{MAX_ABS_DISTORTION:g}; that is no lens (re-run calibrate intrinsics)"
+        )
+    for key in ("rectification_matrix", "projection_matrix"):  # ROS extras: checked, not used
+        if key in entries:
+            matrix(key, ((3, 3),) if key == "rectification_matrix" else ((3, 4),))
+    w = number("image_width")
+    h = number("image_height")
+    for key, v in (("image_width", w), ("image_height", h)):
+        if v <= 0 or v != int(v) or v > MAX_IMAGE_SIDE:
+            raise CameraFileError(f"camera file {path}: key '{key}' must be a positive integer <= {MAX_IMAGE_SIDE}, got {v:g}")
+    if not (0 < K[0, 0] <= MAX_FOCAL_PX and 0 < K[1, 1] <= MAX_FOCAL_PX):
+        raise CameraFileError(
+            f"camera file {path}: key 'camera_matrix' focal lengths fx = {K[0, 0]:g}, fy = {K[1, 1]:g} px must be in (0, {MAX_FOCAL_PX:g}]"
+        )
+    if not (0 <= K[0, 2] <= w and 0 <= K[1, 2] <= h):
+        raise CameraFileError(
+            f"camera file {path}: key 'camera_matrix' principal point ({K[0, 2]:g}, {K[1, 2]:g}) lies outside the "
+            f"{int(w)}x{int(h)} image"
+        )
+    values = {k: number(k, required=False) for k in _MOUNT_KEYS}
+    present = [k for k, v in values.items() if v is not None]
+    if present and len(present) != len(_MOUNT_KEYS):
+        missing = [k for k in _MOUNT_KEYS if values[k] is None]
+        raise CameraFileError(f"camera file {path}: mount pose incomplete, missing key '{missing[0]}'")
+    if present:
+        if values["mount_height"] <= 0:
+            raise CameraFileError(
+                f"camera file {path}: key 'mount_height' = {values['mount_height']} puts the camera below the floor"
             )
-        elif require_mount:
-            raise CameraFileError(f"camera file {path}: missing key 'mount_height' (no mounting pose; run calibrate extrinsics)")
-        else:
-            mount = default_mount or CameraMount()
-        try:
-            return CameraModel(K=K, dist=dist, width=int(w), height=int(h), mount=mount)
-        except ValueError as exc:
-            raise CameraFileError(f"camera file {path}: {exc}") from None
-    finally:
-        fs.release()
+        mount = CameraMount(
+            offset_x=values["mount_offset_x"],
+            offset_y=values["mount_offset_y"],
+            height=values["mount_height"],
+            pitch=math.radians(values["mount_pitch_deg"]),
+            roll=math.radians(values["mount_roll_deg"]),
+            yaw=math.radians(values["mount_yaw_deg"]),
+        )
+    elif require_mount:
+        raise CameraFileError(f"camera file {path}: missing key 'mount_height' (no mounting pose; run calibrate extrinsics)")
+    else:
+        mount = default_mount or CameraMount()
+    try:
+        return CameraModel(K=K, dist=dist, width=int(w), height=int(h), mount=mount)
+    except ValueError as exc:
+        raise CameraFileError(f"camera file {path}: {exc}") from None
 
 
 DEFAULT_CAMERA = CameraModel()
@@ -471,6 +613,7 @@ __all__ = [
     "load_camera",
     "save_camera",
     "has_mount",
+    "MAX_ABS_DISTORTION",
     "angles_from_rotation",
     "rot_x",
     "rot_y",

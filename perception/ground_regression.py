@@ -512,9 +512,11 @@ def fit_ground_regression(
     contact pixel; its RMS residual is stored beside the regression's held-out residual.
     ``floor(pixels (n, 2)) -> (n, 2)``, when given too, back-projects floor pixels to floor positions
     relative to the point below the camera (m). Then, per distance band (``band_edges_m``; a row's
-    distance is that of its geometric estimate, as at run time), the floor RMSE of the regression's
-    held-out contact pixels and of the geometric ones against the marked pixels decides which method
-    ``auto`` uses there (the smaller; the class-wide figures for a band without rows).
+    distance is that of its geometric estimate, as at run time), the floor errors of the regression's
+    held-out contact pixels and of the geometric ones against the marked pixels decide which method
+    ``auto`` uses there: the regression if its squared errors are smaller by more than one standard
+    error of the paired difference, else the geometric method (the class-wide rule for a band
+    without rows).
     Classes with fewer than ``MIN_ROWS`` marked rows raise ValueError.
     """
     by_class: dict[ObjectClass, list[Sample]] = {}
@@ -570,15 +572,14 @@ def _band_choice(floor, geo_px: np.ndarray, reg_px: np.ndarray, marked_px: np.nd
         return float(np.sqrt(np.mean(e)) * 1000)
 
     everything = np.ones(len(ref), dtype=bool)
-    overall = _better(rmse_mm(reg_xy, everything), rmse_mm(geo_xy, everything))
+    overall = _better(reg_xy, geo_xy, ref, everything)
     methods, n, reg_mm, geo_mm = [], [], [], []
     for k in range(len(edges) + 1):
         rows = band == k
-        r, g = rmse_mm(reg_xy, rows), rmse_mm(geo_xy, rows)
-        methods.append(_better(r, g) if np.any(rows) else overall)
+        methods.append(_better(reg_xy, geo_xy, ref, rows) if np.any(rows) else overall)
         n.append(int(np.sum(rows)))
-        reg_mm.append(r)
-        geo_mm.append(g)
+        reg_mm.append(rmse_mm(reg_xy, rows))
+        geo_mm.append(rmse_mm(geo_xy, rows))
     return {
         "band_edges_m": edges,
         "band_methods": tuple(methods),
@@ -588,8 +589,19 @@ def _band_choice(floor, geo_px: np.ndarray, reg_px: np.ndarray, marked_px: np.nd
     }
 
 
-def _better(regression_mm: float, geometric_mm: float) -> str:
-    return "geometric" if geometric_mm < regression_mm else "regression"
+def _better(reg_xy: np.ndarray, geo_xy: np.ndarray, ref: np.ndarray, rows: np.ndarray) -> str:
+    """The regression where its squared floor errors are smaller than the geometric method's by more
+    than one standard error of the paired difference; otherwise the geometric method, which fits
+    nothing (the one-standard-error rule: a choice between near-equal methods is noise)."""
+    e_reg = np.sum((reg_xy[rows] - ref[rows]) ** 2, axis=1)
+    e_geo = np.sum((geo_xy[rows] - ref[rows]) ** 2, axis=1)
+    if not np.all(np.isfinite(e_reg)):
+        return "geometric" if np.all(np.isfinite(e_geo)) else "regression"
+    if not np.all(np.isfinite(e_geo)):
+        return "regression"
+    d = e_reg - e_geo
+    se = float(np.std(d, ddof=1) / math.sqrt(d.size)) if d.size > 1 else 0.0
+    return "regression" if float(np.mean(d)) + se < 0 else "geometric"
 
 
 def _mm(v: float) -> str:

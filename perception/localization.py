@@ -13,7 +13,8 @@ Two ways from a box to a floor position (robot frame: x forward, y left, metres)
   predicts for the estimate. A goal's box bottom-centre is cast onto the floor.
 
 ``method="auto"`` uses, per class and distance band, the method whose held-out floor error on the
-fitted samples was smaller in that band (``fit_ground_regression`` records the choice; a box's band is
+fitted samples was smaller in that band (the regression only when it is better by more than one
+standard error) (``fit_ground_regression`` records the choice; a box's band is
 the distance of its geometric estimate from the camera). Regression files without per-band figures
 fall back to the class-wide contact-pixel residuals; without a regression, geometric.
 
