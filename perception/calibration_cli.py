@@ -68,8 +68,9 @@ def register(groups) -> None:
 
 def _intrinsics(args) -> int:
     from perception.calibration import PatternSpec, calibrate_intrinsics
-    from perception.camera import save_camera
+    from perception.camera import ensure_writable, save_camera
 
+    ensure_writable(args.out)
     pattern = PatternSpec(kind=args.pattern, columns=args.board[0], rows=args.board[1], spacing=args.square)
     result = calibrate_intrinsics(
         args.folder, pattern, min_views=args.min_views, outlier_factor=args.outlier_factor, rational_model=args.rational
@@ -82,16 +83,16 @@ def _intrinsics(args) -> int:
 
 def _extrinsics(args) -> int:
     from perception.calibration import load_field, read_correspondences, read_robot_pose_columns, solve_extrinsics
-    from perception.camera import load_camera, save_camera
+    from perception.camera import ensure_writable, load_camera, save_camera
 
     field = load_field(args.field, args.field_file)
     camera = load_camera(args.camera)
+    out = ensure_writable(args.out or args.camera)
     points = read_correspondences(args.points, field)
     pose = read_robot_pose_columns(args.points)
     if args.robot_pose is not None:
         pose = (args.robot_pose[0], args.robot_pose[1], math.radians(args.robot_pose[2]))
     result = solve_extrinsics(camera, points, pose or (0.0, 0.0, 0.0))
-    out = args.out or args.camera
     save_camera(camera.with_mount(result.mount), out)
     print(f"{len(points)} points on {field.name}; robot pose {pose or (0.0, 0.0, 0.0)}")
     print(result.summary())
@@ -100,11 +101,12 @@ def _extrinsics(args) -> int:
 
 
 def _ground_regression(args) -> int:
-    from perception.camera import has_mount, load_camera
+    from perception.camera import ensure_writable, has_mount, load_camera
     from perception.ground_regression import default_regression_path, fit_ground_regression, read_samples
     from perception.localization import GroundLocalizer
 
     camera = load_camera(args.camera)
+    out = ensure_writable(args.out or default_regression_path(args.camera))
     samples = read_samples(args.samples)
     unmarked = sum(s.ground is None for s in samples)
     geo = GroundLocalizer(camera, method="geometric") if has_mount(args.camera) else None
@@ -115,7 +117,6 @@ def _ground_regression(args) -> int:
         geometric_contact=None if geo is None else geo.contact_pixels,
         floor=None if geo is None else geo.floor_from_camera,
     )
-    out = args.out or default_regression_path(args.camera)
     regression.save(out)
     folds = "leave-one-out" if args.folds is None else f"{args.folds}-fold"
     if unmarked:

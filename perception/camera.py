@@ -17,6 +17,7 @@ z-up frame; that is pitch = omega - 90 = 16.94 degrees down.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -343,25 +344,55 @@ _MOUNT_KEYS = ("mount_offset_x", "mount_offset_y", "mount_height", "mount_pitch_
 
 
 def save_camera(camera: CameraModel, path: str | Path, include_mount: bool = True) -> None:
+    """Write OpenCV FileStorage YAML. The file appears complete or not at all (written beside it, then
+    renamed); a path that cannot be written raises OSError naming it."""
     import cv2
 
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
+    ensure_writable(path)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}{path.suffix}")
     try:
-        fs.write("image_width", int(camera.width))
-        fs.write("image_height", int(camera.height))
-        fs.write("camera_matrix", np.asarray(camera.K, dtype=np.float64))
-        fs.write("distortion_coefficients", np.asarray(camera.dist, dtype=np.float64).reshape(-1, 1))
-        if include_mount:
-            m = camera.mount
-            for key, value in zip(
-                _MOUNT_KEYS,
-                (m.offset_x, m.offset_y, m.height, math.degrees(m.pitch), math.degrees(m.roll), math.degrees(m.yaw)),
-            ):
-                fs.write(key, float(value))
+        fs = cv2.FileStorage(str(tmp), cv2.FILE_STORAGE_WRITE)
+        if not fs.isOpened():
+            raise OSError(f"cannot write camera file {path}")
+        try:
+            fs.write("image_width", int(camera.width))
+            fs.write("image_height", int(camera.height))
+            fs.write("camera_matrix", np.asarray(camera.K, dtype=np.float64))
+            fs.write("distortion_coefficients", np.asarray(camera.dist, dtype=np.float64).reshape(-1, 1))
+            if include_mount:
+                m = camera.mount
+                for key, value in zip(
+                    _MOUNT_KEYS,
+                    (m.offset_x, m.offset_y, m.height, math.degrees(m.pitch), math.degrees(m.roll), math.degrees(m.yaw)),
+                ):
+                    fs.write(key, float(value))
+        finally:
+            fs.release()
+        os.replace(tmp, path)
+    except cv2.error as exc:
+        raise OSError(f"cannot write camera file {path}: {_first_line(exc)}") from None
     finally:
-        fs.release()
+        if tmp.exists():
+            tmp.unlink()
+
+
+def ensure_writable(path: str | Path) -> Path:
+    """Raise OSError naming ``path`` unless a file can be written there (creating missing parent
+    folders). Calibration commands call it before the work, so a finished result is never lost."""
+    path = Path(path)
+    if path.is_dir():
+        raise OSError(f"cannot write {path}: it is a folder; give a file name")
+    parent = path.parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OSError(f"cannot write {path}: cannot create folder {parent} ({exc.strerror or exc})") from None
+    if not parent.is_dir():
+        raise OSError(f"cannot write {path}: {parent} is not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK) or (path.exists() and not os.access(path, os.W_OK)):
+        raise OSError(f"cannot write {path}: permission denied")
+    return path
 
 
 def has_mount(path: str | Path) -> bool:
@@ -381,7 +412,7 @@ def _read_entries(path: Path) -> dict:
 
     Two formats: OpenCV FileStorage (YAML starting with ``%YAML:1.0`` or using ``!!opencv-matrix``, or
     XML), read with cv2; anything else is read as YAML, with matrices as ``{rows, cols, data}``
-    mappings (ROS ``camera_info``, as every ROS camera driver writes it) or lists."""
+    mappings (ROS ``camera_info``, as every ROS camera driver writes it)."""
     if not path.is_file():
         raise CameraFileError(f"camera file {path} does not exist")
     try:
@@ -450,11 +481,10 @@ def _read_yaml(path: Path, text: str) -> dict:
         if isinstance(value, dict) and "data" in value:
             out[key] = _yaml_matrix(path, key, value)
         elif isinstance(value, list):
-            flat = np.asarray(value, dtype=object).reshape(-1) if value else np.zeros(0)
-            nums = [_yaml_number(v) for v in flat]
-            if any(v is None for v in nums):
-                raise CameraFileError(f"camera file {path}: key '{key}' must be a list of numbers")
-            out[key] = np.asarray(nums, dtype=float).reshape(np.shape(value))
+            raise CameraFileError(
+                f"camera file {path}: key '{key}' is a plain list; write matrices as {{rows, cols, data}} "
+                f"(ROS camera_info) or as OpenCV FileStorage YAML (!!opencv-matrix)"
+            )
         elif isinstance(value, str):
             v = _yaml_number(value)
             out[key] = value if v is None or key in ("camera_name", "distortion_model") else v
@@ -612,6 +642,7 @@ __all__ = [
     "robot_to_field",
     "load_camera",
     "save_camera",
+    "ensure_writable",
     "has_mount",
     "MAX_ABS_DISTORTION",
     "angles_from_rotation",

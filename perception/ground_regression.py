@@ -218,13 +218,28 @@ class GroundRegression:
 
     # --- files -------------------------------------------------------------------------------------------
     def save(self, path: str | Path) -> None:
-        """Write JSON (``.json``) or OpenCV FileStorage YAML (``.yaml``/``.yml``)."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
+        """Write JSON (``.json``) or OpenCV FileStorage YAML (``.yaml``/``.yml``), complete or not at all
+        (written beside ``path``, then renamed); OSError naming the path when it cannot be written."""
+        import os
+
+        from perception.camera import ensure_writable
+
+        path = ensure_writable(path)
+        tmp = path.with_name(f".{path.name}.tmp{os.getpid()}{path.suffix}")
+        try:
+            self._write(tmp)
+            os.replace(tmp, path)
+        finally:
+            if tmp.exists():
+                tmp.unlink()
+
+    def _write(self, path: Path) -> None:
         if path.suffix.lower() in (".yaml", ".yml"):
             import cv2
 
             fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
+            if not fs.isOpened():
+                raise OSError(f"cannot write {path}")
             try:
                 fs.write("format", FORMAT)
                 fs.write("version", VERSION)

@@ -20,7 +20,11 @@ def register(groups) -> None:
     p.add_argument("--method", choices=("auto", "regression", "geometric"), default="auto")
     p.add_argument("--near", type=float, default=1.0, help="the 'near' subset: true distance below this (m, default 1)")
     p.add_argument("--json", action="store_true", help="print the figures as one JSON object")
-    p.add_argument("--plot", help="write a scatter plot of true vs estimated positions (PNG)")
+    p.add_argument(
+        "--plot",
+        help="write a scatter plot of true vs estimated positions: a PNG file path, or an existing folder "
+        "(the plot is then FOLDER/localization.png)",
+    )
     p.set_defaults(func=_run)
 
 
@@ -34,17 +38,34 @@ def _run(args) -> int:
     camera = load_camera(args.camera)
     fit = args.fit_pose or not has_mount(args.camera)
     samples = read_samples(args.samples, require_xy=True)
+    plot = plot_path(args.plot) if args.plot else None
     config = EvalConfig(folds=args.folds, fit_pose=fit, method=args.method, near_m=args.near)
     report = evaluate_localization(samples, camera, config)
-    if args.plot:
-        report.plot(args.plot)
+    if plot is not None:
+        report.plot(plot)
     if args.json:
         d = report.to_dict()
-        if args.plot:
-            d["plot"] = str(args.plot)
+        if plot is not None:
+            d["plot"] = str(plot)
         print(json.dumps(d))
     else:
         print(report.format_text())
-        if args.plot:
-            print(f"wrote {args.plot}")
+        if plot is not None:
+            print(f"wrote {plot}")
     return 0
+
+
+def plot_path(arg: str):
+    """Where ``--plot ARG`` writes: ARG itself, or ARG/localization.png for a folder (or a path ending
+    in a separator); checked writable before the evaluation runs. A file path without a suffix gets
+    ``.png`` (matplotlib would add it silently)."""
+    from pathlib import Path
+
+    from perception.camera import ensure_writable
+
+    p = Path(arg)
+    if p.is_dir() or arg.endswith(("/", "\\")):
+        p = p / "localization.png"
+    elif not p.suffix:
+        p = p.with_suffix(".png")
+    return ensure_writable(p)
