@@ -70,6 +70,10 @@ def read_yolo_labels(path: Path, width: int, height: int, num_classes: int) -> t
                 raise ValueError(f"{path}:{lineno}: malformed YOLO label {line!r}: {exc}") from None
             x1, y1 = (cx - w / 2) * width, (cy - h / 2) * height
             x2, y2 = (cx + w / 2) * width, (cy + h / 2) * height
+            if x2 <= 0 or y2 <= 0 or x1 >= width or y1 >= height:
+                raise ValueError(
+                    f"{path}:{lineno}: label box {line.strip()!r} lies entirely outside the {width}x{height} image"
+                )
             boxes.append([max(0.0, x1), max(0.0, y1), min(width, x2), min(height, y2)])
             classes.append(cls)
     return np.asarray(boxes, np.float64).reshape(-1, 4), np.asarray(classes, np.int64)
@@ -88,13 +92,46 @@ def load_yolo_dataset(data_dir: str | Path, num_classes: int = len(CLASS_NAMES))
         raise FileNotFoundError(f"{img_dir} contains no .jpg/.png images")
     samples = []
     for p in paths:
-        img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
-        if img is None:
-            raise ValueError(f"cannot read image {p}")
+        img = read_image(p, cv2.IMREAD_UNCHANGED)
         h, w = img.shape[:2]
         boxes, classes = read_yolo_labels(root / "labels" / f"{p.stem}.txt", w, h, num_classes)
         samples.append(Sample(p, w, h, boxes, classes))
     return samples
+
+
+def read_image(path: str | Path, flags: int | None = None) -> np.ndarray:
+    """``cv2.imread`` that refuses what it would decode only in part: a JPEG without its end marker
+    (truncated; OpenCV returns the top of the frame with grey below it) or a file it cannot decode.
+    ValueError naming the file."""
+    import cv2
+
+    path = Path(path)
+    if path.suffix.lower() in (".jpg", ".jpeg"):
+        try:
+            data = path.read_bytes()
+        except OSError as exc:
+            raise ValueError(f"cannot read image {path}: {exc.strerror or exc}") from None
+        if not data.startswith(b"\xff\xd8"):
+            raise ValueError(f"image {path} is not a JPEG file (no start marker)")
+        if b"\xff\xd9" not in data[-1024:].rstrip(b"\0\r\n "):
+            raise ValueError(f"image {path} is truncated (the JPEG has no end marker); re-copy or remove it")
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR if flags is None else flags)
+    if img is None:
+        raise ValueError(f"cannot read image {path}")
+    return img
+
+
+def dataset_classes(data_dir: str | Path) -> tuple[str, ...]:
+    """The dataset's class names: ``classes.txt`` (one name a line) in DATA_DIR or its parent folder,
+    else the project's ``CLASS_NAMES``."""
+    root = Path(data_dir)
+    for f in (root / "classes.txt", root.parent / "classes.txt"):
+        if f.is_file():
+            names = tuple(line.strip() for line in f.read_text().splitlines() if line.strip())
+            if not names:
+                raise ValueError(f"{f} lists no class names")
+            return names
+    return CLASS_NAMES
 
 
 def in_val_blocks(frame: int, guard: int = 0) -> bool:
@@ -194,9 +231,7 @@ def evaluate_detector(
 
         iterator = tqdm(samples, desc="eval", unit="img")
     for s in iterator:
-        frame = cv2.imread(str(s.image_path), cv2.IMREAD_COLOR)
-        if frame is None:
-            raise ValueError(f"cannot read image {s.image_path}")
+        frame = read_image(s.image_path, cv2.IMREAD_COLOR)
         boxes, scores, classes = detect_raw(frame)
         gts.append((s.boxes, s.classes))
         preds.append(Prediction(boxes, scores, classes))

@@ -84,11 +84,27 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _eval(args: argparse.Namespace) -> int:
-    from perception.coco_eval import evaluate_detector, format_table, load_yolo_dataset, split_train_val
+    from perception.coco_eval import (
+        CLASS_NAMES,
+        dataset_classes,
+        evaluate_detector,
+        format_table,
+        load_yolo_dataset,
+        split_train_val,
+    )
     from perception.detector import DEFAULT_MODEL, Detector
 
     model = Path(args.model) if args.model else DEFAULT_MODEL
     det = Detector(model, threads=args.threads, score_threshold=0.01, iou_threshold=0.5, max_detections=100)
+    if args.synthetic and args.data_dir:
+        raise ValueError("give either DATA_DIR or --synthetic N, not both")
+    data_classes = CLASS_NAMES if args.synthetic or not args.data_dir else dataset_classes(args.data_dir)
+    if tuple(det.classes) != tuple(data_classes):
+        where = "the rendered frames" if args.synthetic else f"dataset {args.data_dir}"
+        raise ValueError(
+            f"model {model} detects classes {list(det.classes)} but {where} is labelled with {list(data_classes)}; "
+            f"AP would silently drop or mislabel classes"
+        )
     if args.synthetic:
         if args.data_dir:
             raise ValueError("give either DATA_DIR or --synthetic N, not both")

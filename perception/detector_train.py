@@ -32,7 +32,7 @@ from typing import Callable, Iterable, Sequence
 import cv2
 import numpy as np
 
-from perception.coco_eval import CLASS_NAMES, Sample, coco_metrics, load_yolo_dataset, split_train_val, Prediction
+from perception.coco_eval import CLASS_NAMES, Sample, coco_metrics, load_yolo_dataset, read_image, split_train_val, Prediction
 from perception.detector import ModelSpec, place_frame, normalize, postprocess
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -106,9 +106,7 @@ class Item:
 def load_items(samples: Sequence[Sample]) -> list[Item]:
     items = []
     for s in samples:
-        img = cv2.imread(str(s.image_path), cv2.IMREAD_COLOR)
-        if img is None:
-            raise ValueError(f"cannot read image {s.image_path}")
+        img = read_image(s.image_path, cv2.IMREAD_COLOR)
         items.append(Item(img, s.boxes.copy(), s.classes.copy(), str(s.image_path)))
     return items
 
