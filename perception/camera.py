@@ -227,7 +227,8 @@ class CameraModel:
 
     # --- back-projection ---------------------------------------------------------------------------------
     def undistort_pixels(self, pixels: np.ndarray) -> np.ndarray:
-        """Pixels (..., 2) -> normalised undistorted image coordinates (..., 2)."""
+        """Pixels (..., 2) -> normalised undistorted image coordinates (..., 2); NaN for a pixel no ray
+        maps to (beyond the distortion polynomial's largest radius)."""
         px = np.asarray(pixels, dtype=float)
         shape = px.shape
         flat = px.reshape(-1, 2)
@@ -252,6 +253,14 @@ class CameraModel:
             det = j11 * j22 - j12 * j21
             x = x - (j22 * ex - j12 * ey) / det
             y = y - (-j21 * ex + j11 * ey) / det
+        # A pixel beyond the largest radius the lens polynomial reaches (strong barrel distortion, image
+        # corners) is the image of no ray: Newton then stops anywhere. Such pixels, and solutions beyond
+        # the fold radius, give NaN rather than a wrong ray.
+        fx, fy = self.distort_normalized(x, y)
+        with np.errstate(invalid="ignore"):
+            bad = ~(np.abs(fx - xd) + np.abs(fy - yd) < 1e-10) | ~(x * x + y * y < self._r_fold2)
+        x = np.where(bad, np.nan, x)
+        y = np.where(bad, np.nan, y)
         return np.stack([x, y], axis=-1).reshape(shape)
 
     def pixel_rays(self, pixels: np.ndarray) -> np.ndarray:

@@ -67,3 +67,16 @@ def test_projection_matches_cv2(cam, pts):
     ours = cam.project_camera(p)
     ref, _ = cv2.projectPoints(p.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), cam.K, cam.dist)
     np.testing.assert_allclose(ours, ref.reshape(-1, 2), rtol=1e-9, atol=1e-6)
+
+
+def test_pixel_beyond_the_lens_range_has_no_ray():
+    """The case hypothesis found: with k2 = -0.14 and f = w / 2 the distorted radius peaks at ~0.876, so
+    the corner pixel (79.75, 7.47) (radius 0.877) is the image of no ray; it used to get a wrong one."""
+    cam = CameraModel(
+        K=np.array([[160.0, 0.0, 160.0], [0.0, 156.25, 120.0], [0.0, 0.0, 1.0]]),
+        dist=np.array([0.0, -0.140625, 0.0, 0.0, 0.0]), width=320, height=240,
+        mount=CameraMount(offset_x=0.0, offset_y=0.0, height=0.2, pitch=0.3, roll=0.0, yaw=0.0),
+    )
+    assert np.all(np.isnan(cam.pixel_rays(np.array([79.75, 7.46875]))[:2]))
+    inner = np.array([120.0, 60.0])
+    np.testing.assert_allclose(cam.project(cam.center_robot + 2.0 * cam.pixel_rays(inner)), inner, atol=1e-6)
