@@ -14,8 +14,8 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Mapping
 
+from perception.action import RULE_MAX_KICK_SPEED, CommandLimits
 from perception.field import DIVISION_B, FIELDS, FieldGeometry
-from ssl_blackout_env.action import RULE_MAX_KICK_SPEED, CommandLimits
 
 if sys.version_info >= (3, 11):
     import tomllib

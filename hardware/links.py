@@ -26,7 +26,7 @@ from typing import Callable
 import numpy as np
 
 from hardware import robot_link_pb2 as pb
-from ssl_blackout_env.action import STOP, CommandLimits, RobotCommand
+from perception.action import STOP, CommandLimits, RobotCommand
 
 KICK_TYPES = {"flat": pb.KICK_FLAT, "chip": pb.KICK_CHIP}
 MAX_DATAGRAM = 1024

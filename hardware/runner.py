@@ -44,9 +44,9 @@ import numpy as np
 from hardware.camera_source import EndOfStream, Frame, FrameSource, SourceError
 from hardware.links import RobotLink, RobotState
 from hardware.watchdog import Watchdog
+from perception.action import CommandLimits, action_to_command
 from perception.memory import OdometryDelta
 from perception.observation import Proprioception, encode
-from ssl_blackout_env.action import CommandLimits, action_to_command
 
 REFEREE_COMMANDS: dict[str, str] = {
     "START": "START",

@@ -33,7 +33,7 @@ import numpy as np
 from hardware import robot_link_pb2 as pb
 from hardware.camera_source import encode_sim_frame
 from hardware.links import MAX_DATAGRAM, command_from_message
-from ssl_blackout_env.action import command_to_action
+from perception.action import command_to_action
 
 LOCALHOST = "127.0.0.1"
 TASK_ENV_IDS = {

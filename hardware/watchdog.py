@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 from hardware.links import LinkError, RobotLink, SentCommand
-from ssl_blackout_env.action import RobotCommand
+from perception.action import RobotCommand
 
 
 @dataclass(frozen=True)

@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from perception.action import ACTION_NAMES, ACTION_SIZE
 from perception.observation import OBS_SIZE
-from ssl_blackout_env.action import ACTION_NAMES, ACTION_SIZE
 
 
 def _actor_module(model):

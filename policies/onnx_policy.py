@@ -4,7 +4,7 @@ Two kinds of file, told apart by the ``kind`` metadata entry (written by ``polic
 
 * ``policy`` (the default when the entry is missing): ``obs`` float32 (batch, OBS_SIZE), the raw
   observation vector of ``perception.observation`` (any scaling is inside the graph) -> ``action`` float32
-  (batch, 5) in [-1, 1], the deterministic action in the layout of ``ssl_blackout_env.action``.
+  (batch, 5) in [-1, 1], the deterministic action in the layout of ``perception.action``.
   ``OnnxPolicy`` runs it.
 * ``residual``: a correction of the scripted policy's motion command; ``policies.residual.ResidualPolicy``
   runs it (``policies.loader.load_onnx_policy`` picks the class by the file's kind).
@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from perception.action import ACTION_SIZE
 from perception.observation import OBS_SIZE
-from ssl_blackout_env.action import ACTION_SIZE
 
 POLICY_KINDS = ("policy", "residual")
 

@@ -35,11 +35,11 @@ from typing import Any
 
 import numpy as np
 
+from perception.action import ACTION_SIZE
 from perception.field import FieldGeometry
 from perception.observation import OBS_SIZE
 from policies.onnx_policy import OnnxNetwork, PolicyFileError, as_observation
 from policies.scripted import ScriptedParams, ScriptedPolicy, Snapshot, State, canonical_task
-from ssl_blackout_env.action import ACTION_SIZE
 
 STATE_NAMES: tuple[str, ...] = tuple(s.value for s in State)
 POSE_FEATURES: tuple[str, ...] = ("localised", "pose_x", "pose_y", "pose_cos", "pose_sin")

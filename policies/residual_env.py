@@ -17,12 +17,12 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from perception.action import ACTION_SIZE
 from perception.field import FieldGeometry
 from perception.observation import OBS_SIZE
 from policies.residual import (DEFAULT_SCALE, apply_gate, residual_action, residual_feature_size,
                                residual_features, residual_output_size)
 from policies.scripted import ScriptedParams, make_scripted_policy
-from ssl_blackout_env.action import ACTION_SIZE
 
 
 def feature_space(observation_space: spaces.Box, gated: bool = False) -> spaces.Box:

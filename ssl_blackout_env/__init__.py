@@ -6,12 +6,7 @@
 
 from __future__ import annotations
 
-try:
-    from gymnasium.envs.registration import register, registry
-except ModuleNotFoundError as _exc:  # the robot (Jetson) has no simulator installed: ssl_blackout_env.action
-    if _exc.name != "gymnasium":     # (shared with hardware/) must still import there
-        raise
-    register = registry = None
+from gymnasium.envs.registration import register, registry
 
 TRIAL_TIME = 60.0
 CONTROL_HZ = 30.0
@@ -24,7 +19,7 @@ ENV_IDS: dict[str, str] = {
 }
 
 for _env_id, _task in ENV_IDS.items():
-    if registry is not None and _env_id not in registry:
+    if _env_id not in registry:
         register(
             id=_env_id,
             entry_point="ssl_blackout_env.env:SSLBlackoutEnv",

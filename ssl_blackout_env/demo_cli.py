@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from ssl_blackout_env.action import CommandLimits, RobotCommand, command_to_action
+from perception.action import CommandLimits, RobotCommand, command_to_action
 
 
 def _wrap(a: float) -> float:

@@ -11,12 +11,12 @@ import numpy as np
 from gymnasium import spaces
 
 from perception import observation as layout
+from perception.action import ACTION_SIZE, CommandLimits, RobotCommand, validate_action
 from perception.camera import DEFAULT_CAMERA, CameraModel
 from perception.field import BALL, ROBOT, BallSpec, FieldGeometry, RobotSpec, get_field
 from perception.memory import OdometryDelta
 from perception.observation import Proprioception
 from perception.percept import Percept
-from ssl_blackout_env.action import ACTION_SIZE, CommandLimits, RobotCommand, validate_action
 from ssl_blackout_env.obs_modes import load_obs_mode
 from ssl_blackout_env.physics import PhysicsConfig, World
 from ssl_blackout_env.scene import Scene

@@ -32,8 +32,8 @@ import pymunk
 # pymunk's cffi binding of Chipmunk: the hot loop calls it directly, skipping pymunk's Python wrappers.
 from pymunk._chipmunk import lib as _cp
 
+from perception.action import RULE_MAX_KICK_SPEED, RobotCommand
 from perception.field import BALL, ROBOT, BallSpec, FieldGeometry, RobotSpec
-from ssl_blackout_env.action import RULE_MAX_KICK_SPEED, RobotCommand
 
 ROBOT_TYPE = 1
 BALL_TYPE = 2

@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from ssl_blackout_env.action import CommandLimits, RobotCommand, action_to_command, command_to_action, validate_action
+from perception.action import CommandLimits, RobotCommand, action_to_command, command_to_action, validate_action
 
 
 def test_action_scaling_and_clipping():

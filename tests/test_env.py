@@ -11,8 +11,8 @@ import pytest
 
 import ssl_blackout_env
 from perception import observation as layout
+from perception.action import CommandLimits, action_to_command
 from perception.memory import OdometryDelta
-from ssl_blackout_env.action import CommandLimits, action_to_command
 from ssl_blackout_env.env import SSLBlackoutEnv
 from ssl_blackout_env.sensor import NoiseModel
 from ssl_blackout_env.tasks import StartState

@@ -24,7 +24,7 @@ from hardware.links import (
     crc16_ccitt,
     encode_frame,
 )
-from ssl_blackout_env.action import CommandLimits, RobotCommand
+from perception.action import CommandLimits, RobotCommand
 
 LIMITS = CommandLimits(max_speed=1.0, max_angular_speed=2.0, max_kick_speed=4.0)
 

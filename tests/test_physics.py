@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
+from perception.action import RobotCommand
 from perception.field import CHALLENGE_2021, DIVISION_B, ROBOT
-from ssl_blackout_env.action import RobotCommand
 from ssl_blackout_env.physics import PhysicsConfig, World
 
 DT = 1 / 30

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import ssl_blackout_env  # noqa: F401  (registers the env ids)
+from perception.action import RobotCommand
 from perception.field import CHALLENGE_2021, DIVISION_B
 from perception.observation import OBS_SIZE, Proprioception, encode
 from perception.percept import Percept
@@ -21,7 +22,6 @@ from policies.scripted.estimator import mirrored_reading
 from policies.scripted.geometry import Pose2D, open_gaps
 from policies.scripted.params import ApproachParams, CarryParams, EstimatorParams, MotionParams, ShieldParams
 from policies.scripted.shield import Shield
-from ssl_blackout_env.action import RobotCommand
 
 FIELD = DIVISION_B
 

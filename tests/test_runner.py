@@ -30,11 +30,11 @@ from hardware.runner import (
     read_log,
 )
 from hardware.watchdog import Watchdog
+from perception.action import CommandLimits
 from perception.camera import DEFAULT_CAMERA, save_camera
 from perception.field import BALL
 from perception.percept import Percept
 from perception.pipeline import PipelineOutput
-from ssl_blackout_env.action import CommandLimits
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED_MODEL = ROOT / "models" / "detector.onnx"

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 import ssl_blackout_env  # noqa: F401
+from perception.action import RobotCommand, command_to_action
 from perception.field import DIVISION_B, ROBOT
-from ssl_blackout_env.action import RobotCommand, command_to_action
 from ssl_blackout_env.demo_cli import TrueStateController
 from ssl_blackout_env.env import SSLBlackoutEnv
 from ssl_blackout_env.tasks import (

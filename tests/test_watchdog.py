@@ -16,8 +16,8 @@ from hardware.camera_source import CaptureSource
 from hardware.links import DryRunLink, UdpLink
 from hardware.runner import QueueSignal, Runner
 from hardware.watchdog import Watchdog
+from perception.action import CommandLimits, RobotCommand
 from perception.pipeline import PipelineOutput
-from ssl_blackout_env.action import CommandLimits, RobotCommand
 
 LIMITS = CommandLimits()
 BUDGET = 0.100

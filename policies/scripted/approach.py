@@ -12,6 +12,7 @@ from typing import Callable
 
 import numpy as np
 
+from perception.action import RobotCommand
 from perception.observation import SlotView
 from policies.scripted.estimator import Estimator
 from policies.scripted.geometry import clip
@@ -19,7 +20,6 @@ from policies.scripted.motion import Motion
 from policies.scripted.params import ScriptedParams
 from policies.scripted.shield import Shield
 from policies.scripted.states import State
-from ssl_blackout_env.action import RobotCommand
 
 
 class Approach:

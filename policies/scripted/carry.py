@@ -13,13 +13,13 @@ from typing import Callable
 
 import numpy as np
 
+from perception.action import RobotCommand
 from perception.observation import Proprioception, SlotView
 from policies.scripted.estimator import Estimator
 from policies.scripted.geometry import clip, defense_rects, open_gaps, point_rect_distance, wrap
 from policies.scripted.motion import Motion
 from policies.scripted.params import ScriptedParams
 from policies.scripted.states import State
-from ssl_blackout_env.action import RobotCommand
 
 
 @dataclass(frozen=True)

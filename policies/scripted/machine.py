@@ -54,6 +54,7 @@ from typing import Any
 
 import numpy as np
 
+from perception.action import RobotCommand, command_to_action
 from perception.observation import OBS_SIZE, Proprioception, SlotView, decode
 from policies.scripted.approach import Approach
 from policies.scripted.carry import Aim, Carry
@@ -64,7 +65,6 @@ from policies.scripted.params import ScriptedParams
 from policies.scripted.search import Search
 from policies.scripted.shield import Shield
 from policies.scripted.states import State, canonical_task
-from ssl_blackout_env.action import RobotCommand, command_to_action
 
 
 @dataclass(frozen=True)
@@ -95,7 +95,7 @@ class ScriptedPolicy:
     """State machine for one task; callable: ``action = policy(observation)``.
 
     ``task`` is ``grab_ball``, ``empty_goal`` or ``defended_goal`` (or an alias / env id). The action is a
-    float32 array (5,) in the layout of ``ssl_blackout_env.action``.
+    float32 array (5,) in the layout of ``perception.action``.
     """
 
     def __init__(self, task: str, params: ScriptedParams) -> None:

@@ -11,7 +11,7 @@ from policies.scripted.estimator import Estimator
 from policies.scripted.geometry import clip, defense_rects, point_rect_distance, segment_hits_rect, wrap
 from policies.scripted.params import ScriptedParams
 from policies.scripted.shield import Shield
-from ssl_blackout_env.action import RobotCommand
+from perception.action import RobotCommand
 
 
 class Motion:

@@ -10,8 +10,8 @@ import math
 from dataclasses import dataclass, fields
 from dataclasses import field as dc_field
 
+from perception.action import CommandLimits
 from perception.field import BALL, ROBOT, BallSpec, FieldGeometry, RobotSpec
-from ssl_blackout_env.action import CommandLimits
 
 
 def _check_numbers(obj) -> None:

@@ -11,13 +11,13 @@ from typing import Callable
 
 import numpy as np
 
+from perception.action import RobotCommand
 from perception.observation import SlotView
 from policies.scripted.estimator import Estimator
 from policies.scripted.geometry import defense_rects, point_rect_distance
 from policies.scripted.motion import Motion
 from policies.scripted.params import ScriptedParams
 from policies.scripted.states import State
-from ssl_blackout_env.action import RobotCommand
 
 
 class Search:

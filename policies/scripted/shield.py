@@ -14,7 +14,7 @@ import numpy as np
 from policies.scripted.estimator import Estimator
 from policies.scripted.geometry import Pose2D, defense_rects
 from policies.scripted.params import ScriptedParams
-from ssl_blackout_env.action import RobotCommand, action_to_command, command_to_action
+from perception.action import RobotCommand, action_to_command, command_to_action
 
 
 class Shield:
@@ -138,7 +138,7 @@ class Shield:
         """``action`` limited so that it drives the robot no faster towards a field line or (scoring tasks) a
         defense area than ``limit`` allows or than ``own_action`` does, whichever is more. By the localised
         pose, else by the pose estimate however uncertain (its std widens the margins). Changes no state.
-        Actions in the layout of ``ssl_blackout_env.action``; returns a new array."""
+        Actions in the layout of ``perception.action``; returns a new array."""
         out = np.array(action, dtype=np.float32, copy=True)
         limits = self.params.limits
         cmd, changed = self.limit(action_to_command(out, limits), self._est.pose or self._est.pose_estimate,
