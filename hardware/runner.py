@@ -46,7 +46,8 @@ from hardware.links import RobotLink, RobotState
 from hardware.watchdog import Watchdog
 from perception.action import CommandLimits, action_to_command
 from perception.memory import OdometryDelta
-from perception.observation import Proprioception, encode
+from perception.observation import Proprioception
+from perception.onboard_step import OnboardStep
 
 REFEREE_COMMANDS: dict[str, str] = {
     "START": "START",
@@ -284,6 +285,8 @@ def read_log(path: str | Path) -> list[dict[str, Any]]:
 class Pipeline(Protocol):
     def process(self, frame_bgr: np.ndarray, odometry: OdometryDelta, dt: float) -> Any: ...
 
+    def reset(self, goal_hint: np.ndarray | None = None) -> None: ...
+
 
 @dataclass(frozen=True)
 class TrialResult:
@@ -318,7 +321,9 @@ def _detection_record(d) -> dict[str, Any]:
 class Runner:
     """One trial of the robot program. Everything is passed in (tests pass their own pieces):
 
-    ``source``: a ``FrameSource``; ``pipeline``: ``process(frame, OdometryDelta, dt) -> PipelineOutput``;
+    ``source``: a ``FrameSource``; ``pipeline``: ``process(frame, OdometryDelta, dt) -> PipelineOutput`` and
+    ``reset(goal_hint)``, run with the observation encoder as ``perception.onboard_step.OnboardStep`` (the
+    simulator's perception mode runs the same step; it sets the rule of the first frame after a reset);
     ``policy``: ``policy(obs) -> action`` with ``reset()``; ``link``: a ``RobotLink`` (clamps to the safety
     limits); ``watchdog``: the gate in front of ``link``; ``start``: a ``StartSignal``.
     ``action_limits``: the scaling of actions into commands (the simulator's, so a policy behaves as it was
@@ -351,6 +356,7 @@ class Runner:
         if not (math.isfinite(time_limit) and time_limit > 0):
             raise ValueError(f"time_limit must be a positive number of seconds, got {time_limit!r}")
         self.source, self.pipeline, self.policy, self.link = source, pipeline, policy, link
+        self.onboard = OnboardStep(pipeline)
         self.watchdog, self.start = watchdog, start
         self.task = task
         self.time_limit = float(time_limit)
@@ -406,9 +412,7 @@ class Runner:
                 t_start = None  # set on the next frame's timestamp
                 if hasattr(self.policy, "reset"):
                     self.policy.reset()
-                if hasattr(self.pipeline, "reset"):  # a fresh tracker from the start pose, as in the simulator
-                    self.pipeline.reset(goal_hint=self.goal_hint)
-                prev_pose = None
+                self.onboard.reset(goal_hint=self.goal_hint)  # a fresh tracker from the start pose
                 self._event("start")
                 self.log("START: trial running")
             if self.max_frames is not None and frames >= self.max_frames:
@@ -447,35 +451,34 @@ class Runner:
 
             try:
                 t1 = time.perf_counter()
-                out = self.pipeline.process(frame.image, odom, dt)
-                t2 = time.perf_counter()
-                wd.feed_percept()
                 vel = state.velocity if state is not None else (0.0, 0.0, 0.0)
                 ball = bool(state.ball_on_dribbler) if state is not None else False
-                obs = encode(out.percepts_by_slot, Proprioception(vel[0], vel[1], vel[2], ball, time_left))
-                t3 = time.perf_counter()
+                obs, out = self.onboard.step(frame.image, odom, dt, Proprioception(vel[0], vel[1], vel[2], ball, time_left))
+                t2 = time.perf_counter()
+                wd.feed_percept()
                 action = None
                 if started:
                     action = np.asarray(self.policy(obs), dtype=np.float64)
                     cmd = action_to_command(action, self.action_limits)
-                t4 = time.perf_counter()
+                t3 = time.perf_counter()
             except Exception as exc:  # a broken pipeline or policy must never leave the robot moving
                 wd.trip(f"{type(exc).__name__} in the loop: {exc}")
                 outcome, reason = "error", f"{type(exc).__name__}: {exc}"
                 self._event("error", frame=frame.index, message=reason)
                 break
             sent = wd.send(cmd) if started else wd.send_stop()
-            t5 = time.perf_counter()
+            t4 = time.perf_counter()
 
             frames += 1
             running_frames += int(started)
-            stages = {"capture": t_capture, "pipeline": (t2 - t1) * 1e3, "observe": (t3 - t2) * 1e3,
-                      "policy": (t4 - t3) * 1e3, "send": (t5 - t4) * 1e3, "loop": (t5 - t0) * 1e3}
+            stages = {"capture": t_capture, "pipeline": (t2 - t1) * 1e3, "policy": (t3 - t2) * 1e3,
+                      "send": (t4 - t3) * 1e3, "loop": (t4 - t0) * 1e3}
             for k, v in stages.items():
                 self.timer.add(k, v)
             for k, v in getattr(out, "timings", {}).items():
                 self.timer.add(f"pipe.{k}", v)
-            self._record(frame, started, elapsed, state, odom, dt, out, obs, action, sent, stages)
+            self._record(frame, started, elapsed, state, self.onboard.odometry, self.onboard.dt, out, obs, action, sent,
+                         stages)
 
             now = time.monotonic()
             if now - last_report >= self.report_every:

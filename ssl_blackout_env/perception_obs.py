@@ -5,7 +5,9 @@ optional domain randomisation drawn from the env's ``np_random``), and the same 
 runs on the robot turns it into percepts: the ONNX detector, the impossible-detection filters, ground
 localisation and the tracker, fed with the env's *noisy* odometry of the step (``env.last_odometry``). The
 observation is ``perception.observation.encode(tracker output, env.proprioception())`` -- the same 35-float
-layout as the state mode.
+layout as the state mode. Pipeline and encoder are ``perception.onboard_step.OnboardStep``, the step the robot
+program runs (``hardware.runner``); it also sets the rule of the first frame after a reset (no odometry,
+``dt = 0``).
 
 Options (``gymnasium.make(..., obs_mode="perception", obs_options={...})`` or however the env passes them):
 
@@ -34,13 +36,14 @@ Options (``gymnasium.make(..., obs_mode="perception", obs_options={...})`` or ho
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from perception import observation
-from perception.memory import OdometryDelta
+from perception.onboard_step import OnboardStep
 from perception.pipeline import PerceptionPipeline, PipelineConfig, PipelineOutput, tracker_config_for_field
 from perception.tracker import Tracker, TrackerConfig
 
@@ -154,18 +157,23 @@ class PerceptionObservation:
             raise ValueError(f"tracker_config must be a TrackerConfig, got {type(tracker_config).__name__}")
         cfg = pipeline_config or PipelineConfig(field=env.field, ball=env.ball_spec, robot=env.robot_spec)
         tcfg = tracker_config or tracker_config_for_field(env.field, tracker_config_for(env.noise))
-        self.pipeline = PerceptionPipeline(camera, detector, GroundLocalizer(camera, regression=reg), Tracker(tcfg), cfg)
+        self.onboard = OnboardStep(
+            PerceptionPipeline(camera, detector, GroundLocalizer(camera, regression=reg), Tracker(tcfg), cfg))
         self.last_output: PipelineOutput | None = None
         self.last_frame: np.ndarray | None = None
-        self._fresh = True
+
+    @property
+    def pipeline(self) -> PerceptionPipeline:
+        return self.onboard.pipeline
 
     def __getstate__(self) -> dict:
         # An onnxruntime session cannot be pickled; the unpickled copy loads the model again.
         state = self.__dict__.copy()
         if self._gt is None:
-            state["pipeline"] = None
-            state["_pipeline_parts"] = (self.pipeline.camera, self.pipeline.localizer, self.pipeline.tracker,
-                                        self.pipeline.config)
+            p = self.onboard.pipeline
+            state["onboard"] = onboard = copy.copy(self.onboard)
+            onboard.pipeline = None
+            state["_pipeline_parts"] = (p.camera, p.localizer, p.tracker, p.config)
         state["last_frame"] = None
         return state
 
@@ -174,8 +182,8 @@ class PerceptionObservation:
         self.__dict__.update(state)
         if parts is not None:
             camera, localizer, tracker, cfg = parts
-            self.pipeline = PerceptionPipeline(camera, shared_detector(self._model, self._threads), localizer,
-                                               tracker, cfg)
+            self.onboard.pipeline = PerceptionPipeline(camera, shared_detector(self._model, self._threads),
+                                                       localizer, tracker, cfg)
 
     def space(self):
         from gymnasium import spaces
@@ -193,9 +201,8 @@ class PerceptionObservation:
             hint = field_to_robot(scene.field.goal_center(scene.target_side), scene.ego)[:2]
             if self.hint_sigma > 0:
                 hint = hint + self.env.np_random.normal(0.0, self.hint_sigma, 2)
-        self.pipeline.reset(goal_hint=hint)
+        self.onboard.reset(goal_hint=hint)
         self.last_output = None
-        self._fresh = True
 
     def observe(self) -> np.ndarray:
         """Render, perceive, encode: one fresh float32 array of ``perception.observation.OBS_SIZE``."""
@@ -205,14 +212,9 @@ class PerceptionObservation:
         frame, boxes = self.renderer.render(scene, rng=rng)
         if self._gt is not None:
             self._gt.boxes = list(boxes)
-        if self._fresh:
-            odom, dt = OdometryDelta(), 0.0
-            self._fresh = False
-        else:
-            odom, dt = env.last_odometry, env.dt
         self.last_frame = frame
-        self.last_output = self.pipeline.process(frame, odom, dt)
-        return observation.encode(self.last_output.percepts_by_slot, env.proprioception())
+        obs, self.last_output = self.onboard.step(frame, env.last_odometry, env.dt, env.proprioception())
+        return obs
 
 
 __all__ = ["PerceptionObservation", "GROUND_TRUTH", "shared_detector", "tracker_config_for", "scaled_pose_jitter"]

@@ -116,3 +116,16 @@ def test_small_field_sets_goal_assignment_radius():
     assert env.unwrapped.observation_type.pipeline.tracker.config.goal_assign_radius == pytest.approx(2.0)
     obs, _ = env.reset(seed=0)
     assert env.observation_space.contains(obs)
+
+
+@needs_model
+def test_pickle_round_trip_with_shipped_detector():
+    """The onnxruntime session is not pickled; the copy loads the detector again and continues identically."""
+    env = make({"model": str(MODEL)}, field="challenge_2021")
+    env.reset(seed=2)
+    a = np.array([0.2, 0.0, 0.5, -1.0, -1.0], np.float32)
+    env.unwrapped.step(a)
+    clone = pickle.loads(pickle.dumps(env.unwrapped))
+    assert clone.observation_type.pipeline.detector is env.unwrapped.observation_type.pipeline.detector  # shared
+    for _ in range(3):
+        assert np.array_equal(env.unwrapped.step(a)[0], clone.step(a)[0])

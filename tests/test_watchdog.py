@@ -197,6 +197,9 @@ class EmptyPipeline:
     def process(self, frame, odometry, dt):
         return PipelineOutput({}, (), (), (), {"total": 0.0})
 
+    def reset(self, goal_hint=None):
+        pass
+
 
 def test_stalled_camera_to_stop_command_within_budget():
     """The runner's whole loop on a camera that stalls after 20 frames: the stop command must leave within
