@@ -1,4 +1,5 @@
-"""``ssl-blackout train detector`` and ``ssl-blackout eval detector``."""
+"""``ssl-blackout train detector`` and ``ssl-blackout eval detector``. Rendered frames (``--synthetic``) come
+from the ``SyntheticFrames`` source given to ``register`` (the root command line passes the simulator's)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,9 @@ import json
 from pathlib import Path
 
 
-def register(groups: dict) -> None:
+def register(groups: dict, synthetic_frames=None) -> None:
+    """Add the subcommands; ``synthetic_frames``: a ``perception.detector_train.SyntheticFrames`` (None: the
+    ``--synthetic`` options are refused)."""
     from perception.detector_train import DEFAULT_DATA, TrainConfig
 
     d = TrainConfig()
@@ -37,7 +40,7 @@ def register(groups: dict) -> None:
                    help="start from this checkpoint's (EMA) weights with a fresh optimizer and schedule (fine-tuning)")
     p.add_argument("--export", default=None, help="copy the best ONNX model here at the end (e.g. models/detector.onnx)")
     p.add_argument("--no-progress", action="store_true")
-    p.set_defaults(func=_train)
+    p.set_defaults(func=_train, synthetic_frames=synthetic_frames)
 
     e = groups["eval"].add_parser(
         "detector", help="COCO metrics of the detector on a YOLO-format folder or rendered frames",
@@ -52,7 +55,7 @@ def register(groups: dict) -> None:
     e.add_argument("--seed", type=int, default=1000, help="seed of the rendered frames")
     e.add_argument("--threads", type=int, default=None)
     e.add_argument("--json", action="store_true", help="print one JSON object")
-    e.set_defaults(func=_eval)
+    e.set_defaults(func=_eval, synthetic_frames=synthetic_frames)
 
 
 def _train(args: argparse.Namespace) -> int:
@@ -71,7 +74,8 @@ def _train(args: argparse.Namespace) -> int:
         raise FileNotFoundError(f"checkpoint not found: {args.resume}")
     if args.init and not Path(args.init).is_file():
         raise FileNotFoundError(f"checkpoint not found: {args.init}")
-    summary = train(config, resume=args.resume, progress=not args.no_progress, init=args.init)
+    summary = train(config, resume=args.resume, progress=not args.no_progress, init=args.init,
+                    synthetic_frames=args.synthetic_frames)
     best = Path(config.out_dir) / "best.onnx"
     if args.export:
         if not best.is_file():
@@ -108,9 +112,11 @@ def _eval(args: argparse.Namespace) -> int:
     if args.synthetic:
         if args.data_dir:
             raise ValueError("give either DATA_DIR or --synthetic N, not both")
-        from perception.detector_train import evaluate_items, render_items
+        if args.synthetic_frames is None:
+            raise ValueError("--synthetic needs a source of rendered frames (the simulator's)")
+        from perception.detector_train import evaluate_items
 
-        metrics = evaluate_items(det.raw, render_items(args.synthetic, args.seed))
+        metrics = evaluate_items(det.raw, args.synthetic_frames(args.synthetic, args.seed))
         source = f"{args.synthetic} rendered frames (seed {args.seed})"
     else:
         if not args.data_dir:
@@ -131,19 +137,3 @@ def _eval(args: argparse.Namespace) -> int:
         print(f"{model} on {source}")
         print(format_table(metrics))
     return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Standalone entry (``python -m perception.detector_cli train|eval ...``) with only these subcommands."""
-    parser = argparse.ArgumentParser(prog="python -m perception.detector_cli")
-    top = parser.add_subparsers(dest="group", required=True)
-    groups = {name: top.add_parser(name).add_subparsers(dest="what", required=True) for name in ("train", "eval")}
-    register(groups)
-    args = parser.parse_args(argv)
-    return int(args.func(args) or 0)
-
-
-if __name__ == "__main__":
-    import sys
-
-    sys.exit(main())

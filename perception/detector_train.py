@@ -1,8 +1,8 @@
 """Training of the onboard object detector (plain PyTorch) and its ONNX export with the runtime metadata.
 
 Data: the real images of ``../shared/ssl-dataset/train`` minus the validation blocks of
-``perception.coco_eval.VAL_BLOCKS`` (contiguous frame-number ranges), plus optionally synthetic frames from
-``ssl_blackout_env.onboard.OnboardRenderer`` with its ground-truth boxes and domain randomisation.
+``perception.coco_eval.VAL_BLOCKS`` (contiguous frame-number ranges), plus optionally rendered frames with their ground-truth boxes from a ``SyntheticFrames`` source that the caller
+passes in (the simulator's onboard renderer with domain randomisation, ``ssl_blackout_env.synthetic_frames``).
 
 With ``max_minutes`` the cosine learning-rate schedule follows elapsed time when that runs out before the
 epochs (the run then stops, resumably, at the end of the epoch that crosses the budget).
@@ -27,7 +27,7 @@ import sys
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Callable, Iterable, Sequence
+from typing import Callable, Sequence
 
 import cv2
 import numpy as np
@@ -155,79 +155,10 @@ def augment(item: Item, size: int, base_scale: float, rng: np.random.Generator, 
     return img, b.reshape(0, 4), item.classes[:0]
 
 
-# ------------------------------------------------------------------------------------------------ synthetic data
-def random_scene(rng: np.random.Generator, field_geometry=None):
-    """A random Scene: ego somewhere on the field, mostly facing a goal, ball and 0..5 other robots around."""
-    from perception.field import DIVISION_B
-    from ssl_blackout_env.scene import Scene
-
-    f = field_geometry or DIVISION_B
-    hx, hy = f.length / 2, f.width / 2
-    ego_xy = rng.uniform([-hx + 0.3, -hy + 0.3], [hx - 0.3, hy - 0.3])
-    side = 1 if rng.random() < 0.5 else -1
-    to_goal = math.atan2(-ego_xy[1], side * hx - ego_xy[0])
-    theta = to_goal + rng.normal(0, 0.6) if rng.random() < 0.6 else rng.uniform(-math.pi, math.pi)
-    heading = np.array([math.cos(theta), math.sin(theta)])
-    # Ball mostly in front of the camera, 0.15..4 m away, sometimes anywhere on the field.
-    if rng.random() < 0.85:
-        d = math.exp(rng.uniform(math.log(0.15), math.log(4.0)))
-        a = theta + rng.uniform(-0.6, 0.6)
-        ball_xy = ego_xy + d * np.array([math.cos(a), math.sin(a)])
-    else:
-        ball_xy = rng.uniform([-hx, -hy], [hx, hy])
-    ball_xy = np.clip(ball_xy, [-hx - 0.2, -hy - 0.2], [hx + 0.2, hy + 0.2])
-    robots = []
-    for _ in range(int(rng.integers(0, 6))):
-        for _try in range(10):
-            if rng.random() < 0.7:
-                d = math.exp(rng.uniform(math.log(0.3), math.log(5.0)))
-                a = theta + rng.uniform(-0.7, 0.7)
-                xy = ego_xy + d * np.array([math.cos(a), math.sin(a)])
-            else:
-                xy = rng.uniform([-hx, -hy], [hx, hy])
-            others = [ego_xy, ball_xy] + [r[:2] for r in robots]
-            if all(np.linalg.norm(xy - o) > 0.2 for o in others) and abs(xy[0]) < hx + 0.2 and abs(xy[1]) < hy + 0.2:
-                robots.append(np.array([xy[0], xy[1], rng.uniform(-math.pi, math.pi)]))
-                break
-    del heading
-    return Scene(ego=np.array([ego_xy[0], ego_xy[1], theta]), ball=np.array([ball_xy[0], ball_xy[1], 0.0215]),
-                 robots=tuple(robots), target_side=side, field=f)
-
-
-MIN_VISIBLE_FRACTION = 0.2  # rendered objects less visible than this (occluded / cut off) are not labelled
-
-
-def render_items(n: int, seed: int | Sequence[int], progress: bool = False) -> list[Item]:
-    """``n`` synthetic 640x480 frames from ``ssl_blackout_env.onboard.OnboardRenderer`` with the default
-    ``CameraModel``, domain randomisation on and the goal style drawn per frame; objects whose
-    ``visible_fraction`` is below MIN_VISIBLE_FRACTION are dropped from the labels. Deterministic in ``seed``."""
-    try:
-        from ssl_blackout_env.onboard import DomainRandomization, GOAL_STYLES, OnboardRenderer, RenderConfig
-    except ImportError as exc:
-        raise ValueError(f"synthetic frames need ssl_blackout_env.onboard (the onboard renderer): {exc}") from exc
-    from perception.camera import CameraModel
-
-    camera = CameraModel()
-    renderers = [OnboardRenderer(camera, RenderConfig(goal_style=g, randomization=DomainRandomization()))
-                 for g in GOAL_STYLES]
-    rng = np.random.default_rng(seed)
-    items = []
-    it: Iterable[int] = range(n)
-    if progress:
-        from tqdm import tqdm
-
-        it = tqdm(it, desc="render", unit="frame", file=sys.stdout, mininterval=10)
-    for _ in it:
-        renderer = renderers[int(rng.integers(len(renderers)))]
-        frame, gt = renderer.render(random_scene(rng), rng)
-        gt = [g for g in gt if g.visible_fraction >= MIN_VISIBLE_FRACTION]
-        boxes = np.array([g.box for g in gt], np.float64).reshape(-1, 4).clip(0, None)
-        classes = np.array([int(g.cls) for g in gt], np.int64)
-        if boxes.size:
-            keep = (boxes[:, 2] - boxes[:, 0] >= 2) & (boxes[:, 3] - boxes[:, 1] >= 2)
-            boxes, classes = boxes[keep], classes[keep]
-        items.append(Item(np.ascontiguousarray(frame), boxes, classes, "synthetic"))
-    return items
+SyntheticFrames = Callable[[int, "int | Sequence[int]"], "list[Item]"]
+"""``frames(n, seed) -> n labelled rendered frames`` (``Item``), deterministic in ``seed``: the simulator provides
+one (``ssl_blackout_env.synthetic_frames.render_items``); the caller passes it in, as ``ssl-blackout train
+detector`` does."""
 
 
 # -------------------------------------------------------------------------------------------------------- loss
@@ -399,11 +330,17 @@ def _collate(batch, spec: ModelSpec):
 
 
 def train(config: TrainConfig, resume: str | Path | None = None, log: Callable[[str], None] = print,
-          progress: bool = True, init: str | Path | None = None) -> dict:
+          progress: bool = True, init: str | Path | None = None,
+          synthetic_frames: SyntheticFrames | None = None) -> dict:
     """Train (or resume) and export the best EMA model to ``out_dir/best.onnx``. Returns a summary dict.
 
     ``init``: start from the weights of a checkpoint (``best.pt`` or ``last.pt``; its EMA weights) with a fresh
-    optimizer, learning-rate schedule and history (fine-tuning, e.g. at another input size). Not with ``resume``."""
+    optimizer, learning-rate schedule and history (fine-tuning, e.g. at another input size). Not with ``resume``.
+    ``synthetic_frames``: where ``config.synthetic`` / ``config.synthetic_val`` frames come from (required when
+    either is set)."""
+    if (config.synthetic or config.synthetic_val) and synthetic_frames is None:
+        raise ValueError("TrainConfig.synthetic / synthetic_val need a source of rendered frames: pass "
+                         "synthetic_frames (ssl_blackout_env.synthetic_frames.render_items)")
     torch = _torch()
     from tqdm import tqdm
 
@@ -421,7 +358,7 @@ def train(config: TrainConfig, resume: str | Path | None = None, log: Callable[[
     train_items, val_items = load_items(train_samples), load_items(val_samples)
     # seed + 2000: disjoint from the rendered evaluation set (`eval detector --synthetic N --seed 1000`), so the
     # best-checkpoint choice does not look at the frames the model is reported on.
-    synth_val = render_items(config.synthetic_val, config.seed + 2000) if config.synthetic_val else []
+    synth_val = synthetic_frames(config.synthetic_val, config.seed + 2000) if config.synthetic_val else []
     log(f"data: {len(train_items)} real train, {config.synthetic} synthetic train frames rendered per epoch, "
         f"{len(val_items)} real val, {len(synth_val)} synthetic val (from {config.data_dir})")
 
@@ -477,7 +414,7 @@ def train(config: TrainConfig, resume: str | Path | None = None, log: Callable[[
     for epoch in range(start_epoch, config.epochs):
         rng = np.random.default_rng([config.seed, epoch])
         # Fresh rendered frames every epoch (about 10 ms each), seeded by (seed, epoch) for resumability.
-        items = train_items + (render_items(config.synthetic, [config.seed, epoch, 1]) if config.synthetic else [])
+        items = train_items + (synthetic_frames(config.synthetic, [config.seed, epoch, 1]) if config.synthetic else [])
         order = rng.permutation(len(items))
         model.train()
         sums = np.zeros(3)

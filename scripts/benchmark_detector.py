@@ -54,7 +54,7 @@ def onnx_params_and_flops(path: Path) -> tuple[int, int]:
 def frames(n: int, seed: int) -> list[np.ndarray]:
     rng = np.random.default_rng(seed)
     try:
-        from perception.detector_train import render_items
+        from ssl_blackout_env.synthetic_frames import render_items
 
         items = render_items(min(n, 20), seed)
         return [items[i % len(items)].image for i in range(n)]
