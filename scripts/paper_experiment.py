@@ -231,7 +231,7 @@ def main(argv: list[str] | None = None) -> int:
     save_camera(camera, cam_path, include_mount=False)
     print()
     print(f"$ ssl-blackout eval localization {csv_path} --camera {cam_path} --plot {plot_path}   (seed {args.seed})")
-    from ssl_blackout_env.cli import main as cli_main
+    from ssl_blackout.cli import main as cli_main
 
     rc = cli_main(["eval", "localization", str(csv_path), "--camera", str(cam_path), "--plot", str(plot_path)])
     if rc != 0:

@@ -1,11 +1,18 @@
-"""The ``ssl-blackout`` command line. A thin layer: each subcommand lives in the module that owns the
-work and registers itself through ``register(groups)``; heavy imports happen inside the handlers."""
+"""The ``ssl-blackout`` command line. A thin layer above all others: each subcommand lives in the module
+that owns the work and registers itself through ``register(groups)``; this module imports those modules
+explicitly, so no layer names a higher one. Heavy imports happen inside the handlers.
+
+On a robot without the simulator (no gymnasium or pymunk) the commands that run it (``demo``, ``benchmark``,
+``train policy``) are left out and the detector's ``--synthetic`` options say what they need; the others work."""
 
 from __future__ import annotations
 
 import argparse
-import importlib
+import importlib.util
 import sys
+
+from hardware import cli as hardware_cli
+from perception import calibration_cli, detector_cli, localization_cli
 
 GROUPS: dict[str, str] = {
     "calibrate": "calibrate the onboard camera (intrinsics, extrinsics, ground regression)",
@@ -13,15 +20,43 @@ GROUPS: dict[str, str] = {
     "eval": "evaluate the detector or the localisation",
 }
 
-# Modules that add subcommands, in help order. Each defines register(groups: dict[str | None, subparsers]).
-COMMAND_MODULES: tuple[str, ...] = (
-    "ssl_blackout_env.demo_cli",
-    "perception.calibration_cli",
-    "perception.localization_cli",
-    "perception.detector_cli",
-    "policies.cli",
-    "hardware.cli",
-)
+SIMULATOR_PACKAGES = ("gymnasium", "pymunk")
+
+
+def simulator_installed() -> bool:
+    """Whether the simulator's packages import here (a robot may have only perception and hardware's)."""
+    try:
+        return all(importlib.util.find_spec(name) is not None for name in SIMULATOR_PACKAGES)
+    except ModuleNotFoundError:
+        return False
+
+
+def rendered_frames(n: int, seed):
+    """The simulator's labelled frames for the detector (``perception.detector_train.SyntheticFrames``)."""
+    if not simulator_installed():
+        raise ValueError(f"rendered frames need the simulator ({', '.join(SIMULATOR_PACKAGES)}) installed")
+    from ssl_blackout_env.synthetic_frames import render_items
+
+    return render_items(n, seed)
+
+
+def registrations() -> list:
+    """Each layer's ``register(groups)``, in help order; without the simulator, not the simulator's ``demo``
+    nor the policies' commands (benchmark, training), which run it."""
+    with_simulator = []
+    if simulator_installed():
+        from policies import cli as policies_cli
+        from ssl_blackout_env import demo_cli
+
+        with_simulator = [demo_cli.register, policies_cli.register]
+    return [
+        *with_simulator[:1],
+        calibration_cli.register,
+        localization_cli.register,
+        lambda groups: detector_cli.register(groups, synthetic_frames=rendered_frames),
+        *with_simulator[1:],
+        hardware_cli.register,
+    ]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -35,14 +70,8 @@ def build_parser() -> argparse.ArgumentParser:
         group = top.add_parser(name, help=help_text, description=help_text)
         groups[name] = group.add_subparsers(dest=f"{name}_command", metavar="WHAT")
         group.set_defaults(func=lambda args, _g=group: (_g.print_help(), 2)[1])
-    for module_name in COMMAND_MODULES:
-        try:
-            module = importlib.import_module(module_name)
-        except ModuleNotFoundError as exc:
-            if exc.name == module_name:
-                continue  # that part of the project is not installed in this checkout
-            raise
-        module.register(groups)
+    for register in registrations():
+        register(groups)
     return parser
 
 

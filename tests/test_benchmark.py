@@ -16,7 +16,7 @@ from policies.benchmark import (
     wilson_interval,
     write_report,
 )
-from ssl_blackout_env.cli import main
+from ssl_blackout.cli import main
 
 
 def test_wilson_interval_known_cases():

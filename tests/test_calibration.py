@@ -287,7 +287,7 @@ def test_custom_field_file(tmp_path):
 
 
 def test_cli_intrinsics_then_extrinsics(tmp_path, undistort_grid, capsys):
-    from ssl_blackout_env.cli import main
+    from ssl_blackout.cli import main
 
     images = tmp_path / "imgs"
     images.mkdir()
@@ -321,7 +321,7 @@ def test_cli_intrinsics_then_extrinsics(tmp_path, undistort_grid, capsys):
 
 
 def test_cli_extrinsics_bad_input_exits_2(tmp_path, capsys):
-    from ssl_blackout_env.cli import main
+    from ssl_blackout.cli import main
 
     cam_path = tmp_path / "camera.yaml"
     save_camera(CAM_TRUE, cam_path)

@@ -334,7 +334,7 @@ def test_video_and_png_strip(tmp_path):
 
 
 def test_demo_command(tmp_path, capsys):
-    from ssl_blackout_env.cli import main
+    from ssl_blackout.cli import main
 
     assert main(["demo", "--task", "grab_ball", "--format", "png", "--out", str(tmp_path), "--seed", "1"]) == 0
     out = capsys.readouterr().out

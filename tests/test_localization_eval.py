@@ -126,7 +126,7 @@ def _write_samples(path, samples):
 
 
 def test_cli_json_and_plot(tmp_path, capsys):
-    from ssl_blackout_env.cli import main
+    from ssl_blackout.cli import main
 
     cam = tmp_path / "camera.yaml"
     save_camera(DEFAULT_CAMERA, cam, include_mount=False)  # no pose: the eval fits it by PnP per fold
@@ -146,7 +146,7 @@ def test_cli_json_and_plot(tmp_path, capsys):
 
 def test_cli_ground_regression_and_bad_csv(tmp_path, capsys):
     from perception.ground_regression import default_regression_path, load_regression
-    from ssl_blackout_env.cli import main
+    from ssl_blackout.cli import main
 
     cam = tmp_path / "camera.yaml"
     save_camera(DEFAULT_CAMERA, cam)

@@ -384,7 +384,7 @@ def test_sim_exit_code_is_1_unless_the_task_succeeded(tmp_path):
 
 
 def test_cli_refuses_without_config_and_bad_config(tmp_path):
-    from ssl_blackout_env.cli import main
+    from ssl_blackout.cli import main
 
     assert main(["run"]) == 2
     bad = tmp_path / "r.toml"
