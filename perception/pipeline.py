@@ -33,7 +33,7 @@ import numpy as np
 
 from perception.camera import CameraModel, load_camera
 from perception.detection import Detection
-from perception.field import BALL, DIVISION_B, ROBOT, BallSpec, FieldGeometry, RobotSpec
+from perception.field import BALL, ROBOT, BallSpec, FieldGeometry, RobotSpec
 from perception.memory import OdometryDelta
 from perception.percept import ObjectClass, Percept
 from perception.tracker import FrameMeasurements, GoalMeasurement, Tracker, TrackerConfig
@@ -55,9 +55,10 @@ class _Locates(Protocol):
 
 @dataclass(frozen=True)
 class PipelineConfig:
-    """Filtering and goal-post settings (metres, pixels)."""
+    """Filtering and goal-post settings (metres, pixels). ``field``: the field played on (no default: the
+    range filter and the goal width depend on it)."""
 
-    field: FieldGeometry = DIVISION_B
+    field: FieldGeometry
     ball: BallSpec = BALL
     robot: RobotSpec = ROBOT
     min_score: float = 0.3
@@ -149,7 +150,7 @@ class PerceptionPipeline:
     ``camera``: the calibrated, mounted camera whose frames are processed (its resolution is the frames');
     ``detector``: anything with ``detect(frame_bgr) -> list[Detection]`` (None: only ``process_detections``);
     ``localizer``: anything with ``locate(Detection) -> Percept | None`` (a ``GroundLocalizer``);
-    ``tracker``: a ``Tracker`` (default: a new one); ``config``: a ``PipelineConfig``.
+    ``tracker``: a ``Tracker`` (default: a new one for the config's field); ``config``: a ``PipelineConfig``.
     """
 
     def __init__(
@@ -158,14 +159,17 @@ class PerceptionPipeline:
         detector: _Detects | None,
         localizer: _Locates,
         tracker: Tracker | None = None,
-        config: PipelineConfig | None = None,
+        *,
+        config: PipelineConfig,
     ) -> None:
         if not isinstance(camera, CameraModel):
             raise ValueError(f"camera must be a CameraModel, got {type(camera).__name__}")
         self.camera = camera
         self.detector = detector
         self.localizer = localizer
-        self.config = config or PipelineConfig()
+        if not isinstance(config, PipelineConfig):
+            raise ValueError(f"config must be a PipelineConfig, got {type(config).__name__}")
+        self.config = config
         self.tracker = tracker if tracker is not None else Tracker(tracker_config_for_field(self.config.field))
         # The floor's horizon is a straight line v = a + b u (pinhole).
         v0, v1 = camera.horizon_row(0.0), camera.horizon_row(1.0)
@@ -177,7 +181,8 @@ class PerceptionPipeline:
         camera_yaml: str | Path,
         model_path: str | Path,
         regression: str | Path | None = None,
-        config: PipelineConfig | None = None,
+        *,
+        config: PipelineConfig,
         tracker_config: TrackerConfig | None = None,
         threads: int | None = None,
         providers: Sequence | None = None,
@@ -197,8 +202,8 @@ class PerceptionPipeline:
             )
         detector = Detector(model_path=model_path, providers=providers, threads=threads)
         localizer = GroundLocalizer(camera, regression=reg)
-        config = config or PipelineConfig()
-        return cls(camera, detector, localizer, Tracker(tracker_config or tracker_config_for_field(config.field)), config)
+        return cls(camera, detector, localizer, Tracker(tracker_config or tracker_config_for_field(config.field)),
+                   config=config)
 
     def reset(self, goal_hint: np.ndarray | None = None) -> None:
         """Start a new episode: forget all tracks (see ``Tracker.reset`` for ``goal_hint``)."""

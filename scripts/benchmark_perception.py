@@ -37,9 +37,10 @@ def rendered_frames(n: int, seed: int):
 
 def bench_pipeline(frames, model: Path | None, threads: int | None) -> dict:
     from perception.camera import DEFAULT_CAMERA
+    from perception.field import DIVISION_B
     from perception.localization import GroundLocalizer
     from perception.memory import OdometryDelta
-    from perception.pipeline import PerceptionPipeline
+    from perception.pipeline import PerceptionPipeline, PipelineConfig
 
     if model is not None:
         from perception.detector import Detector
@@ -47,7 +48,8 @@ def bench_pipeline(frames, model: Path | None, threads: int | None) -> dict:
         det = Detector(model_path=model, threads=threads)
     else:
         det = None
-    pipe = PerceptionPipeline(DEFAULT_CAMERA, det, GroundLocalizer(DEFAULT_CAMERA))
+    pipe = PerceptionPipeline(DEFAULT_CAMERA, det, GroundLocalizer(DEFAULT_CAMERA),
+                              config=PipelineConfig(field=DIVISION_B))  # the field the frames are rendered on
     odom = OdometryDelta(0.01, 0.0, 0.01)
     stages = {"detect": [], "localize": [], "track": [], "total": []}
     t0 = time.perf_counter()

@@ -109,7 +109,7 @@ def collect(args) -> dict:
         from perception.detector import Detector
 
         detector = Detector(model_path=args.model, threads=args.threads)
-    pipe = PerceptionPipeline(camera, None, GroundLocalizer(camera), None, PipelineConfig(field=field))
+    pipe = PerceptionPipeline(camera, None, GroundLocalizer(camera), config=PipelineConfig(field=field))
     ideal = IdealSensor(camera, NoiseModel.zero(), DETECTION_RANGE)
     normals = NormalStream(np.random.default_rng(0))
     dt = 1.0 / 30.0

@@ -158,7 +158,7 @@ class PerceptionObservation:
         cfg = pipeline_config or PipelineConfig(field=env.field, ball=env.ball_spec, robot=env.robot_spec)
         tcfg = tracker_config or tracker_config_for_field(env.field, tracker_config_for(env.noise))
         self.onboard = OnboardStep(
-            PerceptionPipeline(camera, detector, GroundLocalizer(camera, regression=reg), Tracker(tcfg), cfg))
+            PerceptionPipeline(camera, detector, GroundLocalizer(camera, regression=reg), Tracker(tcfg), config=cfg))
         self.last_output: PipelineOutput | None = None
         self.last_frame: np.ndarray | None = None
 
@@ -183,7 +183,7 @@ class PerceptionObservation:
         if parts is not None:
             camera, localizer, tracker, cfg = parts
             self.onboard.pipeline = PerceptionPipeline(camera, shared_detector(self._model, self._threads),
-                                                       localizer, tracker, cfg)
+                                                       localizer, tracker, config=cfg)
 
     def space(self):
         from gymnasium import spaces

@@ -108,7 +108,7 @@ def test_simulator_and_robot_loop_give_bit_identical_observations():
 
     src = mode.pipeline
     pipeline = PerceptionPipeline(src.camera, shared_detector(MODEL, 1), GroundLocalizer(src.camera),
-                                  Tracker(src.tracker.config), src.config)
+                                  Tracker(src.tracker.config), config=src.config)
     link = DryRunLink(CommandLimits())
     robot_obs = []
 

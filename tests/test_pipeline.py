@@ -57,7 +57,7 @@ def det(cls, box, score=0.9) -> Detection:
 
 @pytest.fixture(scope="module")
 def pipeline() -> PerceptionPipeline:
-    return PerceptionPipeline(CAM, None, GroundLocalizer(CAM))
+    return PerceptionPipeline(CAM, None, GroundLocalizer(CAM), config=PipelineConfig(field=DIVISION_B))
 
 
 def test_ball_box_localised_within_tolerance(pipeline):
@@ -98,7 +98,7 @@ def test_goal_cut_off_by_border_measures_one_post(pipeline):
 
 
 def test_filters_reject_impossible_detections():
-    cfg = PipelineConfig(max_range=4.0)
+    cfg = PipelineConfig(field=DIVISION_B, max_range=4.0)
     p = PerceptionPipeline(CAM, None, GroundLocalizer(CAM), config=cfg)
     horizon = p.horizon_at(320)
     far_ball = box_of(sphere([4.5, 0.0]))
@@ -132,7 +132,7 @@ def test_field_boundary_range_rejects_beyond_field():
 
 
 def test_process_detections_tracks_ball_with_odometry():
-    p = PerceptionPipeline(CAM, None, GroundLocalizer(CAM))
+    p = PerceptionPipeline(CAM, None, GroundLocalizer(CAM), config=PipelineConfig(field=DIVISION_B))
     pose = np.array([0.0, 0.0, 0.0])
     ball_f = np.array([1.5, 0.2])
     out = p.process_detections([det(ObjectClass.BALL, box_of(sphere(field_to_robot(ball_f, pose))))], OdometryDelta(), DT)
@@ -149,21 +149,21 @@ def test_process_detections_tracks_ball_with_odometry():
 
 
 def test_bad_input_raises():
-    p = PerceptionPipeline(CAM, None, GroundLocalizer(CAM))
+    p = PerceptionPipeline(CAM, None, GroundLocalizer(CAM), config=PipelineConfig(field=DIVISION_B))
     with pytest.raises(ValueError, match="no detector"):
         p.process(np.zeros((480, 640, 3), np.uint8), OdometryDelta(), DT)
     with pytest.raises(ValueError, match="Detection"):
         p.measure([("ball", 0.9, (1, 2, 3, 4))])
     with pytest.raises(ValueError, match="PipelineConfig.max_range"):
-        PipelineConfig(max_range=-1.0)
+        PipelineConfig(field=DIVISION_B, max_range=-1.0)
     with pytest.raises(ValueError, match="size_ratio_min"):
-        PipelineConfig(size_ratio_min=3.0, size_ratio_max=2.0)
+        PipelineConfig(field=DIVISION_B, size_ratio_min=3.0, size_ratio_max=2.0)
 
     class Fake:
         def detect(self, frame):
             return []
 
-    q = PerceptionPipeline(CAM, Fake(), GroundLocalizer(CAM))
+    q = PerceptionPipeline(CAM, Fake(), GroundLocalizer(CAM), config=PipelineConfig(field=DIVISION_B))
     with pytest.raises(ValueError, match="calibrated for 640x480"):
         q.process(np.zeros((240, 320, 3), np.uint8), OdometryDelta(), DT)
     with pytest.raises(ValueError, match="BGR"):
@@ -175,7 +175,7 @@ def test_oblique_goal_width_constraint_and_tracker_choice():
     width-constrained readings recovers the posts, and the tracker picks it given a rough hint."""
     pose = np.array([3.5, -1.5, 0.9])
     truth = field_to_robot(DIVISION_B.goal_posts(1), pose)
-    p = PerceptionPipeline(CAM, None, GroundLocalizer(CAM))
+    p = PerceptionPipeline(CAM, None, GroundLocalizer(CAM), config=PipelineConfig(field=DIVISION_B))
     located, rejected = p.measure([det(ObjectClass.GOAL, box_of(goal_points_robot(pose)))])
     assert not rejected
     g = located[0].goal
@@ -195,7 +195,7 @@ def test_oblique_goal_width_constraint_and_tracker_choice():
 
 
 def test_truncated_ball_box_completed():
-    p = PerceptionPipeline(CAM, None, GroundLocalizer(CAM))
+    p = PerceptionPipeline(CAM, None, GroundLocalizer(CAM), config=PipelineConfig(field=DIVISION_B))
     # A ball half out of the image on the right: the clipped box's centre would be ~half a diameter inside.
     for xy in ([1.0, -0.458], [1.2, 0.56]):
         full = box_of(sphere(xy))
@@ -220,7 +220,7 @@ def _rendered(seed=3):
 def test_rendered_frame_ground_truth_boxes_give_the_ball():
     scene, frame, boxes = _rendered()
     truth = field_to_robot(scene.ball[:2], scene.ego)
-    p = PerceptionPipeline(CAM, None, GroundLocalizer(CAM))
+    p = PerceptionPipeline(CAM, None, GroundLocalizer(CAM), config=PipelineConfig(field=DIVISION_B))
     out = p.process_detections([b.to_detection() for b in boxes], OdometryDelta(), DT)
     ball = out.percepts_by_slot["ball"]
     assert ball.visible and np.hypot(*(ball.xy - truth)) < 0.02
@@ -235,7 +235,7 @@ def test_rendered_frame_with_shipped_detector_finds_the_ball(tmp_path):
     scene, frame, _ = _rendered()
     truth = field_to_robot(scene.ball[:2], scene.ego)
     save_camera(CAM, tmp_path / "cam.yaml")
-    p = PerceptionPipeline.from_files(tmp_path / "cam.yaml", MODEL, threads=1)
+    p = PerceptionPipeline.from_files(tmp_path / "cam.yaml", MODEL, config=PipelineConfig(field=DIVISION_B), threads=1)
     out = p.process(frame, OdometryDelta(), DT)
     ball = out.percepts_by_slot["ball"]
     assert ball.visible
@@ -247,10 +247,10 @@ def test_from_files_refuses_bad_inputs(tmp_path):
     from perception.camera import CameraFileError, save_camera
 
     with pytest.raises(CameraFileError):
-        PerceptionPipeline.from_files(tmp_path / "missing.yaml", MODEL)
+        PerceptionPipeline.from_files(tmp_path / "missing.yaml", MODEL, config=PipelineConfig(field=DIVISION_B))
     save_camera(CAM, tmp_path / "nomount.yaml", include_mount=False)
     with pytest.raises(CameraFileError, match="mount"):
-        PerceptionPipeline.from_files(tmp_path / "nomount.yaml", MODEL)
+        PerceptionPipeline.from_files(tmp_path / "nomount.yaml", MODEL, config=PipelineConfig(field=DIVISION_B))
     save_camera(CAM, tmp_path / "cam.yaml")
     with pytest.raises(FileNotFoundError, match="detector model"):
-        PerceptionPipeline.from_files(tmp_path / "cam.yaml", tmp_path / "none.onnx")
+        PerceptionPipeline.from_files(tmp_path / "cam.yaml", tmp_path / "none.onnx", config=PipelineConfig(field=DIVISION_B))
