@@ -1,6 +1,9 @@
 """The robot program's configuration: one TOML file -> frozen, validated dataclasses.
 
-See ``hardware/robot.example.toml`` for every key with its meaning. Relative paths are resolved
+Each section is a dataclass whose fields are the section's keys: the field's type, default and metadata
+(range, choices, path kind; ``_key``) are the one statement of what the key accepts, and ``parse_config``
+reads every section from them (the few keys with rules across fields are checked by hand there). See
+``hardware/robot.example.toml`` for every key with its meaning. Relative paths are resolved
 against the directory of the config file. ``load_config`` refuses, with a message naming the key:
 unknown sections or keys, wrong types, out-of-range values, and missing files (camera YAML, detector,
 regression, ONNX policy). Units: metres, seconds, radians (speed limits in m/s and rad/s).
@@ -10,9 +13,9 @@ from __future__ import annotations
 
 import math
 import sys
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import MISSING, dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, get_type_hints
 
 from perception.action import RULE_MAX_KICK_SPEED, CommandLimits
 from perception.field import DIVISION_B, FIELDS, FieldGeometry
@@ -32,6 +35,17 @@ class ConfigError(ValueError):
     """A configuration that cannot be used; the message names the file, section and key."""
 
 
+def _key(default: Any = MISSING, *, lo: float | None = None, hi: float | None = None, lo_open: bool = False,
+         choices: tuple[str, ...] | None = None, path: str | None = None, required: bool = False,
+         exists: bool = True) -> Any:
+    """A dataclass field that is a config key: ``lo``..``hi`` for numbers (``lo_open``: ``lo`` excluded),
+    ``choices`` for strings, for paths the ``path`` kind (``file``, ``dir``, ``any``), whether the key is
+    ``required`` when files are checked and whether the path must ``exist`` then."""
+    meta = {"lo": lo, "hi": hi, "lo_open": lo_open, "choices": choices, "path": path, "required": required,
+            "exists": exists}
+    return field(metadata=meta) if default is MISSING else field(default=default, metadata=meta)
+
+
 @dataclass(frozen=True)
 class CameraConfig:
     """Where frames come from and how the camera is calibrated.
@@ -41,14 +55,15 @@ class CameraConfig:
     ``video`` (``path`` to a video file), ``images`` (``path`` to a folder of images, replayed in name
     order at ``fps``), ``sim`` (frames served by ``hardware.sim_peer``)."""
 
-    calibration: Path | None
-    kind: str = "v4l2"
+    calibration: Path | None = _key(path="file", required=True)
+    kind: str = _key("v4l2", choices=CAMERA_KINDS)
     device: str = "0"
     pipeline: str = ""
     path: Path | None = None
-    width: int = 640
-    height: int = 480
-    fps: float = 30.0
+    """Required for ``video`` (a file) and ``images`` (a directory); read by ``parse_config``."""
+    width: int = _key(640, lo=16, hi=8192)
+    height: int = _key(480, lo=16, hi=8192)
+    fps: float = _key(30.0, lo=0.0, hi=1000.0, lo_open=True)
     fourcc: str = "MJPG"
 
 
@@ -57,13 +72,14 @@ class PerceptionConfig:
     """The detector model (ONNX, or a TensorRT engine where the pipeline supports it) and the optional
     ground-regression file from ``ssl-blackout calibrate``."""
 
-    detector: Path | None
-    regression: Path | None = None
+    detector: Path | None = _key(path="file", required=True)
+    regression: Path | None = _key(None, path="file")
 
 
 @dataclass(frozen=True)
 class PolicyConfig:
-    """``spec`` is ``scripted:<task>`` or the path of an ONNX policy exported by ``ssl-blackout train``."""
+    """``spec`` (key ``model``) is ``scripted:<task>`` or the path of an ONNX policy exported by ``ssl-blackout
+    train``; read by ``parse_config``."""
 
     spec: str
     onnx_path: Path | None = None
@@ -79,14 +95,14 @@ class LinkConfig:
     at ``baud``; ``dry-run``: record only. ``reply_timeout``: seconds without a reply before the watchdog
     stops the robot. ``dribbler_speed``: fraction of full speed when the dribbler is on."""
 
-    kind: str = "dry-run"
+    kind: str = _key("dry-run", choices=LINK_KINDS)
     host: str = "127.0.0.1"
-    port: int = 20011
-    local_port: int = 0
+    port: int = _key(20011, lo=1, hi=65535)
+    local_port: int = _key(0, lo=0, hi=65535)
     device: str = "/dev/ttyTHS1"
-    baud: int = 115200
-    reply_timeout: float = 0.25
-    dribbler_speed: float = 1.0
+    baud: int = _key(115200, lo=300, hi=12_000_000)
+    reply_timeout: float = _key(0.25, lo=0.0, hi=5.0, lo_open=True)
+    dribbler_speed: float = _key(1.0, lo=0.0, hi=1.0)
 
 
 @dataclass(frozen=True)
@@ -94,8 +110,8 @@ class SafetyConfig:
     """``watchdog_timeout``: seconds without a new frame or percept before the stop command;
     ``stop_interval``: period of the stop commands repeated while stopped."""
 
-    watchdog_timeout: float = 0.1
-    stop_interval: float = 0.1
+    watchdog_timeout: float = _key(0.1, lo=0.01, hi=2.0)
+    stop_interval: float = _key(0.1, lo=0.01, hi=1.0)
 
 
 @dataclass(frozen=True)
@@ -103,32 +119,32 @@ class StartConfig:
     """``keyboard`` (Enter starts, ``s`` stops, ``h`` halts), ``udp`` (referee-style text commands on
     ``host``:``port``, see ``hardware.runner.REFEREE_COMMANDS``) or ``immediate`` (no gating: replay)."""
 
-    kind: str = "keyboard"
+    kind: str = _key("keyboard", choices=START_KINDS)
     host: str = "0.0.0.0"
-    port: int = 10010
+    port: int = _key(10010, lo=0, hi=65535)
 
 
 @dataclass(frozen=True)
 class TrialConfig:
-    task: str = "grab_ball"
-    time_limit: float = 30.0
+    task: str = _key("grab_ball", choices=TASKS)
+    time_limit: float = _key(30.0, lo=0.0, hi=600.0, lo_open=True)
     """Seconds from the start signal to the end of the trial."""
-    success_hold: float = 0.2
+    success_hold: float = _key(0.2, lo=0.0, hi=10.0)
     """grab_ball: seconds the ball sensor must stay on with the robot stopped to count as success."""
-    stopped_speed: float = 0.05
+    stopped_speed: float = _key(0.05, lo=0.0, hi=1.0, lo_open=True)
     """grab_ball: translational speed (m/s) below which the robot counts as stopped."""
-    stopped_omega: float = 0.2
+    stopped_omega: float = _key(0.2, lo=0.0, hi=5.0, lo_open=True)
     """grab_ball: turn rate (rad/s) below which the robot counts as stopped."""
     goal_hint: tuple[float, float] | None = None
     """Rough (x, y) of the target goal's centre in the robot frame at the start (m), only used to tell the
-    target goal from the other one; None: the first goal seen is taken as the target."""
+    target goal from the other one; None: the first goal seen is taken as the target. Read by ``parse_config``."""
 
 
 @dataclass(frozen=True)
 class RecordingConfig:
     """``dir``: where each run writes ``frames.avi`` and ``log.jsonl`` (None: no recording)."""
 
-    dir: Path | None = None
+    dir: Path | None = _key(None, path="dir", exists=False)
     video: bool = True
 
 
@@ -137,19 +153,22 @@ class RobotConfig:
     camera: CameraConfig
     perception: PerceptionConfig
     policy: PolicyConfig
+    field: FieldGeometry
+    """The field the robot plays on (the policy's map of lines and defense areas, the pipeline's range)."""
     link: LinkConfig = field(default_factory=LinkConfig)
     limits: CommandLimits = field(default_factory=CommandLimits)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     start: StartConfig = field(default_factory=StartConfig)
     trial: TrialConfig = field(default_factory=TrialConfig)
     recording: RecordingConfig = field(default_factory=RecordingConfig)
-    field: FieldGeometry = DIVISION_B
-    """The field the robot plays on (the policy's map of lines and defense areas, the pipeline's range)."""
     source: Path | None = None
     """The file this configuration was read from."""
 
-    def with_changes(self, **sections: Any) -> "RobotConfig":
-        return replace(self, **sections)
+
+LIMIT_RANGES: dict[str, tuple[float, float]] = {
+    "max_speed": (0.0, 6.0), "max_angular_speed": (0.0, 30.0), "max_kick_speed": (0.0, RULE_MAX_KICK_SPEED)}
+"""[limits]: the accepted range of each ``perception.action.CommandLimits`` field (lower bound excluded);
+the defaults are the dataclass's."""
 
 
 # --- parsing ------------------------------------------------------------------------------------------
@@ -238,6 +257,42 @@ class _Section:
                 raise FileNotFoundError(f"{self.where}: [{self.name}] {key}: no such file or directory: {p}")
         return p
 
+    def read(self, cls: type, base: Path, check_files: bool, given: Mapping[str, Any] | None = None,
+             ranges: Mapping[str, tuple[float, float]] | None = None) -> Any:
+        """An instance of the dataclass ``cls`` from this table: every field is a key, read by its type,
+        default and ``_key`` metadata (``ranges``: (lo, hi], for a dataclass without that metadata); the
+        fields in ``given`` were read by the caller."""
+        given = dict(given or {})
+        hints = get_type_hints(cls)
+        self.check_keys(tuple(f.name for f in fields(cls) if f.init))
+        values = {}
+        for f in fields(cls):
+            if not f.init:
+                continue
+            if f.name in given:
+                values[f.name] = given[f.name]
+                continue
+            m = dict(f.metadata)
+            if ranges is not None and f.name in ranges:
+                m.update(lo=ranges[f.name][0], hi=ranges[f.name][1], lo_open=True)
+            default = None if f.default is MISSING else f.default
+            kind = hints[f.name]
+            if kind is bool:
+                values[f.name] = self.boolean(f.name, default)
+            elif kind is int:
+                values[f.name] = self.integer(f.name, default, m["lo"], m["hi"])
+            elif kind is float:
+                values[f.name] = self.number(f.name, default, m["lo"], m["hi"], lo_open=m["lo_open"])
+            elif kind is str:
+                values[f.name] = self.str(f.name, default, m.get("choices"))
+            elif kind == Path | None:
+                values[f.name] = self.path(f.name, base, required=m.get("required", False) and check_files,
+                                           must_exist=check_files and m.get("exists", True),
+                                           kind=m.get("path") or "file")
+            else:
+                raise TypeError(f"{cls.__name__}.{f.name}: no reader for {kind}; read it by hand")
+        return cls(**values)
+
 
 def parse_config(data: Mapping[str, Any], base_dir: Path, where: str = "config", check_files: bool = True) -> RobotConfig:
     """Validate a parsed TOML document. ``check_files=False`` skips the existence checks (the simulator
@@ -251,35 +306,19 @@ def parse_config(data: Mapping[str, Any], base_dir: Path, where: str = "config",
             raise ConfigError(f"{where}: section [{name}] is required")
 
     c = sec["camera"]
-    c.check_keys(("calibration", "kind", "device", "pipeline", "path", "width", "height", "fps", "fourcc"))
-    kind = c.str("kind", "v4l2", CAMERA_KINDS)
-    fourcc = c.str("fourcc", "MJPG")
-    if len(fourcc) != 4:
-        raise c._err("fourcc", f"must be 4 characters (e.g. MJPG, YUYV), got {fourcc!r}")
-    camera = CameraConfig(
-        calibration=c.path("calibration", base_dir, required=check_files, must_exist=check_files),
-        kind=kind,
-        device=c.str("device", "0"),
-        pipeline=c.str("pipeline", ""),
-        path=c.path("path", base_dir, required=check_files and kind in ("video", "images"), must_exist=check_files,
-                    kind="dir" if kind == "images" else "file"),
-        width=c.integer("width", 640, 16, 8192),
-        height=c.integer("height", 480, 16, 8192),
-        fps=c.number("fps", 30.0, 0.0, 1000.0, lo_open=True),
-        fourcc=fourcc,
-    )
+    kind = c.str("kind", CameraConfig.kind, CAMERA_KINDS)
+    video_or_images = check_files and kind in ("video", "images")
+    camera = c.read(CameraConfig, base_dir, check_files, given={
+        "path": c.path("path", base_dir, required=video_or_images, must_exist=check_files,
+                       kind="dir" if kind == "images" else "file")})
+    if len(camera.fourcc) != 4:
+        raise c._err("fourcc", f"must be 4 characters (e.g. MJPG, YUYV), got {camera.fourcc!r}")
     if kind == "gstreamer" and "appsink" not in camera.pipeline:
         raise c._err("pipeline", "a GStreamer pipeline ending in 'appsink' is required for kind = \"gstreamer\"")
 
-    p = sec["perception"]
-    p.check_keys(("detector", "regression"))
-    perception = PerceptionConfig(
-        detector=p.path("detector", base_dir, required=check_files, must_exist=check_files),
-        regression=p.path("regression", base_dir, required=False, must_exist=check_files),
-    )
+    perception = sec["perception"].read(PerceptionConfig, base_dir, check_files)
 
     t = sec["trial"]
-    t.check_keys(("task", "time_limit", "success_hold", "stopped_speed", "stopped_omega", "goal_hint"))
     hint = t.table.get("goal_hint")
     if hint is not None:
         ok = isinstance(hint, list) and len(hint) == 2 and all(
@@ -287,14 +326,7 @@ def parse_config(data: Mapping[str, Any], base_dir: Path, where: str = "config",
         if not ok:
             raise t._err("goal_hint", f"must be [x, y] in metres (robot frame), got {hint!r}")
         hint = (float(hint[0]), float(hint[1]))
-    trial = TrialConfig(
-        task=t.str("task", "grab_ball", TASKS),
-        time_limit=t.number("time_limit", 30.0, 0.0, 600.0, lo_open=True),
-        success_hold=t.number("success_hold", 0.2, 0.0, 10.0),
-        stopped_speed=t.number("stopped_speed", 0.05, 0.0, 1.0, lo_open=True),
-        stopped_omega=t.number("stopped_omega", 0.2, 0.0, 5.0, lo_open=True),
-        goal_hint=hint,
-    )
+    trial = t.read(TrialConfig, base_dir, check_files, given={"goal_hint": hint})
 
     pol = sec["policy"]
     pol.check_keys(("model",))
@@ -313,46 +345,14 @@ def parse_config(data: Mapping[str, Any], base_dir: Path, where: str = "config",
         policy = PolicyConfig(spec, onnx_path)
 
     lk = sec["link"]
-    lk.check_keys(("kind", "host", "port", "local_port", "device", "baud", "reply_timeout", "dribbler_speed"))
-    link = LinkConfig(
-        kind=lk.str("kind", "dry-run", LINK_KINDS),
-        host=lk.str("host", "127.0.0.1"),
-        port=lk.integer("port", 20011, 1, 65535),
-        local_port=lk.integer("local_port", 0, 0, 65535),
-        device=lk.str("device", "/dev/ttyTHS1"),
-        baud=lk.integer("baud", 115200, 300, 12_000_000),
-        reply_timeout=lk.number("reply_timeout", 0.25, 0.0, 5.0, lo_open=True),
-        dribbler_speed=lk.number("dribbler_speed", 1.0, 0.0, 1.0),
-    )
+    link = lk.read(LinkConfig, base_dir, check_files)
     if link.kind == "udp" and not link.host:
         raise lk._err("host", "must name the robot for kind = \"udp\"")
-
-    lim = sec["limits"]
-    lim.check_keys(("max_speed", "max_angular_speed", "max_kick_speed"))
-    limits = CommandLimits(
-        max_speed=lim.number("max_speed", 2.5, 0.0, 6.0, lo_open=True),
-        max_angular_speed=lim.number("max_angular_speed", 6.0, 0.0, 30.0, lo_open=True),
-        max_kick_speed=lim.number("max_kick_speed", RULE_MAX_KICK_SPEED, 0.0, RULE_MAX_KICK_SPEED, lo_open=True),
-    )
-
-    s = sec["safety"]
-    s.check_keys(("watchdog_timeout", "stop_interval"))
-    safety = SafetyConfig(
-        watchdog_timeout=s.number("watchdog_timeout", 0.1, 0.01, 2.0),
-        stop_interval=s.number("stop_interval", 0.1, 0.01, 1.0),
-    )
-
-    st = sec["start"]
-    st.check_keys(("kind", "host", "port"))
-    start = StartConfig(
-        kind=st.str("kind", "keyboard", START_KINDS),
-        host=st.str("host", "0.0.0.0"),
-        port=st.integer("port", 10010, 0, 65535),
-    )
-
+    limits = sec["limits"].read(CommandLimits, base_dir, check_files, ranges=LIMIT_RANGES)
+    safety = sec["safety"].read(SafetyConfig, base_dir, check_files)
+    start = sec["start"].read(StartConfig, base_dir, check_files)
     r = sec["recording"]
-    r.check_keys(("dir", "video"))
-    recording = RecordingConfig(dir=r.path("dir", base_dir, required=False, must_exist=False), video=r.boolean("video", True))
+    recording = r.read(RecordingConfig, base_dir, check_files)
     if recording.dir is not None and recording.dir.exists() and not recording.dir.is_dir():
         raise r._err("dir", f"exists and is not a directory: {recording.dir}")
 
@@ -365,7 +365,8 @@ def parse_config(data: Mapping[str, Any], base_dir: Path, where: str = "config",
     except ValueError as exc:
         raise ConfigError(f"{where}: [field] {exc}") from None
 
-    return RobotConfig(camera, perception, policy, link, limits, safety, start, trial, recording, field_geometry)
+    return RobotConfig(camera=camera, perception=perception, policy=policy, field=field_geometry, link=link,
+                       limits=limits, safety=safety, start=start, trial=trial, recording=recording)
 
 
 def load_config(path: str | Path, check_files: bool = True) -> RobotConfig:

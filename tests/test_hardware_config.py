@@ -142,3 +142,37 @@ def test_field_section(tmp_path):
     cfg = load_config(write(tmp_path, BASE + '[field]\nlength = 6.0\nwidth = 4.0\n'))
     assert (cfg.field.length, cfg.field.width, cfg.field.goal_width) == (6.0, 4.0, 1.0)
     assert cfg.field.name == "division_b_custom"
+
+
+def test_defaults_are_the_dataclasses():
+    """Every default comes from the section dataclasses (the parser has none of its own)."""
+    from hardware.config import CameraConfig, PerceptionConfig, PolicyConfig, RobotConfig, parse_config
+    from perception.field import DIVISION_B
+
+    cfg = parse_config({}, Path("."), check_files=False)
+    assert cfg == RobotConfig(camera=CameraConfig(None), perception=PerceptionConfig(None),
+                              policy=PolicyConfig("scripted:grab_ball"), field=DIVISION_B)
+
+
+def _ranged_keys():
+    from dataclasses import fields
+
+    from hardware.config import (LIMIT_RANGES, CameraConfig, LinkConfig, SafetyConfig, StartConfig,
+                                 TrialConfig)
+    from perception.action import CommandLimits
+
+    sections = {"camera": CameraConfig, "link": LinkConfig, "safety": SafetyConfig, "start": StartConfig,
+                "trial": TrialConfig}
+    out = [(name, f.name, f.metadata["hi"]) for name, cls in sections.items() for f in fields(cls)
+           if f.metadata.get("hi") is not None]
+    out += [("limits", f.name, LIMIT_RANGES[f.name][1]) for f in fields(CommandLimits)]
+    return out
+
+
+@pytest.mark.parametrize("section,key,hi", _ranged_keys())
+def test_every_ranged_key_refuses_values_above_its_range(tmp_path, section, key, hi):
+    value = int(hi) + 1 if isinstance(hi, int) else hi * 2 + 1
+    body = BASE.replace(f"[{section}]", f"[{section}]\n{key} = {value}") if f"[{section}]" in BASE else \
+        BASE + f"[{section}]\n{key} = {value}\n"
+    with pytest.raises(ConfigError, match=rf"\[{section}\] {key}: must be in"):
+        load_config(write(tmp_path, body))
