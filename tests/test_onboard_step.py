@@ -103,7 +103,7 @@ def test_simulator_and_robot_loop_give_bit_identical_observations():
         if terminated:
             break
     env.close()
-    assert len(sim_obs) > 20 and np.ptp([r.pose[2] for r in replies]) > 0.5  # the robot turned
+    assert len(sim_obs) == 41 and np.ptp([r.pose[2] for r in replies]) > 0.5  # the robot turned
     assert sum(seen) >= 5 and hints and hints[-1] is not None  # the pipeline saw things, the tracker had a hint
 
     src = mode.pipeline
