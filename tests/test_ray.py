@@ -15,12 +15,12 @@ ray = pytest.importorskip("ray", reason='Ray is not installed (pip install -e ".
 from policies import ray_benchmark  # noqa: E402
 from policies.benchmark import BenchmarkConfig, make_env, markdown_table, run_benchmark  # noqa: E402
 from policies.ray_benchmark import connect, run_benchmark_ray  # noqa: E402
-from ssl_blackout_env.cli import main  # noqa: E402
+from ssl_blackout.cli import main  # noqa: E402
 
 
 def test_nothing_imports_ray_unless_asked():
     code = ("import sys; import policies.cli, policies.benchmark, hardware.runner, hardware.cli; "
-            "from ssl_blackout_env.cli import build_parser; build_parser(); "
+            "from ssl_blackout.cli import build_parser; build_parser(); "
             "print('ray' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          cwd=Path(__file__).resolve().parents[1])
