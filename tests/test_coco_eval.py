@@ -1,5 +1,7 @@
 """COCO metrics: perfect predictions, no predictions, hand-computed cases; YOLO label parsing."""
 
+import importlib.util
+
 import numpy as np
 import pytest
 
@@ -11,8 +13,11 @@ GT = [
     (np.array([[0, 0, 200, 100]], float), np.array([2])),
 ]
 SIZES = [(224, 224), (224, 224)]
+needs_coco = pytest.mark.skipif(importlib.util.find_spec("faster_coco_eval") is None,
+                                reason="COCO metrics need faster-coco-eval (the eval extra)")
 
 
+@needs_coco
 def test_perfect_predictions_score_100():
     preds = [Prediction(b, np.full(len(c), 0.9), c) for b, c in GT]
     m = coco_metrics(GT, preds, image_sizes=SIZES)
@@ -22,17 +27,20 @@ def test_perfect_predictions_score_100():
     assert m["APs"] == pytest.approx(100.0) and m["APl"] == pytest.approx(100.0)
 
 
+@needs_coco
 def test_no_predictions_score_zero():
     preds = [Prediction(np.zeros((0, 4)), np.zeros(0), np.zeros(0, int)) for _ in GT]
     m = coco_metrics(GT, preds, image_sizes=SIZES)
     assert m["AP"] == 0.0 and m["AP50"] == 0.0 and m["per_class"]["ball"]["AP"] == 0.0
 
 
+@needs_coco
 def test_wrong_class_scores_zero():
     preds = [Prediction(b, np.full(len(c), 0.9), (c + 1) % 3) for b, c in GT]
     assert coco_metrics(GT, preds, image_sizes=SIZES)["AP"] == 0.0
 
 
+@needs_coco
 def test_half_recall_known_value():
     # Two robots, one found exactly (score 0.9) plus a false positive (0.8): precision 1 up to recall 0.5,
     # so the 101-point interpolated AP is 51/101.
@@ -43,6 +51,7 @@ def test_half_recall_known_value():
     assert m["AR1"] == pytest.approx(50.0)
 
 
+@needs_coco
 def test_iou_between_thresholds_known_value():
     # Prediction shifted so IoU = 40*50 / (2*2500 - 2000)... = 2000/3000 = 0.667: a match at IoU thresholds
     # 0.50, 0.55, 0.60, 0.65 only -> AP = 4/10 of 100, AP50 = 100, AP75 = 0.
@@ -57,6 +66,7 @@ def test_iou_between_thresholds_known_value():
     assert "paper" in format_table(m)
 
 
+@needs_coco
 def test_metric_input_errors():
     with pytest.raises(ValueError, match="ground-truth images"):
         coco_metrics(GT, [], image_sizes=SIZES)

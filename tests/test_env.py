@@ -51,6 +51,7 @@ def test_gymnasium_check_env(env_id):
 
 @pytest.mark.parametrize("env_id", ENV_IDS)
 def test_sb3_check_env(env_id):
+    pytest.importorskip("stable_baselines3", reason="needs stable-baselines3 (the train extra)")
     from stable_baselines3.common.env_checker import check_env
 
     check_env(gym.make(env_id).unwrapped, warn=True)

@@ -347,6 +347,7 @@ def test_train_residual_end_to_end_and_select(tmp_path, capsys):
 
 
 def test_seeded_evaluation_is_repeatable_and_keeps_the_best(tmp_path):
+    pytest.importorskip("stable_baselines3", reason="SeededEvaluation is an SB3 callback (the train extra)")
     from policies.seeded_eval import EvalScore, SeededEvaluation, evaluate_on_seeds
 
     env = _residual_env("grab_ball")

@@ -88,8 +88,8 @@ def ball_box(xy, cam=DEFAULT_CAMERA):
 
 def constant_detector(path: Path, box) -> Path:
     """A real ONNX detector file (the runtime's metadata and output format) whose output is one fixed ball
-    box; the network input is 64x48, i.e. a 640x480 frame scaled by 0.1."""
-    import onnx
+    box; the network input is 64x48, i.e. a 640x480 frame scaled by 0.1. Skips the test without onnx."""
+    onnx = pytest.importorskip("onnx", reason="building a test detector needs onnx (the train extra)")
     from onnx import TensorProto, helper, numpy_helper
 
     from perception.detector import ModelSpec
