@@ -13,7 +13,6 @@ import ast
 import re
 from pathlib import Path
 
-import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 LAYERS = ("perception", "ssl_blackout_env", "policies", "hardware", "ssl_blackout")
@@ -173,8 +172,6 @@ def test_cycle_finder_finds_cycles():
     assert sorted(c for c in strongly_connected_components(graph) if len(c) > 1) == [["a", "b", "c"]]
 
 
-@pytest.mark.xfail(strict=False, reason="policies.onnx_policy <-> policies.residual: broken by the policies/ part of "
-                                        "issue 16, not landed yet")
 def test_no_import_cycles():
     cycles = [c for c in strongly_connected_components(GRAPH) if len(c) > 1]
     assert not cycles, "modules that import each other: " + "; ".join(" <-> ".join(c) for c in cycles)
