@@ -23,9 +23,10 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from perception.field import CHALLENGE_FIELD, FIELDS
+from perception.field import CHALLENGE_FIELD, FIELD_KEYS, FIELDS, get_field
 
 TASKS = ("grab_ball", "empty_goal", "defended_goal")
+RULES_CHOICES = ("2020", "2021", "2022")
 DESCRIPTION = "Run the robot program (camera -> perception -> policy -> robot link) for one trial.\n\n" + "\n\n".join(
     __doc__.split("\n\n")[1:3])
 SIM_WATCHDOG_TIMEOUT = 1.0
@@ -52,9 +53,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sim", action="store_true", help="drive the simulated robot (hardware.sim_peer) instead")
     p.add_argument("--task", choices=TASKS, default=None, help="task of the trial (default: the config's)")
     p.add_argument("--seed", type=int, default=0, help="--sim: the start state's seed")
-    p.add_argument("--field", default=None, choices=sorted(FIELDS),
-                   help="the field (overrides the config's [field]; --sim without --config: challenge_2021, "
-                        "the 4 x 3 m field of the Vision Blackout challenge)")
+    p.add_argument("--field", default=None,
+                   help=f"the field: one of {', '.join(sorted(FIELDS))} or a lab field's .toml file (overrides the "
+                        "config's [field]; --sim without --config: challenge_2021, the 2021 challenge's half field)")
+    p.add_argument("--rules", default=None, choices=RULES_CHOICES,
+                   help="--sim: the rules edition that scores the trial (default: the field's, see docs/env.md)")
     p.add_argument("--replay", type=Path, default=None,
                    help="a recorded run directory, a video file or an image folder (dry-run link)")
     p.add_argument("--detector", type=Path, default=None, help="override the detector model")
@@ -121,7 +124,7 @@ def _load(args: argparse.Namespace):
     field_geometry = cfg.field
     field_name = getattr(args, "field", None)
     if field_name is not None:
-        field_geometry = FIELDS[field_name]
+        field_geometry = get_field(field_name)
     elif args.sim and args.config is None:
         field_geometry = FIELDS[SIM_DEFAULT_FIELD]
     return replace(cfg, trial=trial, policy=policy, safety=safety, link=link, perception=perception,
@@ -149,11 +152,9 @@ def _config_from_recording(directory: Path):
         "limits": summary["limits"],
     }
     if "field" in summary:  # recorded by versions that know the field
-        from hardware.config import FIELD_SIZES
-
         rec = summary["field"]
         name = str(rec.get("name", "division_b")).removesuffix("_custom")
-        data["field"] = {"name": name if name in FIELDS else "division_b", **{k: rec[k] for k in FIELD_SIZES if k in rec}}
+        data["field"] = {**{k: rec[k] for k in FIELD_KEYS if k in rec}, "name": name if name in FIELDS else "division_b"}
     return parse_config(data, directory, where=f"recording {directory}")
 
 
@@ -222,7 +223,8 @@ def run(args: argparse.Namespace, log=_log):
             stack.callback(start.close)
             try:
                 peer = SimPeer(cfg.trial.task, seed=args.seed, referee_port=start.address[1],
-                               trial_time=cfg.trial.time_limit + 1.0, env_kwargs={"field": cfg.field})
+                               trial_time=cfg.trial.time_limit + 1.0,
+                               env_kwargs={"field": cfg.field, "rules": getattr(args, "rules", None)})
             except ModuleNotFoundError as exc:
                 raise ValueError(f"--sim needs the simulator installed (gymnasium, pymunk): {exc}") from exc
             stack.callback(peer.close)

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any, Mapping, get_type_hints
 
 from perception.action import RULE_MAX_KICK_SPEED, CommandLimits
-from perception.field import DIVISION_B, FIELDS, FieldGeometry
+from perception.field import FieldGeometry, field_from_table
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -173,8 +173,6 @@ the defaults are the dataclass's."""
 
 # --- parsing ------------------------------------------------------------------------------------------
 _SECTIONS = ("camera", "perception", "policy", "link", "limits", "safety", "start", "trial", "recording", "field")
-FIELD_SIZES: tuple[str, ...] = ("length", "width", "goal_width", "goal_depth", "defense_width", "defense_depth",
-                                "boundary_width")
 
 
 class _Section:
@@ -356,14 +354,10 @@ def parse_config(data: Mapping[str, Any], base_dir: Path, where: str = "config",
     if recording.dir is not None and recording.dir.exists() and not recording.dir.is_dir():
         raise r._err("dir", f"exists and is not a directory: {recording.dir}")
 
-    fd = sec["field"]
-    fd.check_keys(("name",) + FIELD_SIZES)
-    base = FIELDS[fd.str("name", DIVISION_B.name, tuple(FIELDS))]
-    sizes = {k: fd.number(k, getattr(base, k), 0.0, 30.0, lo_open=True) for k in FIELD_SIZES if fd.has(k)}
     try:
-        field_geometry = replace(base, name=base.name if not sizes else f"{base.name}_custom", **sizes)
+        field_geometry = field_from_table(sec["field"].table, f"{where}: [field]")
     except ValueError as exc:
-        raise ConfigError(f"{where}: [field] {exc}") from None
+        raise ConfigError(str(exc)) from None
 
     return RobotConfig(camera=camera, perception=perception, policy=policy, field=field_geometry, link=link,
                        limits=limits, safety=safety, start=start, trial=trial, recording=recording)

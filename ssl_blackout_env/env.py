@@ -19,6 +19,8 @@ from perception.observation import Proprioception
 from perception.percept import Percept
 from ssl_blackout_env.obs_modes import load_obs_mode
 from ssl_blackout_env.physics import PhysicsConfig, World
+from ssl_blackout_env.rules import check_edition
+from ssl_blackout_env.scenarios import scenario_start
 from ssl_blackout_env.scene import Scene
 from ssl_blackout_env.sensor import DETECTION_RANGE, IdealSensor, NoiseModel, NormalStream
 from ssl_blackout_env.tasks import StartState, Task, make_task
@@ -55,6 +57,8 @@ class SSLBlackoutEnv(gym.Env):
         sensor_range: float = DETECTION_RANGE,
         robot_spec: RobotSpec = ROBOT,
         ball_spec: BallSpec = BALL,
+        rules: str | None = None,
+        early_end: bool = False,
     ) -> None:
         super().__init__()
         # A copy: a Task holds the state of one trial, and one kwargs dict may build several envs.
@@ -95,7 +99,10 @@ class SSLBlackoutEnv(gym.Env):
         self.robot_spec, self.ball_spec = robot_spec, ball_spec
         self.metadata = {**type(self).metadata, "render_fps": self.control_hz}
 
-        self.task.bind(self.field, robot_spec, ball_spec)
+        if rules is not None:
+            check_edition(rules)
+        self.task.bind(self.field, robot_spec, ball_spec, rules, early_end)
+        self.rules = self.task.rules
         self.world = World(self.field, self.physics, robot_spec, ball_spec)
         self.sensor = IdealSensor(self.camera, noise, sensor_range, robot_spec, ball_spec)
         self._normals = NormalStream(np.random.default_rng(0))
@@ -120,10 +127,16 @@ class SSLBlackoutEnv(gym.Env):
     # --- Gymnasium API --------------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Start a trial. ``options={"start": StartState(...)}`` places everything as given instead of
-        sampling it from the task."""
+        sampling it from the task; ``options={"scenario": {...}}`` starts from one entry of a scenario file
+        (``ssl_blackout_env.scenarios``: field-frame positions, validated against this env's field)."""
         super().reset(seed=seed)
         self._normals.reset(self.np_random)
         start = (options or {}).get("start")
+        scenario = (options or {}).get("scenario")
+        if start is not None and scenario is not None:
+            raise ValueError("reset options 'start' and 'scenario' exclude each other")
+        if scenario is not None:
+            start = scenario_start(scenario, self.task.name, self.field, self.robot_spec, self.ball_spec)
         if start is None:
             start = self.task.sample_start(self.np_random)
         elif not isinstance(start, StartState):
@@ -220,9 +233,13 @@ class SSLBlackoutEnv(gym.Env):
         t = self.task
         info = {
             "points": t.points,
+            "max_points": t.rules.max_points,
+            "criteria": t.criteria(),
+            "rules": t.rules.edition,
             "success": success,
             "failure": failure,
             "elapsed": self.elapsed,
+            "trial_time": self.elapsed,
             "ball_on_dribbler": self.world.ball_held,
             "touched": t.touched,
             "touched_with_dribbler": t.touched_with_dribbler,

@@ -379,24 +379,26 @@ class _Static:
 @lru_cache(maxsize=16)
 def _static_geometry(fg: FieldGeometry, cfg_key: tuple) -> _Static:
     room_margin, room_height, circle_segments, goal_style = cfg_key
-    hl, hw = fg.half_length, fg.half_width
-    bw, t, h = fg.boundary_width, fg.wall_thickness, fg.wall_height
-    bx, by = hl + bw, hw + bw  # boundary wall inner face
-    rx, ry = bx + t + room_margin, by + t + room_margin
+    hl = fg.half_length
+    t, h = fg.wall_thickness, fg.wall_height
+    inner = fg.boundary()  # CCW, the boundary wall's inner face (a half field: behind the halfway line too)
+    (bx, by), (bx0, _) = inner[:2].tolist()
+    rx, ry, rx0 = bx + t + room_margin, by + t + room_margin, bx0 - t - room_margin
 
-    def floor_rect(x, y):
-        return np.array([[[x, y, 0.0], [-x, y, 0.0], [-x, -y, 0.0], [x, -y, 0.0]]])
+    def floor_rect(x0, x1, y):
+        return np.array([[[x1, y, 0.0], [x0, y, 0.0], [x0, -y, 0.0], [x1, -y, 0.0]]])
 
     lines = [_quad_strip(a, b, fg.line_width) for a, b in fg.field_lines()]
-    ang = np.linspace(0.0, 2 * math.pi, circle_segments + 1)
+    arc0, arc1 = fg.center_arc()
+    ang = np.linspace(arc0, arc1, circle_segments + 1)
     r_in, r_out = fg.center_circle_radius - fg.line_width / 2, fg.center_circle_radius + fg.line_width / 2
     ring = []
     for a0, a1 in zip(ang[:-1], ang[1:]):
         c0, s0, c1, s1 = math.cos(a0), math.sin(a0), math.cos(a1), math.sin(a1)
         ring.append([[r_out * c0, r_out * s0, 0], [r_out * c1, r_out * s1, 0], [r_in * c1, r_in * s1, 0], [r_in * c0, r_in * s0, 0]])
     floor_layers = [
-        ("room_floor", floor_rect(rx, ry)),
-        ("carpet", floor_rect(bx, by)),
+        ("room_floor", floor_rect(rx0, rx, ry)),
+        ("carpet", floor_rect(bx0, bx, by)),
         ("line", np.concatenate([np.array(lines), np.array(ring, dtype=float)])),
     ]
 
@@ -411,13 +413,12 @@ def _static_geometry(fg: FieldGeometry, cfg_key: tuple) -> _Static:
             normals.append(nrm if inward else -nrm)
         return np.array(quads, dtype=float), np.array(normals)
 
-    inner = fg.boundary()  # CCW
-    room = np.array([[rx, ry], [-rx, ry], [-rx, -ry], [rx, -ry]])
+    room = np.array([[rx, ry], [rx0, ry], [rx0, -ry], [rx, -ry]])
     lower = min(0.8, room_height / 2)
     room_lo, room_n = vertical_quads(room, 0.0, lower, True)
     room_hi, _ = vertical_quads(room, lower, room_height, True)
     bnd, bnd_n = vertical_quads(inner, 0.0, h, True)
-    outer = inner * np.array([(bx + t) / bx, (by + t) / by])
+    outer = inner + t * np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]])
     tops = np.array(
         [[[*inner[i], h], [*inner[(i + 1) % 4], h], [*outer[(i + 1) % 4], h], [*outer[i], h]] for i in range(4)], dtype=float
     )
@@ -433,7 +434,7 @@ def _static_geometry(fg: FieldGeometry, cfg_key: tuple) -> _Static:
     g, d = fg.goal_width / 2, fg.goal_depth
     black_out = goal_style == "white_inside_black_outside"
     outside = "goal_black" if black_out else "goal_white"
-    for side in (1, -1):
+    for side in fg.goal_sides:
         # side walls end at the back wall's inner face, so the three boxes touch but do not overlap
         xa, xb = sorted((side * hl, side * (hl + d)))
         xc, xd = sorted((side * (hl + d), side * (hl + d + t)))
@@ -790,7 +791,7 @@ class OnboardRenderer:
         # solids and their ground truth
         gts: list[dict] = []
         solids: list[_Solid] = []
-        for side in (1, -1):
+        for side in fg.goal_sides:
             gc = fg.goal_center(side)
             gts.append({"cls": ObjectClass.GOAL, "ground": gc, "parts": []})
             gi = len(gts) - 1

@@ -209,17 +209,18 @@ class World:
 
     def _add_walls(self, space: pymunk.Space, static: pymunk.Body) -> None:
         f = self.field
-        # Boundary: four thick boxes whose inner faces are the boundary wall's inner face.
-        hx, hy = f.half_length + f.boundary_width, f.half_width + f.boundary_width
+        # Boundary: four thick boxes whose inner faces are the boundary wall's inner face (on a half field
+        # the wall behind the halfway line too); the goals' walls only where the field has a goal.
+        (hx, hy), (lx, _) = f.boundary()[:2].tolist()
         t = 0.5
         boxes = [
             ((hx, -hy - t), (hx + t, -hy - t), (hx + t, hy + t), (hx, hy + t)),
-            ((-hx - t, -hy - t), (-hx, -hy - t), (-hx, hy + t), (-hx - t, hy + t)),
-            ((-hx, hy), (hx, hy), (hx, hy + t), (-hx, hy + t)),
-            ((-hx, -hy - t), (hx, -hy - t), (hx, -hy), (-hx, -hy)),
+            ((lx - t, -hy - t), (lx, -hy - t), (lx, hy + t), (lx - t, hy + t)),
+            ((lx, hy), (hx, hy), (hx, hy + t), (lx, hy + t)),
+            ((lx, -hy - t), (hx, -hy - t), (hx, -hy), (lx, -hy)),
         ]
         r = f.wall_thickness / 2
-        for side in (1, -1):
+        for side in f.goal_sides:
             for a, b in f.goal_walls(side):
                 ax, ay, bx, by = float(a[0]), float(a[1]), float(b[0]), float(b[1])
                 seg = pymunk.Segment(static, (ax, ay), (bx, by), r)

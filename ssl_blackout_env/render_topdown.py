@@ -1,7 +1,7 @@
 """Top-down view of the field (RGB uint8), drawn from the same geometry constants as the physics.
 
 Image frame: field x to the right, field y up; ``px_per_m`` pixels per metre; the image covers the field
-plus the boundary margin. Headless (OpenCV drawing only).
+(a half field: from the wall behind the halfway line to the wall behind the goal) plus the boundary margin. Headless (OpenCV drawing only).
 """
 
 from __future__ import annotations
@@ -42,10 +42,9 @@ class TopDownRenderer:
         self.camera = camera
         self.px_per_m = float(px_per_m)
         self.fov = FieldOfView(camera, max_range)
-        hx = field.half_length + field.boundary_width
-        hy = field.half_width + field.boundary_width
-        self._hx, self._hy = hx, hy
-        self.width = int(math.ceil(2 * hx * self.px_per_m))
+        (x1, hy), (x0, _) = field.boundary()[:2].tolist()
+        self._x0, self._hy = x0, hy
+        self.width = int(math.ceil((x1 - x0) * self.px_per_m))
         self.height = int(math.ceil(2 * hy * self.px_per_m))
         self._background = self._draw_field()
         self._fov_polygon = self._fov_outline()
@@ -53,7 +52,7 @@ class TopDownRenderer:
     def to_px(self, xy: np.ndarray) -> np.ndarray:
         """Field (x, y) points (..., 2) -> fixed-point pixel coordinates (int32, ``_SHIFT`` fraction bits)."""
         xy = np.asarray(xy, dtype=float)
-        u = (xy[..., 0] + self._hx) * self.px_per_m
+        u = (xy[..., 0] - self._x0) * self.px_per_m
         v = (self._hy - xy[..., 1]) * self.px_per_m
         return np.round(np.stack([u, v], axis=-1) * _S).astype(np.int32)
 
@@ -61,7 +60,7 @@ class TopDownRenderer:
         f = self.field
         img = np.empty((self.height, self.width, 3), dtype=np.uint8)
         img[:] = DARK
-        inner = np.array([[-f.half_length, -f.half_width], [f.half_length, f.half_width]])
+        inner = np.array([[f.x_min, -f.half_width], [f.x_max, f.half_width]])
         margin = 0.25
         outer = inner + np.array([[-margin, -margin], [margin, margin]])
         a, b = self.to_px(outer)
@@ -70,9 +69,12 @@ class TopDownRenderer:
         for p, q in f.field_lines():
             cv2.line(img, tuple(self.to_px(p)), tuple(self.to_px(q)), WHITE, lw, cv2.LINE_AA, _SHIFT)
         c = self.to_px(np.zeros(2))
-        cv2.circle(img, tuple(c), round(f.center_circle_radius * self.px_per_m * _S), WHITE, lw, cv2.LINE_AA, _SHIFT)
+        r = round(f.center_circle_radius * self.px_per_m * _S)
+        a0, a1 = (math.degrees(a) for a in f.center_arc())
+        # image y points down: the arc's angles flip sign
+        cv2.ellipse(img, tuple(c), (r, r), 0.0, -a1, -a0, WHITE, lw, cv2.LINE_AA, _SHIFT)
         ww = max(1, round(f.wall_thickness * self.px_per_m))
-        for side in (1, -1):
+        for side in f.goal_sides:
             for p, q in f.goal_walls(side):
                 cv2.line(img, tuple(self.to_px(p)), tuple(self.to_px(q)), GOAL_COLOR, ww, cv2.LINE_AA, _SHIFT)
         corners = self.to_px(f.boundary())

@@ -1,10 +1,11 @@
-"""The three Vision Blackout tasks (2020/2021 technical-challenge rules), by name."""
+"""The Vision Blackout tasks (scored by the 2020-2022 technical-challenge rules, ``ssl_blackout_env.rules``), by name."""
 
 from __future__ import annotations
 
 from ssl_blackout_env.tasks.base import (
     FAIL_BALL_LEFT_FIELD,
     FAIL_GOAL_NOT_KICKED,
+    FAIL_IDLE,
     FAIL_ROBOT_IN_DEFENSE_AREA,
     FAIL_ROBOT_LEFT_FIELD,
     RewardConfig,
@@ -43,4 +44,5 @@ __all__ = [
     "FAIL_ROBOT_LEFT_FIELD",
     "FAIL_ROBOT_IN_DEFENSE_AREA",
     "FAIL_GOAL_NOT_KICKED",
+    "FAIL_IDLE",
 ]

@@ -1,8 +1,9 @@
-"""Task base: start-state sampling, the rules' points, success, failure and the shaped reward.
+"""Task base: start-state sampling, the rules' points, the trial's end, success and the shaped reward.
 
 A task is composed with the physics world by the env (panda-gym style): the world owns actuation and
-contacts, the task reads the world's state after each control step and scores it. All positions are in
-the field frame (m), the target goal at ``x = target_side * field.length / 2``.
+contacts, the task reads the world's state after each control step and scores it by the rules edition it
+was bound with (``ssl_blackout_env.rules``). All positions are in the field frame (m), the target goal at
+``x = target_side * field.length / 2``.
 """
 
 from __future__ import annotations
@@ -13,11 +14,15 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from perception.field import BALL, ROBOT, BallSpec, FieldGeometry, RobotSpec
+from ssl_blackout_env.rules import STILL_OMEGA, STILL_SPEED, Rules, default_edition, rules_for
 
+# Ends of a trial that are not a success. The rules' own: a goal that was not kicked (2021 stage 3) and
+# 10 s without moving (2022 stage 1). The others are the ``early_end`` training option's, not the rules'.
+FAIL_GOAL_NOT_KICKED = "goal_not_kicked"
+FAIL_IDLE = "idle"
 FAIL_BALL_LEFT_FIELD = "ball_left_field"
 FAIL_ROBOT_LEFT_FIELD = "robot_left_field"
 FAIL_ROBOT_IN_DEFENSE_AREA = "robot_in_defense_area"
-FAIL_GOAL_NOT_KICKED = "goal_not_kicked"
 
 
 @dataclass(frozen=True)
@@ -93,12 +98,18 @@ class TaskStep:
 
 
 class Task:
-    """Base class. Subclasses set ``name`` and implement ``sample_start`` and ``_score``."""
+    """Base class. Subclasses set ``name`` and implement ``sample_start``, ``_outcome`` and ``_terms``.
+
+    ``bind`` gives the task its field and rules (``ssl_blackout_env.rules.Rules``; default: the field's
+    edition). ``early_end=True`` (a training option, not the rules) also ends a trial when the ball or the
+    robot leaves the field lines or, in the scoring tasks, the robot enters a defense area.
+    """
 
     name: str = "task"
     stage: int = 0
     reward_terms: tuple[str, ...] = ()
-    defense_area_fails: bool = False
+    scores_defense_zones: bool = False
+    """The robot entering a (counting) defense zone costs a point (the scoring tasks)."""
 
     def __init__(self, reward: RewardConfig | None = None, start_margin: float = 0.3, min_ball_distance: float = 0.5) -> None:
         if not (math.isfinite(start_margin) and start_margin >= 0):
@@ -111,6 +122,8 @@ class Task:
         self.field: FieldGeometry | None = None
         self.robot_spec: RobotSpec = ROBOT
         self.ball_spec: BallSpec = BALL
+        self.rules: Rules | None = None
+        self.early_end = False
         self.target_side = 1
         self._clear()
 
@@ -125,34 +138,68 @@ class Task:
         self.ball_entered_defense_area = False
         self.ball_entered_goal = False
         self.robot_entered_defense_area = False
+        self.stopped_with_ball = False
         self.kicked_since_touch = False
+        self.time = 0.0
+        self.moved = False
+        self.still_for = 0.0
         self._prev: tuple[float, float, float] | None = None
 
-    def bind(self, field: FieldGeometry, robot_spec: RobotSpec, ball_spec: BallSpec) -> None:
+    def bind(self, field: FieldGeometry, robot_spec: RobotSpec, ball_spec: BallSpec, rules: "Rules | str | None" = None,
+             early_end: bool = False) -> None:
+        """The field, the specs and the rules (a ``Rules``, an edition such as ``"2021"``, or None: the
+        field's default edition) the task scores by."""
         self.field, self.robot_spec, self.ball_spec = field, robot_spec, ball_spec
         self._front = robot_spec.front_distance
+        if rules is None:
+            rules = default_edition(field, self.name)
+        if isinstance(rules, str):
+            rules = rules_for(rules, self.name)
+        if not isinstance(rules, Rules) or rules.task != self.name:
+            raise ValueError(f"rules must be an edition or the Rules of {self.name}, got {rules!r}")
+        if not isinstance(early_end, bool):
+            raise ValueError(f"early_end must be True or False, got {early_end!r}")
+        self.rules = rules
+        self.early_end = early_end
 
     def reset(self, world, start: StartState) -> None:
         """Start a trial (the world is already placed at ``start``)."""
         self._clear()
+        if start.target_side not in self.field.goal_sides:
+            raise ValueError(f"target_side {start.target_side} has no goal on field {self.field.name!r}")
         self.target_side = start.target_side
         self._goal = (start.target_side * self.field.half_length, 0.0)
+        self._goal_sides = self.rules.goal_sides(self.field, start.target_side)
+        self._zone_sides = self.rules.zone_sides(self.field, start.target_side)
         self._prev = self._potentials(world)
+
+    def criteria(self) -> dict[str, bool]:
+        """Each rule criterion of this task's stage and whether it is met so far."""
+        return {}
 
     # --- sampling helpers --------------------------------------------------------------------------------
     def sample_start(self, rng: np.random.Generator) -> StartState:
         raise NotImplementedError
 
+    def _sample_side(self, rng: np.random.Generator) -> int:
+        """The target goal: either at random, or the one goal of a half field (the draw is made either way)."""
+        side = 1 if rng.random() < 0.5 else -1
+        return side if side in self.field.goal_sides else 1
+
     def _uniform_point(self, rng: np.random.Generator, margin: float, x_sign: int = 0) -> tuple[float, float]:
+        """A point ``margin`` inside the field lines; ``x_sign`` +1/-1: on that half of a two-goal field."""
         f = self.field
         hx, hy = f.half_length - margin, f.half_width - margin
-        x = float(rng.uniform(0.0 if x_sign else -hx, hx))
-        if x_sign:
-            x *= x_sign
+        if f.goals == 1:
+            x = float(rng.uniform(margin, hx))
+        else:
+            x = float(rng.uniform(0.0 if x_sign else -hx, hx))
+            if x_sign:
+                x *= x_sign
         return x, float(rng.uniform(-hy, hy))
 
     def _outside_defense_areas(self, xy: tuple[float, float], margin: float) -> bool:
-        return not (bool(self.field.in_defense_area(xy, 1, margin)) or bool(self.field.in_defense_area(xy, -1, margin)))
+        return not any(bool(self.field.in_defense_area(xy, side, margin)) for side in self.field.goal_sides)
 
     # --- scoring ---------------------------------------------------------------------------------------------
     def _potentials(self, world) -> tuple[float, float, float]:
@@ -168,13 +215,13 @@ class Task:
         d_goal = math.hypot(bx - self._goal[0], by - self._goal[1])
         return d_ball, cos_b, d_goal
 
-    def robot_in_defense_area(self, x: float, y: float) -> bool:
-        """Whether the robot's (circular) footprint overlaps either defense area."""
+    def robot_in_defense_area(self, x: float, y: float, sides: tuple[int, ...] | None = None) -> bool:
+        """Whether the robot's (circular) footprint overlaps a defense area (of ``sides``, default all)."""
         f = self.field
         r = self.robot_spec.radius
         y_lo, y_hi = -f.defense_width / 2, f.defense_width / 2
         ddy = max(y_lo - y, 0.0, y - y_hi)
-        for side in (1, -1):
+        for side in f.goal_sides if sides is None else sides:
             x_lo, x_hi = sorted((side * f.half_length, side * (f.half_length - f.defense_depth)))
             ddx = max(x_lo - x, 0.0, x - x_hi)
             if ddx * ddx + ddy * ddy < r * r:
@@ -185,6 +232,7 @@ class Task:
         """Score the control step that the world just made."""
         f = self.field
         points_before = self.points
+        self.time += dt
         if world.touched_step:
             if not self.touched:
                 self.touched = True
@@ -200,23 +248,24 @@ class Task:
                 self.points += 1
         if world.kicked_step:
             self.kicked_since_touch = True
-        failure = None
-        bx, by = world.ball_x, world.ball_y
-        rb = self.ball_spec.radius
-        goal = self._check_goal(world)
-        if goal is not True and (abs(bx) > f.half_length + rb or abs(by) > f.half_width + rb):
-            failure = FAIL_BALL_LEFT_FIELD
-        rr = self.robot_spec.radius
-        if abs(world.robot_x) > f.half_length + rr or abs(world.robot_y) > f.half_width + rr:
-            failure = failure or FAIL_ROBOT_LEFT_FIELD
-        if self.defense_area_fails and self.robot_in_defense_area(world.robot_x, world.robot_y):
-            if not self.robot_entered_defense_area:
-                self.robot_entered_defense_area = True
-                self.points -= 1
-            failure = failure or FAIL_ROBOT_IN_DEFENSE_AREA
-        success = False
-        if failure is None:
-            success, failure = self._outcome(world, goal)
+        if world.robot_speed >= STILL_SPEED or abs(world.robot_omega) >= STILL_OMEGA:
+            self.moved = True
+            self.still_for = 0.0
+        elif self.moved:
+            self.still_for += dt
+        # The penalty counts once per trial, like every other criterion (docs/env.md).
+        if self.scores_defense_zones and not self.robot_entered_defense_area \
+                and self.robot_in_defense_area(world.robot_x, world.robot_y, self._zone_sides):
+            self.robot_entered_defense_area = True
+            self.points -= 1
+        goal = self._goal_side(world)
+        success, failure = self._outcome(world, goal)
+        if not success and failure is None:
+            idle = self.rules.idle_end
+            if idle is not None and self.moved and self.still_for >= idle - 1e-9:
+                failure = FAIL_IDLE
+            elif self.early_end:
+                failure = self._early_failure(world, goal)
         pot = self._potentials(world)
         terms = self._terms(pot, world, dt)
         self._prev = pot
@@ -227,11 +276,32 @@ class Task:
         terms["failure"] = w.failure if failure is not None else 0.0
         return TaskStep(terms, success, failure)
 
-    def _check_goal(self, world) -> bool | None:
-        """True when the ball is in the target goal, False in the other goal, None elsewhere."""
+    def _early_failure(self, world, goal: int | None) -> str | None:
+        """The ``early_end`` training option's ends (not the rules): the ball (unless in a goal) or the
+        robot past the field lines, the robot in a defense area (scoring tasks)."""
+        f = self.field
+        rb, rr = self.ball_spec.radius, self.robot_spec.radius
+        if goal is None and not f.in_field((world.ball_x, world.ball_y), rb):
+            return FAIL_BALL_LEFT_FIELD
+        if not f.in_field((world.robot_x, world.robot_y), rr):
+            return FAIL_ROBOT_LEFT_FIELD
+        if self.scores_defense_zones and self.robot_in_defense_area(world.robot_x, world.robot_y):
+            return FAIL_ROBOT_IN_DEFENSE_AREA
         return None
 
-    def _outcome(self, world, goal: bool | None) -> tuple[bool, str | None]:
+    def _goal_side(self, world) -> int | None:
+        """The side of the goal the ball has fully entered (the whole ball behind the goal line), else None."""
+        f = self.field
+        rb = self.ball_spec.radius
+        if abs(world.ball_y) >= f.goal_width / 2:
+            return None
+        for side in f.goal_sides:
+            x = world.ball_x * side
+            if f.half_length + rb < x <= f.half_length + f.goal_depth:
+                return side
+        return None
+
+    def _outcome(self, world, goal: int | None) -> tuple[bool, str | None]:
         raise NotImplementedError
 
     def _terms(self, pot: tuple[float, float, float], world, dt: float) -> dict[str, float]:

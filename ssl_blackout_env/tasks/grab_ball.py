@@ -14,7 +14,9 @@ class GrabBall(Task):
     the robot has stopped (speed below ``stop_speed`` m/s and turn rate below ``stop_omega`` rad/s).
 
     Points (rules, stage 1): first touch +1, first touch with the dribbler +1, stopped with the ball on the
-    dribbler at the end +1 (awarded on success). Failure: the ball or the robot leaves the field.
+    dribbler at the end +1 (awarded on success, which ends the trial: the team stops a run when its robot
+    has stopped with the ball). The 2022 rules also end the trial after 10 s without moving once the robot
+    has moved (failure ``idle``).
 
     Reward terms: ``approach`` (per metre the dribbler centre gets closer to the ball), ``face`` (per unit
     increase of the cosine of the ball's bearing), ``points``, ``time``, ``success``, ``failure``
@@ -33,7 +35,7 @@ class GrabBall(Task):
         self.stop_omega = float(stop_omega)
 
     def sample_start(self, rng: np.random.Generator) -> StartState:
-        side = 1 if rng.random() < 0.5 else -1
+        side = self._sample_side(rng)
         for _ in range(1000):
             rx, ry = self._uniform_point(rng, self.start_margin)
             bx, by = self._uniform_point(rng, self.start_margin)
@@ -45,9 +47,14 @@ class GrabBall(Task):
     def _outcome(self, world, goal):
         stopped = world.robot_speed < self.stop_speed and abs(world.robot_omega) < self.stop_omega
         if world.ball_held and stopped:
+            self.stopped_with_ball = True
             self.points += 1
             return True, None
         return False, None
+
+    def criteria(self) -> dict[str, bool]:
+        return {"touched": self.touched, "touched_with_dribbler": self.touched_with_dribbler,
+                "stopped_with_ball": self.stopped_with_ball}
 
     def _terms(self, pot, world, dt):
         w = self.reward

@@ -10,12 +10,13 @@ from ssl_blackout_env.tasks.base import StartState, Task
 
 
 class ScoreEmptyGoal(Task):
-    """Random robot pose and ball, a designated target goal; success when the ball enters the target goal.
+    """Random robot pose and ball, a designated target goal; success when the ball has fully entered a goal
+    that counts (the target goal in 2021, either goal in 2020 and 2022), which ends the trial.
 
-    Points (rules, stages 2 and 3): first touch +1, first touch with the dribbler +1, ball enters the target
-    goal's defense area +1 (once), ball enters the goal +1, robot enters a defense area -1. Failure: the
-    robot's footprint overlaps a defense area, the ball (unless in the target goal) or the robot leaves the
-    field.
+    Points (rules, stages 2 and 3, each once per trial): first touch +1, first touch with the dribbler +1,
+    the ball enters a counting defense zone +1 (the target's in 2021, any in 2020/2022), the ball enters a
+    counting goal +1, the robot's footprint enters a counting defense zone -1. Entering the defense zone
+    does not end the trial, nor does leaving the field lines (walls stop robot and ball).
 
     Reward terms: ``approach`` (per metre the dribbler centre gets closer to the ball), ``face``,
     ``ball_progress`` (per metre the ball gets closer to the target goal centre), ``points``, ``time``,
@@ -25,10 +26,10 @@ class ScoreEmptyGoal(Task):
     name = "score_empty_goal"
     stage = 2
     reward_terms = ("approach", "face", "ball_progress", "points", "time", "success", "failure")
-    defense_area_fails = True
+    scores_defense_zones = True
 
     def sample_start(self, rng: np.random.Generator) -> StartState:
-        side = 1 if rng.random() < 0.5 else -1
+        side = self._sample_side(rng)
         return self._sample(rng, side, robot_half=0)
 
     def _sample(self, rng: np.random.Generator, side: int, robot_half: int, defenders=()) -> StartState:
@@ -50,25 +51,19 @@ class ScoreEmptyGoal(Task):
             return StartState(robot=(rx, ry, th), ball=(bx, by), target_side=side, defenders=tuple(defenders))
         raise RuntimeError("could not sample a start state; the field is too small for the margins")
 
-    def _check_goal(self, world):
+    def _ball_in_counting_zone(self, x: float, y: float) -> bool:
         f = self.field
-        x = world.ball_x * self.target_side
-        if f.half_length < x <= f.half_length + f.goal_depth and abs(world.ball_y) < f.goal_width / 2:
-            return True
-        if f.half_length < -x <= f.half_length + f.goal_depth and abs(world.ball_y) < f.goal_width / 2:
-            return False
-        return None
-
-    def _in_target_defense_area(self, x: float, y: float) -> bool:
-        f = self.field
-        xs = x * self.target_side
-        return f.half_length - f.defense_depth <= xs <= f.half_length and abs(y) <= f.defense_width / 2
+        for side in self._zone_sides:
+            xs = x * side
+            if f.half_length - f.defense_depth <= xs <= f.half_length and abs(y) <= f.defense_width / 2:
+                return True
+        return False
 
     def _outcome(self, world, goal):
-        if not self.ball_entered_defense_area and self._in_target_defense_area(world.ball_x, world.ball_y):
+        if not self.ball_entered_defense_area and self._ball_in_counting_zone(world.ball_x, world.ball_y):
             self.ball_entered_defense_area = True
             self.points += 1
-        if goal:
+        if goal is not None and goal in self._goal_sides:
             return self._goal_scored(world)
         return False, None
 
@@ -77,6 +72,11 @@ class ScoreEmptyGoal(Task):
             self.ball_entered_goal = True
             self.points += 1
         return True, None
+
+    def criteria(self) -> dict[str, bool]:
+        return {"touched": self.touched, "touched_with_dribbler": self.touched_with_dribbler,
+                "ball_entered_defense_area": self.ball_entered_defense_area, "ball_entered_goal": self.ball_entered_goal,
+                "robot_entered_defense_area": self.robot_entered_defense_area}
 
     def _terms(self, pot, world, dt):
         w = self.reward
