@@ -64,11 +64,11 @@ class TrueStateController:
 
     def _avoid_defense_areas(self, env, vx: float, vy: float) -> tuple[float, float]:
         """Field-frame velocity with the part towards a nearby defense area removed (scoring tasks)."""
-        if not env.task.defense_area_fails:
+        if not env.task.scores_defense_zones:
             return vx, vy
         f, w = env.field, env.world
         clearance = env.robot_spec.radius + 0.15
-        for side in (1, -1):
+        for side in f.goal_sides:
             x_lo, x_hi = sorted((side * f.half_length, side * (f.half_length - f.defense_depth)))
             qx = min(max(w.robot_x, x_lo), x_hi)
             qy = min(max(w.robot_y, -f.defense_width / 2), f.defense_width / 2)
@@ -109,13 +109,15 @@ def _point_segment_distance(p, a, b) -> float:
     return math.hypot(px - ax - t * vx, py - ay - t * vy)
 
 
-def run_episode(env_id: str, seed: int, controller: str = "scripted", record: bool = True, max_steps: int | None = None):
-    """One episode; returns (frames, summary dict)."""
+def run_episode(env_id: str, seed: int, controller: str = "scripted", record: bool = True, max_steps: int | None = None,
+                rules: str | None = None, field: str | None = None):
+    """One episode (``rules`` and ``field``: None for the env's defaults); returns (frames, summary dict)."""
     import gymnasium as gym
 
     import ssl_blackout_env  # noqa: F401  (registers the ids)
 
-    env = gym.make(env_id, render_mode="rgb_array" if record else None)
+    kwargs = {k: v for k, v in (("rules", rules), ("field", field)) if v is not None}
+    env = gym.make(env_id, render_mode="rgb_array" if record else None, **kwargs)
     try:
         obs, info = env.reset(seed=seed)
         ctrl = TrueStateController()
@@ -143,6 +145,7 @@ def run_episode(env_id: str, seed: int, controller: str = "scripted", record: bo
             "success": info["success"],
             "failure": info["failure"],
             "points": info["points"],
+            "rules": info["rules"],
             "return": total,
             "truncated": truncated,
         }
@@ -152,16 +155,20 @@ def run_episode(env_id: str, seed: int, controller: str = "scripted", record: bo
 
 
 def demo(task: str = "all", out: str = "demo", seed: int = 0, controller: str = "scripted", fmt: str = "gif",
-         max_steps: int | None = None) -> list[dict]:
-    """Run the demo episodes, write ``<out>/<task>.<fmt>`` (gif, mp4 or png strip); returns the summaries."""
+         max_steps: int | None = None, rules: str | None = None, field: str | None = None) -> list[dict]:
+    """Run the demo episodes, write ``<out>/<task>.<fmt>`` (gif, mp4 or png strip); returns the summaries.
+    ``task="all"`` with ``rules``: the tasks that edition has a stage of."""
     from pathlib import Path
 
     from ssl_blackout_env import ENV_IDS
+    from ssl_blackout_env.rules import STAGES, check_edition
     from ssl_blackout_env.video import png_strip, write_video
 
     ids = {t: eid for eid, t in ENV_IDS.items()}
+    if rules is not None:
+        check_edition(rules)
     if task == "all":
-        chosen = list(ENV_IDS)
+        chosen = [eid for eid, t in ENV_IDS.items() if rules is None or t in STAGES[rules]]
     elif task in ids:
         chosen = [ids[task]]
     elif task in ENV_IDS:
@@ -175,7 +182,7 @@ def demo(task: str = "all", out: str = "demo", seed: int = 0, controller: str = 
     out_dir = Path(out)
     summaries = []
     for env_id in chosen:
-        frames, summary = run_episode(env_id, seed, controller, max_steps=max_steps)
+        frames, summary = run_episode(env_id, seed, controller, max_steps=max_steps, rules=rules, field=field)
         name = ENV_IDS[env_id]
         if fmt == "png":
             path = png_strip(frames, out_dir / f"{name}.png")
@@ -189,7 +196,7 @@ def demo(task: str = "all", out: str = "demo", seed: int = 0, controller: str = 
 
 
 def _handler(args: argparse.Namespace) -> int:
-    summaries = demo(args.task, args.out, args.seed, args.controller, args.format, args.max_steps)
+    summaries = demo(args.task, args.out, args.seed, args.controller, args.format, args.max_steps, args.rules, args.field)
     print(f"{'env id':34s} {'outcome':32s} {'points':>6s} {'time s':>7s} {'return':>8s}  file")
     for s in summaries:
         if s["success"]:
@@ -215,6 +222,10 @@ def register(groups) -> None:
     p.add_argument("--controller", choices=("scripted", "random"), default="scripted")
     p.add_argument("--format", choices=("gif", "mp4", "png"), default="gif", help="gif (default), mp4 (needs imageio-ffmpeg) or png strip")
     p.add_argument("--max-steps", type=int, default=None, help="stop an episode after this many steps")
+    p.add_argument("--field", default=None,
+                   help="field name or a lab field's .toml (default: the env's, division_b)")
+    p.add_argument("--rules", default=None, choices=("2020", "2021", "2022"),
+                   help="rules edition (default: the field's, see docs/env.md)")
     p.set_defaults(func=_handler)
 
 

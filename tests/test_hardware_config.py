@@ -94,10 +94,11 @@ EXTRA_REFUSED = [
     ("[recording]\nvideo = \"yes\"", ConfigError, "true or false"),
     ("[recording]\nsize = 3", ConfigError, "unknown key(s) 'size' in [recording]"),
     ("limits = 3", ConfigError, "[limits] must be a table"),
-    ("[field]\nname = \"moon\"", ConfigError, "[field] name: must be one of"),
-    ("[field]\nlength = 0", ConfigError, "[field] length: must be in (0.0"),
-    ("[field]\ngoal_width = 7.0", ConfigError, "[field] FieldGeometry.goal_width"),
-    ("[field]\nlines = 2", ConfigError, "unknown key(s) 'lines' in [field]"),
+    ("[field]\nname = \"moon\"", ConfigError, "[field]: name: must be one of"),
+    ("[field]\nlength = 0", ConfigError, "[field]: length: must be a number in (0, 30]"),
+    ("[field]\ngoal_width = 7.0", ConfigError, "[field]: FieldGeometry.goal_width"),
+    ("[field]\ngoals = 3", ConfigError, "[field]: goals: must be 1 (a half field) or 2"),
+    ("[field]\nlines = 2", ConfigError, "[field]: unknown key(s) 'lines'"),
 ]
 
 
@@ -138,7 +139,9 @@ def test_recording_dir_that_is_a_file(tmp_path):
 def test_field_section(tmp_path):
     assert load_config(write(tmp_path, BASE)).field.name == "division_b"
     cfg = load_config(write(tmp_path, BASE + '[field]\nname = "challenge_2021"\n'))
-    assert (cfg.field.name, cfg.field.length, cfg.field.goal_width) == ("challenge_2021", 4.0, 0.7)
+    assert (cfg.field.name, cfg.field.length, cfg.field.goal_width, cfg.field.goals) == ("challenge_2021", 6.0, 0.7, 1)
+    cfg = load_config(write(tmp_path, BASE + '[field]\nname = "challenge_2021"\nwidth = 3.5\n'))
+    assert (cfg.field.name, cfg.field.width, cfg.field.goals) == ("challenge_2021_custom", 3.5, 1)
     cfg = load_config(write(tmp_path, BASE + '[field]\nlength = 6.0\nwidth = 4.0\n'))
     assert (cfg.field.length, cfg.field.width, cfg.field.goal_width) == (6.0, 4.0, 1.0)
     assert cfg.field.name == "division_b_custom"

@@ -27,7 +27,7 @@ def segments_cross(p, q, a, b) -> bool:
 
 
 def wall_lines(field):
-    lines = [(tuple(a), tuple(b)) for side in (1, -1) for a, b in field.goal_walls(side)]
+    lines = [(tuple(a), tuple(b)) for side in field.goal_sides for a, b in field.goal_walls(side)]
     c = field.boundary()
     lines += [(tuple(c[i]), tuple(c[(i + 1) % 4])) for i in range(4)]
     return lines
@@ -65,21 +65,22 @@ def test_fast_ball_never_passes_through_walls(field):
     """Property test: 6.5 m/s balls from random poses aimed at random wall points never cross a wall."""
     rng = np.random.default_rng(0)
     lines = wall_lines(field)
-    hx, hy = field.half_length + field.boundary_width, field.half_width + field.boundary_width
+    (hx, hy), (x0, _) = field.boundary()[:2].tolist()  # a half field: x0 = -0.3 behind the halfway line
     r = 0.0215
     w = World(field)
     for case in range(120):
         a, b = lines[rng.integers(len(lines))]
         target = np.array(a) + rng.uniform(0, 1) * (np.array(b) - np.array(a))
-        start = np.array([rng.uniform(-hx + 0.1, hx - 0.1), rng.uniform(-hy + 0.1, hy - 0.1)])
-        if field.in_goal(start, 1) or field.in_goal(start, -1) or np.linalg.norm(target - start) < 0.2:
+        start = np.array([rng.uniform(x0 + 0.1, hx - 0.1), rng.uniform(-hy + 0.1, hy - 0.1)])
+        if any(field.in_goal(start, side) for side in field.goal_sides) or np.linalg.norm(target - start) < 0.2:
             continue
         if any(abs(_cross(p, q, start)) / math.dist(p, q) < 0.06
                and np.dot(start - np.array(p), np.array(q) - np.array(p)) > 0
                and np.dot(start - np.array(q), np.array(p) - np.array(q)) > 0 for p, q in lines):
             continue  # starting on a wall
         v = (target - start) / np.linalg.norm(target - start) * 6.5
-        w.reset((0.0, -hy + 0.12, 0.0) if start[1] > 0 else (0.0, hy - 0.12, 0.0), tuple(start), ball_velocity=tuple(v))
+        xr = (x0 + hx) / 2
+        w.reset((xr, -hy + 0.12, 0.0) if start[1] > 0 else (xr, hy - 0.12, 0.0), tuple(start), ball_velocity=tuple(v))
         prev = (w.ball_x, w.ball_y)
         for _ in range(60):
             w.step(RobotCommand(), 1 / 120)
@@ -87,7 +88,7 @@ def test_fast_ball_never_passes_through_walls(field):
             for p, q in lines:
                 assert not segments_cross(prev, now, p, q), f"case {case}: ball crossed wall {p}-{q}"
             # Contacts are found after at most one substep of travel (max_ball_travel = 0.02 m) of overlap.
-            assert abs(now[0]) <= hx - r + 0.025 and abs(now[1]) <= hy - r + 0.025
+            assert x0 + r - 0.025 <= now[0] <= hx - r + 0.025 and abs(now[1]) <= hy - r + 0.025
             prev = now
 
 
