@@ -1,11 +1,12 @@
-"""Success-rate benchmark of a policy on the three tasks.
+"""Benchmark of a policy on the tasks, scored by a rules edition (``ssl_blackout_env.rules``).
 
 For every task, ``episodes`` seeded trials (trial ``i`` resets the env with ``seed + i``, so every policy
 faces the same start states) run in worker processes; each trial records success, the time to success
-(the env's ``info["elapsed"]``, s), the rules' points, and why it ended. The summary per task holds the
-success rate with its Wilson 95 % interval, the median and 90th-percentile time to success, the mean
-points, and the failure reasons. ``rank`` orders policies by the challenge's rule: more points first,
-then the shorter time.
+(the env's ``info["elapsed"]``, s), the rules' points and their maximum, and why it ended. The summary per
+task holds the mean points (of the maximum), the success rate with its Wilson 95 % interval, the median and
+90th-percentile time to success, and the failure reasons. ``rank`` orders policies by the challenge's rule:
+more points first, then the shorter time. ``run_scenarios`` runs the starts of a scenario file instead
+(``ssl_blackout_env.scenarios``), each ``repeats`` times.
 """
 
 from __future__ import annotations
@@ -23,6 +24,10 @@ import numpy as np
 
 from perception.field import CHALLENGE_FIELD
 from policies.scripted import TASK_NAMES, canonical_task
+
+_ENV_TASK: dict[str, str] = {"grab_ball": "grab_ball", "empty_goal": "score_empty_goal",
+                             "defended_goal": "score_defended_goal", "move_to_point": "move_to_point"}
+"""A benchmark task name -> the env's task name."""
 
 ENV_IDS: dict[str, str] = {
     "grab_ball": "SSLBlackout/GrabBall-v0",
@@ -110,6 +115,8 @@ class TrialResult:
     points: float
     outcome: str
     steps: int
+    max_points: float | None = None
+    scenario: str | None = None
 
 
 def _failure_reason(info: dict[str, Any], terminated: bool, truncated: bool) -> str:
@@ -140,17 +147,20 @@ def load_noise_model(path: str | Path):
 
 
 def make_env(task: str, obs_mode: str, field_name: str, noise: bool | None = None, noise_model: str | None = None,
-             reward=None):
+             reward=None, rules: str | None = None, early_end: bool = False):
     """The env of ``task``; ``noise`` switches the observation noise (None: the env's default),
-    ``noise_model`` names a noise-model JSON file to use instead of the shipped one and ``reward`` (a
-    ``ssl_blackout_env.tasks.RewardConfig``) replaces the default reward weights."""
+    ``noise_model`` names a noise-model JSON file to use instead of the shipped one, ``reward`` (a
+    ``ssl_blackout_env.tasks.RewardConfig``) replaces the default reward weights, ``rules`` is the rules
+    edition (None: the field's) and ``early_end`` the training option of the old early ends (not the rules)."""
     import gymnasium as gym
 
     import ssl_blackout_env  # noqa: F401  (registers the ids)
     from ssl_blackout_env import ENV_IDS as TASK_OF_ID
     from ssl_blackout_env.tasks import TASKS
 
-    kwargs: dict[str, Any] = {"obs_mode": obs_mode, "field": field_name}
+    kwargs: dict[str, Any] = {"obs_mode": obs_mode, "field": field_name, "rules": rules}
+    if early_end:
+        kwargs["early_end"] = True
     if reward is not None:
         kwargs["task"] = TASKS[TASK_OF_ID[ENV_IDS[task]]](reward=reward)
     if noise_model is not None:
@@ -161,9 +171,10 @@ def make_env(task: str, obs_mode: str, field_name: str, noise: bool | None = Non
     return gym.make(ENV_IDS[task], **kwargs)
 
 
-def run_trial(env, policy: Policy, task: str, seed: int) -> TrialResult:
-    """Run one trial of ``policy`` in ``env`` reset with ``seed``."""
-    obs, info = env.reset(seed=seed)
+def run_trial(env, policy: Policy, task: str, seed: int, scenario: dict | None = None) -> TrialResult:
+    """Run one trial of ``policy`` in ``env`` reset with ``seed`` (and from ``scenario``, a scenario file's
+    entry, if given)."""
+    obs, info = env.reset(seed=seed, options=None if scenario is None else {"scenario": scenario})
     policy.reset()
     steps = 0
     terminated = truncated = False
@@ -183,6 +194,8 @@ def run_trial(env, policy: Policy, task: str, seed: int) -> TrialResult:
         points=float(info.get("points", 0.0)),
         outcome=outcome,
         steps=steps,
+        max_points=info.get("max_points"),
+        scenario=None if scenario is None else scenario.get("name"),
     )
 
 
@@ -195,19 +208,21 @@ class _Job:
     field_name: str
     noise: bool | None
     noise_model: str | None = None
+    rules: str | None = None
+    scenario: dict | None = None
 
 
 _WORKER_CACHE: dict[tuple, tuple[Any, Policy]] = {}
 
 
 def _run_job(job: _Job) -> TrialResult:
-    key = (job.spec, job.task, job.obs_mode, job.field_name, job.noise, job.noise_model)
+    key = (job.spec, job.task, job.obs_mode, job.field_name, job.noise, job.noise_model, job.rules)
     if key not in _WORKER_CACHE:
         _WORKER_CACHE.clear()
-        env = make_env(job.task, job.obs_mode, job.field_name, job.noise, job.noise_model)
+        env = make_env(job.task, job.obs_mode, job.field_name, job.noise, job.noise_model, rules=job.rules)
         _WORKER_CACHE[key] = (env, load_policy(job.spec, job.task, job.field_name))
     env, policy = _WORKER_CACHE[key]
-    return run_trial(env, policy, job.task, job.seed)
+    return run_trial(env, policy, job.task, job.seed, job.scenario)
 
 
 def _worker_init() -> None:
@@ -229,6 +244,7 @@ def summarise(results: Sequence[TrialResult]) -> dict[str, Any]:
     points = np.array([r.points for r in results], dtype=float)
     lo, hi = wilson_interval(k, n)
     reasons = Counter(r.outcome for r in results if not r.success)
+    max_points = next((r.max_points for r in results if r.max_points is not None), None)
     return {
         "episodes": n,
         "successes": k,
@@ -238,6 +254,8 @@ def summarise(results: Sequence[TrialResult]) -> dict[str, Any]:
         "p90_time_s": float(np.percentile(times, 90)) if times.size else None,
         "mean_time_s": float(times.mean()) if times.size else None,
         "mean_points": float(points.mean()) if n else 0.0,
+        "max_points": max_points,
+        "points_fraction": float(points.mean()) / max_points if n and max_points else None,
         "total_points": float(points.sum()),
         "failure_reasons": dict(sorted(reasons.items(), key=lambda kv: (-kv[1], kv[0]))),
         "seeds": [r.seed for r in results],
@@ -264,6 +282,8 @@ class BenchmarkConfig:
     episodes: int = 100
     obs_mode: str = "state"
     field_name: str = CHALLENGE_FIELD
+    rules: str | None = None
+    """The rules edition; None: the field's (``ssl_blackout_env.rules.default_edition``)."""
     seed: int = 0
     workers: int = 0
     """0: one process per CPU core; 1: run in this process."""
@@ -289,7 +309,16 @@ class BenchmarkConfig:
             raise ValueError(f"BenchmarkConfig.seed must be a non-negative integer, got {self.seed!r}")
         from perception.field import get_field
 
-        get_field(self.field_name)
+        field = get_field(self.field_name)
+        if self.rules is not None:
+            from ssl_blackout_env.rules import rules_for
+
+            for task in tasks:
+                rules_for(self.rules, _ENV_TASK[task])
+        from ssl_blackout_env.rules import default_edition
+
+        for task in tasks:
+            default_edition(field, _ENV_TASK[task])
         if self.noise_model is not None:
             load_noise_model(self.noise_model)
         for spec in self.policies:  # fail early on missing files
@@ -304,44 +333,22 @@ def run_benchmark(
 ) -> dict[str, Any]:
     """Run every policy x task of ``config``; returns the report (see ``write_report`` for its files)."""
     jobs = trial_jobs(config)
-    workers = config.workers or (os.cpu_count() or 1)
-    workers = min(workers, len(jobs))
     results: dict[tuple[str, str], list[TrialResult]] = {}
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(jobs), desc="trials", unit="trial", dynamic_ncols=True)
 
     def collect(job: _Job, res: TrialResult) -> None:
         results.setdefault((job.spec, job.task), []).append(res)
         if on_result is not None:
             on_result(res)
-        if bar is not None:
-            bar.update(1)
 
-    try:
-        if workers <= 1:
-            for job in jobs:
-                collect(job, _run_job(job))
-        else:
-            ctx = mp.get_context("spawn")
-            with ctx.Pool(workers, initializer=_worker_init) as pool:
-                # Keep one policy x task per worker chunk so the env and policy are built once per chunk.
-                chunk = max(1, min(16, config.episodes // (2 * workers) or 1))
-                for job, res in zip(jobs, pool.imap(_run_job, jobs, chunksize=chunk)):
-                    collect(job, res)
-    finally:
-        if bar is not None:
-            bar.close()
-        _WORKER_CACHE.clear()
+    _run_jobs(jobs, config.workers, config.episodes, progress, collect)
     return build_report(config, results)
 
 
 def trial_jobs(config: BenchmarkConfig) -> list[_Job]:
     """The trials of ``config``, policy by policy, task by task, seed by seed."""
     return [
-        _Job(spec, task, config.seed + i, config.obs_mode, config.field_name, config.noise, config.noise_model)
+        _Job(spec, task, config.seed + i, config.obs_mode, config.field_name, config.noise, config.noise_model,
+             config.rules)
         for spec in config.policies
         for task in config.tasks
         for i in range(config.episodes)
@@ -350,6 +357,10 @@ def trial_jobs(config: BenchmarkConfig) -> list[_Job]:
 
 def build_report(config: BenchmarkConfig, results: dict[tuple[str, str], list[TrialResult]]) -> dict[str, Any]:
     """The report of ``config`` from its trial results, keyed by (policy spec, task), in any order."""
+    from perception.field import get_field
+    from ssl_blackout_env.rules import default_edition
+
+    field = get_field(config.field_name)
     report: dict[str, Any] = {
         "config": {
             "policies": list(config.policies),
@@ -357,6 +368,7 @@ def build_report(config: BenchmarkConfig, results: dict[tuple[str, str], list[Tr
             "episodes": config.episodes,
             "obs_mode": config.obs_mode,
             "field": config.field_name,
+            "rules": {t: config.rules or default_edition(field, _ENV_TASK[t]) for t in config.tasks},
             "seed": config.seed,
             "noise": config.noise,
             "noise_model": config.noise_model,
@@ -379,27 +391,133 @@ def build_report(config: BenchmarkConfig, results: dict[tuple[str, str], list[Tr
     return report
 
 
+def _run_jobs(jobs: list[_Job], workers: int, per_group: int, progress: bool,
+              collect: Callable[[_Job, TrialResult], None]) -> None:
+    """Run ``jobs`` (in worker processes unless ``workers`` is 1), calling ``collect`` with each result."""
+    workers = workers or (os.cpu_count() or 1)
+    workers = min(workers, len(jobs))
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(jobs), desc="trials", unit="trial", dynamic_ncols=True)
+    try:
+        if workers <= 1:
+            for job in jobs:
+                collect(job, _run_job(job))
+                if bar is not None:
+                    bar.update(1)
+        else:
+            ctx = mp.get_context("spawn")
+            with ctx.Pool(workers, initializer=_worker_init) as pool:
+                # Keep one policy x task per worker chunk so the env and policy are built once per chunk.
+                chunk = max(1, min(16, per_group // (2 * workers) or 1))
+                for job, res in zip(jobs, pool.imap(_run_job, jobs, chunksize=chunk)):
+                    collect(job, res)
+                    if bar is not None:
+                        bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+        _WORKER_CACHE.clear()
+
+
+# ---------------------------------------------------------------------------------------------- scenarios
+def run_scenarios(spec: str, path: "str | Path", repeats: int = 3, obs_mode: str = "state", seed: int = 0,
+                  workers: int = 0, noise: bool | None = None, noise_model: str | None = None,
+                  progress: bool = True) -> dict[str, Any]:
+    """Run every scenario of the file at ``path`` ``repeats`` times with policy ``spec`` (repeat ``i`` resets
+    with ``seed + i``: the seed varies the sensor noise, not the start). The whole file is validated first.
+
+    Returns ``{"scenarios": [{"name", "task", "trials", "mean_points", "max_points", "success_rate",
+    "median_time_s"}, ...], "stages": {task: {"trials", "total_points", "mean_points", "max_points"}}}``
+    (``max_points``: the most points one trial can earn; a stage's total is what the competition ranks by)
+    plus ``"config"``."""
+    from ssl_blackout_env.scenarios import load_scenarios
+
+    if not (isinstance(repeats, int) and repeats >= 1):
+        raise ValueError(f"repeats must be a positive integer, got {repeats!r}")
+    if obs_mode not in OBS_MODES:
+        raise ValueError(f"unknown obs mode {obs_mode!r}; choose one of {list(OBS_MODES)}")
+    sf = load_scenarios(path)
+    for task in sf.tasks():
+        resolve_policy_path(spec, task)
+    jobs = [
+        _Job(spec, s.task, seed + i, obs_mode, sf.field_spec, noise, noise_model, sf.edition(s.task), entry)
+        for s, entry in zip(sf.scenarios, sf.entries)
+        for i in range(repeats)
+    ]
+    per_scenario: dict[str, list[TrialResult]] = {}
+
+    def collect(job: _Job, res: TrialResult) -> None:
+        per_scenario.setdefault(job.scenario["name"], []).append(res)
+
+    _run_jobs(jobs, workers, repeats, progress, collect)
+    rows = []
+    for s in sf.scenarios:
+        trials = per_scenario[s.name]
+        summary = summarise(trials)
+        rows.append({"name": s.name, "task": s.task, "trials": summary["episodes"],
+                     "mean_points": summary["mean_points"], "max_points": summary["max_points"],
+                     "success_rate": summary["success_rate"], "median_time_s": summary["median_time_s"]})
+    stages: dict[str, dict[str, Any]] = {}
+    for task in sf.tasks():
+        trials = [r for s in sf.scenarios if s.task == task for r in per_scenario[s.name]]
+        total = float(sum(r.points for r in trials))
+        stages[task] = {"trials": len(trials), "total_points": total, "mean_points": total / len(trials),
+                        "max_points": next((r.max_points for r in trials if r.max_points is not None), None)}
+    return {
+        "config": {"policy": spec, "scenarios": sf.path, "field": sf.field.name,
+                   "rules": {t: sf.edition(t) for t in sf.tasks()}, "repeats": repeats, "obs_mode": obs_mode,
+                   "seed": seed},
+        "scenarios": rows,
+        "stages": stages,
+    }
+
+
+def scenarios_table(report: dict[str, Any]) -> str:
+    """The scenario report as markdown: one row per scenario, then one per stage."""
+    cfg = report["config"]
+    lines = [f"Policy `{cfg['policy']}`, `{cfg['scenarios']}` on `{cfg['field']}`, rules "
+             + ", ".join(f"{t} {e}" for t, e in cfg["rules"].items()) + f", {cfg['obs_mode']} mode.", "",
+             "| scenario | task | trials | mean points (of max) | success | median time (s) |", "|---|---|---:|---:|---:|---:|"]
+    for r in report["scenarios"]:
+        lines.append(f"| {r['name']} | {r['task']} | {r['trials']} | {_points(r['mean_points'], r['max_points'])} "
+                     f"| {100 * r['success_rate']:.0f} % | {_fmt(r['median_time_s'])} |")
+    lines += ["", "| stage | trials | total points | mean points (of max) |", "|---|---:|---:|---:|"]
+    for task, st in report["stages"].items():
+        lines.append(f"| {task} | {st['trials']} | {st['total_points']:g} | {_points(st['mean_points'], st['max_points'])} |")
+    return "\n".join(lines) + "\n"
+
+
+def _points(mean: float, most: float | None) -> str:
+    return f"{mean:.2f}" if not most else f"{mean:.2f} / {most:g} ({100 * mean / most:.0f} %)"
+
+
 # ---------------------------------------------------------------------------------------------- output
 def _fmt(v: float | None, digits: int = 1) -> str:
     return "-" if v is None else f"{v:.{digits}f}"
 
 
 def markdown_table(report: dict[str, Any]) -> str:
-    """One row per policy x task: success rate (95 % CI), median / p90 time, mean points, failures."""
+    """One row per policy x task: mean points (of the maximum), success rate (95 % CI), median / p90 time,
+    failures."""
     mode = report["config"]["obs_mode"]
     lines = [
-        "| policy | task | obs mode | success | 95 % CI | median time (s) | p90 time (s) | mean points | failures |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| policy | task | rules | obs mode | mean points (of max) | success | 95 % CI | median time (s) | p90 time (s) | failures |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for task in report["config"]["tasks"]:
         for label in report["ranking"][task]:
             s = report["results"][label][task]
             lo, hi = s["ci95"]
             failures = ", ".join(f"{k} {v}" for k, v in s["failure_reasons"].items()) or "-"
+            rules = report["config"].get("rules", {}).get(task, "-")
             lines.append(
-                f"| {label} | {task} | {mode} | {100 * s['success_rate']:.0f} % ({s['successes']}/{s['episodes']}) "
+                f"| {label} | {task} | {rules} | {mode} | {_points(s['mean_points'], s.get('max_points'))} "
+                f"| {100 * s['success_rate']:.0f} % ({s['successes']}/{s['episodes']}) "
                 f"| {100 * lo:.0f}-{100 * hi:.0f} % | {_fmt(s['median_time_s'])} | {_fmt(s['p90_time_s'])} "
-                f"| {s['mean_points']:.2f} | {failures} |"
+                f"| {failures} |"
             )
     return "\n".join(lines) + "\n"
 
@@ -447,5 +565,12 @@ def write_report(report: dict[str, Any], out_dir: Path) -> dict[str, Path]:
     return paths
 
 
-def expand_tasks(task: str) -> tuple[str, ...]:
-    return TASK_NAMES if task == "all" else (canonical_task(task),)
+def expand_tasks(task: str, rules: str | None = None) -> tuple[str, ...]:
+    """``"all"``: every task (with ``rules``: those the edition has a stage of); else the one task."""
+    if task != "all":
+        return (canonical_task(task),)
+    if rules is None:
+        return TASK_NAMES
+    from ssl_blackout_env.rules import STAGES, check_edition
+
+    return tuple(t for t in TASK_NAMES if _ENV_TASK[t] in STAGES[check_edition(rules)])

@@ -13,12 +13,17 @@ from perception.field import CHALLENGE_FIELD
 def _benchmark(args: argparse.Namespace) -> int:
     from policies.benchmark import BenchmarkConfig, expand_tasks, markdown_table, run_benchmark, write_report
 
+    if args.scenarios is not None:
+        return _benchmark_scenarios(args)
+    if args.repeats is not None:
+        raise ValueError("--repeats goes with --scenarios (use --episodes otherwise)")
     config = BenchmarkConfig(
         policies=tuple(args.policy or ["scripted"]),
-        tasks=expand_tasks(args.task),
+        tasks=expand_tasks(args.task, args.rules),
         episodes=args.episodes,
         obs_mode=args.obs_mode,
-        field_name=args.field,
+        field_name=args.field or CHALLENGE_FIELD,
+        rules=args.rules,
         seed=args.seed,
         workers=args.workers,
         noise=None if args.noise is None else args.noise == "on",
@@ -42,6 +47,25 @@ def _benchmark(args: argparse.Namespace) -> int:
     return 0
 
 
+def _benchmark_scenarios(args: argparse.Namespace) -> int:
+    from policies.benchmark import run_scenarios, scenarios_table
+
+    for flag, value in (("--field", args.field), ("--rules", args.rules), ("--out", args.out), ("--ray", args.ray)):
+        if value is not None:
+            raise ValueError(f"{flag} does not go with --scenarios (the scenario file names its field and rules)")
+    if args.policy and len(args.policy) > 1:
+        raise ValueError("--scenarios runs one --policy at a time")
+    report = run_scenarios((args.policy or ["scripted"])[0], args.scenarios, repeats=args.repeats or 3,
+                           obs_mode=args.obs_mode, seed=args.seed, workers=args.workers,
+                           noise=None if args.noise is None else args.noise == "on", noise_model=args.noise_model,
+                           progress=not args.no_progress and not args.json)
+    if args.json:
+        print(json.dumps({"scenarios": report["scenarios"], "stages": report["stages"]}, indent=2))
+    else:
+        print(scenarios_table(report), end="")
+    return 0
+
+
 def _train_policy(args: argparse.Namespace) -> int:
     from policies.train import config_from_args, main_train_policy
 
@@ -60,9 +84,10 @@ def register(groups: dict) -> None:
     top = groups[None]
     p = top.add_parser(
         "benchmark",
-        help="success rate of a policy on the tasks (seeded trials, 95 %% CI, times, points)",
-        description="Run N seeded trials per task and report success rate (Wilson 95 %% CI), median and p90 "
-        "time to success, mean points, the ranking (points, then time) and failure reasons.",
+        help="points and success rate of a policy on the tasks (seeded trials or a scenario file)",
+        description="Run N seeded trials per task and report mean points (of the maximum), success rate (Wilson "
+        "95 %% CI), median and p90 time to success, the ranking (points, then time) and failure reasons; or, "
+        "with --scenarios FILE, each scenario of the file --repeats times, per scenario and per stage.",
     )
     p.add_argument("--policy", action="append", default=None,
                    help="'scripted', a .onnx or SB3 .zip file, or a directory with <task>.onnx; repeat to compare")
@@ -70,8 +95,13 @@ def register(groups: dict) -> None:
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--obs-mode", default="state", choices=["state", "perception"])
     p.add_argument("--seed", type=int, default=0, help="trial i uses seed S + i")
-    p.add_argument("--field", default=CHALLENGE_FIELD,
-                   help="field name (default %(default)s, the Vision Blackout challenge's; division_b for the full field)")
+    p.add_argument("--field", default=None,
+                   help=f"field name or a lab field's .toml (default {CHALLENGE_FIELD}, the 2021 challenge's half field; "
+                        "division_b for the full field)")
+    p.add_argument("--rules", default=None, choices=["2020", "2021", "2022"],
+                   help="rules edition (default: the field's; --task all runs the tasks it has a stage of)")
+    p.add_argument("--scenarios", default=None, help="a scenario file (JSON, see docs/env.md) to run instead of seeds")
+    p.add_argument("--repeats", type=int, default=None, help="with --scenarios: trials per scenario (default 3)")
     p.add_argument("--noise", choices=["on", "off"], default=None, help="observation noise (default: the env's)")
     p.add_argument("--noise-model", default=None,
                    help="noise-model JSON file (format of ssl_blackout_env/noise_model.json) instead of the shipped one")

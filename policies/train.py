@@ -49,6 +49,11 @@ class TrainConfig:
     tensorboard: str | None = None
     obs_mode: str = "state"
     field_name: str = CHALLENGE_FIELD
+    rules: str | None = None
+    """The rules edition the trials are scored by (None: the field's, ``ssl_blackout_env.rules``)."""
+    early_end: bool = False
+    """The old early ends (ball or robot past the field lines, robot in a defense area) as a training option:
+    shorter, more informative failures; not the rules. The shipped learned policies were trained with them."""
     eval_freq: int = 50_000
     """Env steps (all envs together) between evaluations."""
     eval_episodes: int = 20
@@ -114,6 +119,12 @@ class TrainConfig:
             raise ValueError("residual policies are trained with PPO (--algo ppo)")
         if not (math.isfinite(self.failure_reward) and self.failure_reward <= 0):
             raise ValueError(f"TrainConfig.failure_reward must be <= 0, got {self.failure_reward!r}")
+        if self.rules is not None:
+            from ssl_blackout_env.rules import check_edition
+
+            check_edition(self.rules)
+        if not isinstance(self.early_end, bool):
+            raise ValueError(f"TrainConfig.early_end must be True or False, got {self.early_end!r}")
         if self.residual_gate and not self.residual:
             raise ValueError("residual_gate needs residual (--residual-gate with --residual)")
         if self.residual and (self.bc_episodes or self.dagger_rounds):
@@ -141,7 +152,8 @@ def config_env_factory(config: TrainConfig):
 
     def make():
         env = make_env(config.task, config.obs_mode, config.field_name,
-                       reward=RewardConfig(failure=config.failure_reward))
+                       reward=RewardConfig(failure=config.failure_reward), rules=config.rules,
+                       early_end=config.early_end)
         if config.residual:
             env = ResidualEnv(env, config.task, get_field(config.field_name), config.residual_scale,
                               config.residual_gate)
@@ -162,7 +174,7 @@ def collect_demonstrations(config: TrainConfig, gamma: float, learner=None, epis
     from policies.scripted import ScriptedParams, make_scripted_policy
     from perception.field import get_field
 
-    env = make_env(config.task, config.obs_mode, config.field_name)
+    env = make_env(config.task, config.obs_mode, config.field_name, rules=config.rules, early_end=config.early_end)
     policy = make_scripted_policy(config.task, ScriptedParams(field=get_field(config.field_name)))
     obs_l, act_l, rew_l, done_l, ret_l, next_l = [], [], [], [], [], []
     for ep in range(config.bc_episodes if episodes is None else episodes):
@@ -431,6 +443,8 @@ def config_from_args(args) -> TrainConfig:
         tensorboard=args.tensorboard,
         obs_mode=args.obs_mode,
         field_name=args.field,
+        rules=args.rules,
+        early_end=args.early_end,
         eval_freq=args.eval_freq,
         eval_episodes=args.eval_episodes,
         checkpoint_freq=args.checkpoint_freq,
@@ -469,7 +483,13 @@ def add_arguments(parser) -> None:
     parser.add_argument("--n-envs", type=int, default=8)
     parser.add_argument("--tensorboard", default=None, help="TensorBoard log directory")
     parser.add_argument("--obs-mode", default="state", choices=["state", "perception"])
-    parser.add_argument("--field", default=CHALLENGE_FIELD, help="field name (default %(default)s)")
+    parser.add_argument("--field", default=CHALLENGE_FIELD,
+                        help="field name or a lab field's .toml (default %(default)s)")
+    parser.add_argument("--rules", default=None, choices=["2020", "2021", "2022"],
+                        help="rules edition scoring the trials (default: the field's)")
+    parser.add_argument("--early-end", action="store_true",
+                        help="end trials at the field lines and defense areas as before the rules (a training "
+                             "option, not the rules)")
     parser.add_argument("--eval-freq", type=int, default=50_000)
     parser.add_argument("--eval-episodes", type=int, default=20, help="fixed-seed trials per evaluation")
     parser.add_argument("--eval-seed", type=int, default=None,
