@@ -298,11 +298,12 @@ def test_docstring_documents_every_observation_element():
         assert unit in row and f"{hi:g}" in row
 
 
-def test_top_down_view_draws_the_simulated_geometry():
+@pytest.mark.parametrize("field", ["division_b", "challenge_2021"])
+def test_top_down_view_draws_the_simulated_geometry(field):
     from ssl_blackout_env.render_topdown import BALL_COLOR, GOAL_COLOR, TopDownRenderer
 
-    env = gym.make("SSLBlackout/GrabBall-v0", field="challenge_2021").unwrapped
-    env.reset(seed=0, options={"start": StartState(robot=(-1.0, 0.0, 0.0), ball=(0.5, 0.4))})
+    env = gym.make("SSLBlackout/GrabBall-v0", field=field).unwrapped
+    env.reset(seed=0, options={"start": StartState(robot=(1.0, -1.5, -math.pi / 2), ball=(0.5, 0.4))})
     r = TopDownRenderer(env.field, env.camera)
     img = r.render(env.scene())
     assert img.shape == (r.height, r.width, 3)
@@ -314,8 +315,14 @@ def test_top_down_view_draws_the_simulated_geometry():
     np.testing.assert_array_equal(pixel(0.5, 0.4), BALL_COLOR)
     f = env.field
     back_x = f.half_length + f.goal_depth + f.wall_thickness / 2
-    np.testing.assert_array_equal(pixel(-back_x, 0.2), GOAL_COLOR)  # the goal that is not the target
-    assert r.width == pytest.approx(2 * (f.half_length + f.boundary_width) * r.px_per_m, abs=1)
+    np.testing.assert_array_equal(pixel(back_x, 0.2), GOAL_COLOR)
+    assert pixel(0.0, -0.5).min() > 200  # the centre circle (the half arc) on the halfway line
+    if f.goals == 2:
+        np.testing.assert_array_equal(pixel(-back_x, 0.2), GOAL_COLOR)  # the goal that is not the target
+        assert pixel(-f.center_circle_radius, 0.3).min() < 200 and pixel(-f.center_circle_radius, 0.0).min() > 200
+    else:  # a half field: no second goal, no arc behind the halfway line
+        assert pixel(-f.center_circle_radius, 0.0).min() < 200 and pixel(f.center_circle_radius, 0.0).min() > 200
+    assert r.width == pytest.approx((f.x_max - f.x_min + 2 * f.boundary_width) * r.px_per_m, abs=1)
 
 
 def test_video_and_png_strip(tmp_path):
