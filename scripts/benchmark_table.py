@@ -1,13 +1,16 @@
-"""The README's policy table: every policy x task x obs mode, in one command.
+"""The README's policy table: every setup (field, rules edition) x task x obs mode x policy, in one command.
 
-    python scripts/benchmark_table.py --field challenge_2021 --episodes 100 --perception-episodes 20 \
+    python scripts/benchmark_table.py --episodes 200 --perception-episodes 30 --workers 2 \
         --out runs/benchmark_table
 
-Policies: ``scripted``, the shipped learned policies (``models/policies/<task>.onnx``) and the shipped
-learned residuals on the scripted policies (``models/policies/residual/<task>.onnx``); tasks without a file
-are skipped. The perception mode renders and runs the detector every step, so it gets fewer
-episodes (``--perception-episodes``; 0 skips it). Writes ``table.md`` and ``table.json`` in ``--out``
-(plus each run's benchmark files in sub-folders) and prints the table.
+Setups (``--setups``, ``FIELD:EDITION``; default ``challenge_2021:2021 division_b:2020 division_b:2022``): each
+runs the tasks its edition has a stage of. Policies: ``scripted``, the shipped learned policies
+(``models/policies/<task>.onnx``) and the shipped learned residuals on the scripted policies
+(``models/policies/residual/<task>.onnx``); tasks without a file are skipped. The perception mode renders and
+runs the detector every step, so it gets fewer episodes (``--perception-episodes``; 0 skips it) and can be
+limited to some setups (``--perception-setups``); ``--learned-setups`` likewise limits the learned rows. Rows
+lead with the mean points per trial (of the maximum), then success and time. Writes ``table.md`` and
+``table.json`` in ``--out`` (plus each run's benchmark files in sub-folders) and prints the table.
 """
 
 from __future__ import annotations
@@ -21,14 +24,26 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from perception.field import CHALLENGE_FIELD  # noqa: E402
-from policies.benchmark import BenchmarkConfig, run_benchmark, write_report  # noqa: E402
-from policies.scripted import TASK_NAMES  # noqa: E402
+from policies.benchmark import BenchmarkConfig, expand_tasks, run_benchmark, write_report  # noqa: E402
+
+DEFAULT_SETUPS = ("challenge_2021:2021", "division_b:2020", "division_b:2022")
+
+
+def _setup(text: str) -> tuple[str, str]:
+    field, sep, edition = text.partition(":")
+    if not sep or not field or edition not in ("2020", "2021", "2022"):
+        raise argparse.ArgumentTypeError(f"a setup is FIELD:EDITION (edition 2020, 2021 or 2022), got {text!r}")
+    return field, edition
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--field", default=CHALLENGE_FIELD, help="field name (default %(default)s)")
+    parser.add_argument("--setups", nargs="+", type=_setup, default=[_setup(s) for s in DEFAULT_SETUPS],
+                        help="FIELD:EDITION pairs (default: %s)" % " ".join(DEFAULT_SETUPS))
+    parser.add_argument("--perception-setups", nargs="*", type=_setup, default=None,
+                        help="setups that also run in perception mode (default: all)")
+    parser.add_argument("--learned-setups", nargs="*", type=_setup, default=None,
+                        help="setups that also run the learned policies (default: all)")
     parser.add_argument("--episodes", type=int, default=100, help="trials per task in state mode")
     parser.add_argument("--perception-episodes", type=int, default=20, help="trials per task in perception mode")
     parser.add_argument("--models", default=str(ROOT / "models" / "policies"), help="folder with <task>.onnx")
@@ -43,48 +58,58 @@ def main(argv: list[str] | None = None) -> int:
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    runs = [("scripted", "scripted", TASK_NAMES)]  # (label, policy spec, tasks)
-    if not args.no_learned:
-        for label, folder in (("learned (MLP)", Path(args.models)), ("learned (residual)", Path(args.residual_models))):
-            tasks = tuple(t for t in TASK_NAMES if (folder / f"{t}.onnx").is_file())
-            if tasks:
-                runs.append((label, str(folder), tasks))
+    perception_setups = args.setups if args.perception_setups is None else args.perception_setups
+    learned_setups = [] if args.no_learned else args.setups if args.learned_setups is None else args.learned_setups
     rows = []
-    for mode, episodes in (("state", args.episodes), ("perception", args.perception_episodes)):
-        if episodes <= 0:
-            continue
-        for label, spec, tasks in runs:
-            config = BenchmarkConfig(policies=(spec,), tasks=tasks, episodes=episodes, obs_mode=mode,
-                                     field_name=args.field, seed=args.seed, workers=args.workers,
-                                     noise_model=args.noise_model)
-            t0 = time.time()
-            report = run_benchmark(config)
-            wall = time.time() - t0
-            write_report(report, out / f"{label.replace('learned (', '').rstrip(')').lower()}_{mode}")
-            for task in tasks:
-                s = next(iter(report["results"].values()))[task]
-                rows.append({"policy": label, "task": task, "obs_mode": mode, "field": args.field,
-                             "wall_s": wall, **{k: v for k, v in s.items() if k != "seeds"}})
+    t_start = time.time()
+    for field, edition in args.setups:
+        tasks = expand_tasks("all", edition)
+        runs = [("scripted", "scripted", tasks)]  # (label, policy spec, tasks)
+        if (field, edition) in learned_setups:
+            for label, folder in (("learned MLP", Path(args.models)), ("learned residual", Path(args.residual_models))):
+                have = tuple(t for t in tasks if (folder / f"{t}.onnx").is_file())
+                if have:
+                    runs.append((label, str(folder), have))
+        for mode, episodes in (("state", args.episodes), ("perception", args.perception_episodes)):
+            if episodes <= 0 or (mode == "perception" and (field, edition) not in perception_setups):
+                continue
+            for label, spec, run_tasks in runs:
+                config = BenchmarkConfig(policies=(spec,), tasks=run_tasks, episodes=episodes, obs_mode=mode,
+                                         field_name=field, rules=edition, seed=args.seed, workers=args.workers,
+                                         noise_model=args.noise_model)
+                t0 = time.time()
+                report = run_benchmark(config)
+                wall = time.time() - t0
+                write_report(report, out / f"{field}_{edition}_{label.split()[-1]}_{mode}")
+                for task in run_tasks:
+                    s = next(iter(report["results"].values()))[task]
+                    rows.append({"policy": label, "task": task, "obs_mode": mode, "field": field, "rules": edition,
+                                 "wall_s": wall, **{k: v for k, v in s.items() if k != "seeds"}})
+    total_wall = time.time() - t_start
     lines = [
-        f"Field `{args.field}`, seeds {args.seed}..; success within the 60 s trial (Wilson 95 % CI); times over "
-        "successful trials.",
+        f"Seeds {args.seed}..; mean points per trial (of the maximum), success within the 60 s trial (Wilson 95 % "
+        f"CI), times over successful trials; {total_wall / 60:.0f} min in all.",
         "",
-        "| task | obs mode | policy | episodes | success | 95 % CI | median time (s) | p90 time (s) | mean points | failures |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| field / rules | task | obs mode | policy | trials | mean points (of max) | success | 95 % CI "
+        "| median / p90 time (s) | failures |",
+        "|---|---|---|---|---:|---:|---:|---|---|---|",
     ]
-    for task in TASK_NAMES:
-        for mode in ("state", "perception"):
-            for r in rows:
-                if r["task"] != task or r["obs_mode"] != mode:
-                    continue
-                lo, hi = r["ci95"]
-                fmt = lambda v: "-" if v is None else f"{v:.1f}"  # noqa: E731
-                failures = ", ".join(f"{k} {v}" for k, v in r["failure_reasons"].items()) or "-"
-                lines.append(
-                    f"| {task} | {mode} | {r['policy']} | {r['episodes']} | {100 * r['success_rate']:.0f} % | "
-                    f"{100 * lo:.0f}-{100 * hi:.0f} % | {fmt(r['median_time_s'])} | {fmt(r['p90_time_s'])} | "
-                    f"{r['mean_points']:.2f} | {failures} |"
-                )
+    fmt = lambda v: "-" if v is None else f"{v:.1f}"  # noqa: E731
+    for field, edition in args.setups:
+        for task in expand_tasks("all", edition):
+            for mode in ("state", "perception"):
+                for r in rows:
+                    if (r["field"], r["rules"], r["task"], r["obs_mode"]) != (field, edition, task, mode):
+                        continue
+                    lo, hi = r["ci95"]
+                    failures = ", ".join(f"{k} {v}" for k, v in r["failure_reasons"].items()) or "-"
+                    most = r["max_points"]
+                    points = f"{r['mean_points']:.2f}" + (f" / {most:g} ({100 * r['mean_points'] / most:.1f} %)" if most else "")
+                    lines.append(
+                        f"| {field} / {edition} | {task} | {mode} | {r['policy']} | {r['episodes']} | {points} | "
+                        f"{100 * r['success_rate']:.1f} % | {100 * lo:.0f}-{100 * hi:.0f} % | "
+                        f"{fmt(r['median_time_s'])} / {fmt(r['p90_time_s'])} | {failures} |"
+                    )
     table = "\n".join(lines) + "\n"
     (out / "table.md").write_text(table)
     (out / "table.json").write_text(json.dumps(rows, indent=2) + "\n")

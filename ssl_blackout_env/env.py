@@ -356,11 +356,12 @@ def _observation_table() -> str:
 
 _DOC = """
     ## Description
-    The RoboCup SSL Vision Blackout challenge (2020/2021 technical challenges): one robot without the
+    The RoboCup SSL Vision Blackout challenge (2020-2022 technical challenges): one robot without the
     global vision system sees the world only through its onboard camera and must grab the ball, score into
-    an empty goal, or score past a static defender with a flat kick. The world is a 2-D pymunk simulation
-    (``ssl_blackout_env.physics``) of the SSL field (Division B by default), the ball and the robots; the
-    task (``ssl_blackout_env.tasks``) samples the start, scores the trial by the rules and shapes the reward.
+    an empty goal, or score past a static defender. The world is a 2-D pymunk simulation
+    (``ssl_blackout_env.physics``) of an SSL field (Division B by default; ``challenge_2021`` is the 2021
+    half field with one goal), the ball and the robots; the task (``ssl_blackout_env.tasks``) samples the
+    start, scores the trial by a rules edition (``ssl_blackout_env.rules``) and shapes the reward.
 
     ## Action Space
     ``Box(-1, 1, (5,), float32)``: vx, vy (robot frame, x ``limits.max_speed`` m/s, norm clipped),
@@ -390,32 +391,37 @@ _DOC = """
     ## Starting State
     Sampled by the task from ``np_random``: a robot pose and a stationary ball anywhere on the field (at
     least 0.3 m inside the lines, ball at least 0.5 m from the robot, outside the defense areas in the
-    scoring tasks), the target goal side at random. ScoreDefendedGoal puts the robot on the target goal's
-    half and a static defender inside the target defense area. ``reset(options={"start": StartState(...)})``
-    places everything as given.
+    scoring tasks), the target goal side at random (a half field's one goal). ScoreDefendedGoal puts the
+    robot on the target goal's half and a static defender 0.02-0.35 m from the goal line, up to 0.95 m
+    aside, facing the field. ``reset(options={"start": StartState(...)})`` places everything as given;
+    ``reset(options={"scenario": {...}})`` starts from a scenario file's entry (``ssl_blackout_env.scenarios``).
 
     ## Episode End
-    Terminated on success (GrabBall: the ball on the dribbler and the robot stopped; ScoreEmptyGoal: the
-    ball in the target goal; ScoreDefendedGoal: the ball in the goal by a flat kick) or on a failure
-    (``info["failure"]``: ``ball_left_field``, ``robot_left_field``, ``robot_in_defense_area`` in the
-    scoring tasks, ``goal_not_kicked`` in ScoreDefendedGoal). Truncated by the registration's
-    ``max_episode_steps`` = 60 s x control rate (1800 at 30 Hz); with another ``control_hz`` pass
-    ``max_episode_steps=round(trial_time * control_hz)`` to ``gymnasium.make``.
+    By the rules edition (docs/env.md): terminated on success (GrabBall: the ball on the dribbler and the
+    robot stopped; the scoring tasks: the ball fully in a goal that counts, in 2021 stage 3 by a flat kick)
+    or on the rules' failures (``info["failure"]``: ``goal_not_kicked`` in 2021 stage 3, ``idle`` after 10 s
+    without moving in 2022 stage 1). Leaving the field lines or entering a defense zone does not end a trial
+    unless ``early_end=True`` (a training option: ``ball_left_field``, ``robot_left_field``,
+    ``robot_in_defense_area``). Truncated by the registration's ``max_episode_steps`` = 60 s x control rate
+    (1800 at 30 Hz); with another ``control_hz`` pass ``max_episode_steps=round(trial_time * control_hz)``.
 
     ## Info
-    ``points`` (the rules' points so far), ``success``, ``failure`` (None or a reason), ``elapsed`` (s),
-    ``reward_<term>`` for each reward term, ``ball_on_dribbler``, ``touched`` and ``touched_with_dribbler``
-    (since reset), ``kicked`` (a kick this step).
+    ``points`` (the rules' points so far), ``max_points``, ``criteria`` (each criterion of the stage: met
+    so far), ``rules`` (the edition), ``success``, ``failure`` (None or a reason), ``elapsed`` and
+    ``trial_time`` (s), ``reward_<term>`` for each reward term, ``ball_on_dribbler``, ``touched`` and
+    ``touched_with_dribbler`` (since reset), ``kicked`` (a kick this step).
 
     ## Arguments
-    ``task`` (name or ``Task``), ``field`` (``division_b``, ``division_a``, ``challenge_2021`` or a
-    ``FieldGeometry``), ``obs_mode`` (``state``, ``camera``, ``perception``), ``obs_options`` (passed to the
+    ``task`` (name or ``Task``), ``field`` (``division_b``, ``division_a``, ``challenge_2021``, a lab field's
+    ``.toml`` or a ``FieldGeometry``), ``obs_mode`` (``state``, ``camera``, ``perception``), ``obs_options`` (passed to the
     observation class), ``render_mode`` (None, ``rgb_array``: top-down view, ``rgb_array_onboard``:
     top-down beside the onboard camera view), ``control_hz`` (30), ``physics_hz`` (base substep rate,
     default ``PhysicsConfig.physics_hz``), ``camera`` (``CameraModel``, default the paper's camera),
     ``limits`` (``CommandLimits``), ``noise`` (``NoiseModel`` or bool; False: exact measurements and
     odometry), ``physics`` (``PhysicsConfig``), ``max_acceleration``, ``ball_deceleration`` (override the
-    physics config), ``trial_time`` (60 s), ``sensor_range`` (3.5 m).
+    physics config), ``trial_time`` (60 s), ``sensor_range`` (3.5 m), ``rules`` (``"2020"``, ``"2021"``,
+    ``"2022"`` or None: the field's edition), ``early_end`` (False; True: the old ends at the lines and
+    defense areas, a training option, not the rules).
 
     ## Version History
     * v0: initial version.

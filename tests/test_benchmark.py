@@ -9,6 +9,7 @@ import pytest
 from policies.benchmark import (
     BenchmarkConfig,
     TrialResult,
+    expand_tasks,
     markdown_table,
     rank,
     run_benchmark,
@@ -70,7 +71,9 @@ def test_run_benchmark_report_and_files(tmp_path):
     paths = write_report(report, tmp_path)
     loaded = json.loads(paths["json"].read_text())
     assert loaded["results"]["scripted"]["grab_ball"]["success_rate"] == s["success_rate"]
-    assert "| scripted | grab_ball | state |" in paths["markdown"].read_text()
+    assert "| scripted | grab_ball | 2021 | state | 3.00 / 3 (100 %) |" in paths["markdown"].read_text()
+    assert s["max_points"] == 3 and s["points_fraction"] == pytest.approx(s["mean_points"] / 3)
+    assert report["config"]["rules"] == {"grab_ball": "2021"}  # the half field's edition
     assert paths["plot"].stat().st_size > 1000
     assert markdown_table(report).count("\n") == 3
 
@@ -94,6 +97,8 @@ def test_config_rejects_bad_input(tmp_path):
         BenchmarkConfig(field_name="moon")
     with pytest.raises(FileNotFoundError, match="not found"):
         BenchmarkConfig(policies=(str(tmp_path / "missing.onnx"),))
+    with pytest.raises(ValueError, match="the 2022 rules have no score_defended_goal stage"):
+        BenchmarkConfig(tasks=("defended_goal",), field_name="division_b", rules="2022")
     with pytest.raises(ValueError, match="policy must be"):
         BenchmarkConfig(policies=("model.pkl",))
     with pytest.raises(FileNotFoundError, match="no grab_ball.onnx"):
@@ -140,3 +145,11 @@ def test_noise_model_file(tmp_path):
     report = run_benchmark(BenchmarkConfig(tasks=("grab_ball",), episodes=1, field_name="challenge_2021", workers=1,
                                            noise_model=str(good)), progress=False)
     assert report["config"]["noise_model"] == str(good)
+
+
+def test_rules_choose_the_tasks_and_score_the_trials():
+    assert "defended_goal" not in expand_tasks("all", "2022") and expand_tasks("all", "2022")[:2] == ("grab_ball", "empty_goal")
+    assert set(expand_tasks("all", "2021")) >= {"grab_ball", "empty_goal", "defended_goal"}
+    report = run_benchmark(BenchmarkConfig(tasks=("empty_goal",), episodes=1, field_name="division_b", rules="2020",
+                                           workers=1), progress=False)
+    assert report["config"]["rules"] == {"empty_goal": "2020"}
