@@ -41,7 +41,11 @@ from perception.tracker import FrameMeasurements, GoalMeasurement, Tracker, Trac
 
 def tracker_config_for_field(field: FieldGeometry, base: TrackerConfig | None = None) -> TrackerConfig:
     """``base`` (default ``TrackerConfig()``) with the target-goal assignment radius set to half the field's
-    length: a goal measurement nearer the target-goal estimate than that cannot be the other goal."""
+    length: a goal measurement nearer the target-goal estimate than that cannot be the other goal. A half
+    field has no other goal: the radius spans the whole walled area, so every goal seen is the target."""
+    if field.goals == 1:
+        (x1, y1), (x0, _) = field.boundary()[:2].tolist()
+        return replace(base or TrackerConfig(), goal_assign_radius=float(np.hypot(x1 - x0, 2 * y1)))
     return replace(base or TrackerConfig(), goal_assign_radius=field.length / 2)
 
 

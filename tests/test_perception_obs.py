@@ -68,7 +68,7 @@ def test_bad_options_raise():
         make(dict(GT, renderer_config={"supersample": 2}))
 
 
-def _agreement(obs_options: dict, seeds: range, steps: int) -> tuple[int, list[str]]:
+def _agreement(obs_options: dict, seeds, steps: int) -> tuple[int, list[str]]:
     """Run state and perception mode on the same episodes with the same actions; count slot comparisons
     where both see the object and list those that disagree beyond 4 combined sigmas (+ 2 cm)."""
     compared, bad = 0, []
@@ -99,21 +99,25 @@ def _agreement(obs_options: dict, seeds: range, steps: int) -> tuple[int, list[s
 
 
 def test_state_and_perception_agree_within_modelled_noise():
-    compared, bad = _agreement(dict(GT), range(3), 40)
+    # seeds whose starts put the ball, a goal or the defender in view within the 40 steps
+    compared, bad = _agreement(dict(GT), (4, 17, 20), 40)
     assert compared >= 40
     assert len(bad) <= 0.05 * compared, bad
 
 
 @needs_model
 def test_state_and_perception_agree_with_detector():
-    compared, bad = _agreement({"model": str(MODEL)}, range(2), 30)
+    compared, bad = _agreement({"model": str(MODEL)}, (4, 20), 30)
     assert compared >= 20
     assert len(bad) <= 0.1 * compared, bad
 
 
 def test_small_field_sets_goal_assignment_radius():
     env = make(env_id="SSLBlackout/ScoreEmptyGoal-v0", field="challenge_2021")
-    assert env.unwrapped.observation_type.pipeline.tracker.config.goal_assign_radius == pytest.approx(2.0)
+    # the half field has one goal: any goal seen within its walls (3.6 x 4.6 m) is the target
+    assert env.unwrapped.observation_type.pipeline.tracker.config.goal_assign_radius == pytest.approx(np.hypot(3.6, 4.6))
+    div_b = make(env_id="SSLBlackout/ScoreEmptyGoal-v0", field="division_b")
+    assert div_b.unwrapped.observation_type.pipeline.tracker.config.goal_assign_radius == pytest.approx(4.5)
     obs, _ = env.reset(seed=0)
     assert env.observation_space.contains(obs)
 

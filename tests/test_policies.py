@@ -12,7 +12,7 @@ import pytest
 
 import ssl_blackout_env  # noqa: F401  (registers the env ids)
 from perception.action import RobotCommand
-from perception.field import CHALLENGE_2021, DIVISION_B
+from perception.field import CHALLENGE_2021, DIVISION_B, FieldGeometry
 from perception.observation import OBS_SIZE, Proprioception, encode
 from perception.percept import Percept
 from policies.benchmark import ENV_IDS
@@ -24,6 +24,8 @@ from policies.scripted.params import ApproachParams, CarryParams, EstimatorParam
 from policies.scripted.shield import Shield
 
 FIELD = DIVISION_B
+LAB_4X3 = FieldGeometry(name="lab_4x3", length=4.0, width=3.0, goal_width=0.7, defense_width=2.0, defense_depth=0.8)
+"""A small two-goal field (challenge_2021's sizes before it became the half field): it has an own defense area."""
 
 
 def _obs(time_left: float = 60.0, sensor: bool = False, omega: float = 0.0, **slots: tuple) -> np.ndarray:
@@ -459,7 +461,7 @@ def test_a_ball_near_the_own_defense_area_is_taken_from_the_goal_side_after_shar
     first back to ``localise`` until the pose's std is below ``precise_sigma`` (the goal seen from 3 m
     places the robot only to a few decimetres), then round to the ball's goal side rather than straight at
     it (which would put the footprint between the ball and the area)."""
-    field = CHALLENGE_2021
+    field = LAB_4X3
     policy = make_scripted_policy("empty_goal", ScriptedParams(field=field))
     p = policy.params
     pose = Pose2D(-1.0, 0.5, -math.pi / 2)  # facing the ball at (-1.0, 0.0), 0.5 m ahead
@@ -481,7 +483,7 @@ def test_a_ball_near_the_own_defense_area_is_taken_from_the_goal_side_after_shar
 def test_unlocalised_carry_beside_the_own_defense_area_follows_its_side():
     """Holding the ball beside the own defense area with only an uncertain pose estimate: the dribble goes
     along the area's side (+x), not straight at the goal across the area's corner."""
-    field = CHALLENGE_2021
+    field = LAB_4X3
     est = Pose2D(-1.5, 1.15, -0.3)
     carry = Carry(ScriptedParams(field=field), False, SimpleNamespace(pose_estimate=est), motion=None, go=None)
     goal = est.to_local((field.half_length, 0.0))

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import ssl_blackout_env  # noqa: F401
-from perception.field import get_field
+from perception.field import FieldGeometry, get_field
 from perception.observation import OBS_SIZE, Proprioception, encode
 from perception.percept import Percept
 from policies.benchmark import ENV_IDS
@@ -56,10 +56,10 @@ def test_combine_corrects_only_the_motion():
         combine(base, np.zeros(5), 0.5)
 
 
-def _residual_env(task: str = "empty_goal", scale: float = 0.5, gated: bool = False):
+def _residual_env(task: str = "empty_goal", scale: float = 0.5, gated: bool = False, field=FIELD):
     from policies.residual_env import ResidualEnv
 
-    return ResidualEnv(gym.make(ENV_IDS[task], field="challenge_2021"), task, FIELD, scale, gated)
+    return ResidualEnv(gym.make(ENV_IDS[task], field=field), task, field, scale, gated)
 
 
 def test_residual_env_executes_the_scripted_action_plus_the_shielded_correction():
@@ -127,10 +127,10 @@ def test_gated_features_add_the_pose_std_and_the_look_time():
     np.testing.assert_array_equal(f[-2:], [1.0, 1.0])  # no fit: std 1; both clipped to 1
 
 
-def _localise_steps(seed: int, gate: float, params: ScriptedParams | None = None) -> tuple[int, int]:
+def _localise_steps(seed: int, gate: float, params: ScriptedParams | None = None, field=FIELD) -> tuple[int, int]:
     """Control steps a gated residual env spends in localise with a constant gate output, and the trial's
     steps (empty_goal, no motion correction; ``params`` for the scripted policy)."""
-    env = _residual_env(gated=True)
+    env = _residual_env(gated=True, field=field)
     if params is not None:
         env.scripted = make_scripted_policy("empty_goal", params)
     env.reset(seed=seed)
@@ -171,10 +171,12 @@ def test_the_gate_trusts_the_pose_instead_of_localising():
 
 
 def test_a_trusted_pose_counts_for_nothing_with_the_ball_near_the_own_defense_area():
-    # Seed 7 puts the ball beside the own defense area: the open gate no longer cuts the looks there,
-    # unless the distance is set to 0.
-    opened, _ = _localise_steps(7, 1.0)
-    anywhere, _ = _localise_steps(7, 1.0, ScriptedParams(field=FIELD, localise=LocaliseParams(untrusted_own_area_distance=0.0)))
+    # Seed 7 puts the ball beside the own defense area of a small two-goal field (the half field has none):
+    # the open gate no longer cuts the looks there, unless the distance is set to 0.
+    lab = FieldGeometry(name="lab_4x3", length=4.0, width=3.0, goal_width=0.7, defense_width=2.0, defense_depth=0.8)
+    opened, _ = _localise_steps(7, 1.0, field=lab)
+    anywhere, _ = _localise_steps(7, 1.0, ScriptedParams(field=lab, localise=LocaliseParams(untrusted_own_area_distance=0.0)),
+                                  field=lab)
     assert opened > 30 and anywhere <= 2
 
 
