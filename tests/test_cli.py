@@ -83,3 +83,21 @@ def test_root_command_line_works_without_the_simulator():
     proc = subprocess.run([sys.executable, "-c", BLOCK_SIMULATOR, "run", "--help"], capture_output=True, text=True,
                           cwd=root, timeout=120)
     assert proc.returncode == 0 and "--replay" in proc.stdout
+
+
+def test_rules_on_every_command_that_runs_trials():
+    parser = build_parser()
+    for argv in (["benchmark", "--rules", "2020"], ["train", "policy", "--task", "grab_ball", "--out", "x", "--rules", "2021"],
+                 ["demo", "--rules", "2022"], ["run", "--sim", "--rules", "2022", "--field", "lab.toml"]):
+        assert parser.parse_args(argv).rules == argv[argv.index("--rules") + 1]
+    with pytest.raises(SystemExit):
+        parser.parse_args(["benchmark", "--rules", "2019"])
+
+
+def test_demo_with_rules_runs_the_editions_tasks(tmp_path):
+    from ssl_blackout_env.demo_cli import demo
+
+    summaries = demo("all", str(tmp_path), controller="random", fmt="png", max_steps=3, rules="2022")
+    assert [s["env_id"] for s in summaries][:2] == ["SSLBlackout/GrabBall-v0", "SSLBlackout/ScoreEmptyGoal-v0"]
+    assert "SSLBlackout/ScoreDefendedGoal-v0" not in [s["env_id"] for s in summaries]
+    assert all(s["rules"] == "2022" for s in summaries)

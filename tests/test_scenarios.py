@@ -138,7 +138,7 @@ def test_benchmark_over_scenarios(tmp_path):
 
 
 def test_cli_refuses_a_bad_file_before_running(tmp_path, capsys):
-    from ssl_blackout_env.cli import main
+    from ssl_blackout.cli import main
 
     path = write(tmp_path, [G1, _broken(E1, ["ball", "x"], "x")])
     assert main(["benchmark", "--scenarios", str(path), "--json"]) == 2
