@@ -288,3 +288,30 @@ def test_robot_box_matches_its_pixels(dist):
         robot = [b for b in boxes if b.cls == ObjectClass.ROBOT][0]
         assert robot.visible_fraction > 0.97
         np.testing.assert_allclose([uu.min(), vv.min(), uu.max(), vv.max()], robot.box, atol=1.0)
+
+
+def test_half_field_has_one_goal_a_half_arc_and_the_wall_behind_the_halfway_line(renderer):
+    from perception.field import CHALLENGE_2021
+
+    f = CHALLENGE_2021
+    # looking from the goal's defense area back across the halfway line: no goal there, the wall behind it
+    scene = replace(_scene((1.5, 0.0), ego=(2.0, 0.0, math.pi)), field=f)
+    frame, boxes = renderer.render(scene)
+    assert not [b for b in boxes if b.cls == ObjectClass.GOAL]
+    cam = DEFAULT_CAMERA
+    a = math.radians(40.0)
+    for point, white in (((0.5 * math.cos(a), 0.5 * math.sin(a)), True), ((-0.5 * math.cos(a), 0.5 * math.sin(a)), False)):
+        # the arc on the field side only
+        local = np.array([2.0 - point[0], -point[1], 0.0])  # robot frame of the ego facing -x
+        u, v = cam.project(local)
+        patch = frame[int(v) - 1 : int(v) + 2, int(round(u)) - 1 : int(round(u)) + 2].reshape(-1, 3)
+        assert (patch.min(axis=1) > 180).any() == white
+    # the boundary wall stands 0.3 m behind the halfway line: its foot projects where x = -0.3 does
+    u, v = cam.project(np.array([2.3, 0.0, 0.0]))
+    below = frame[int(v) + 3, int(round(u))].astype(int)
+    above = frame[int(v) - 3, int(round(u))].astype(int)
+    assert below[1] > below[0] + 30 and not above[1] > above[0] + 30  # carpet green below, the wall above
+    # facing the goal: the one goal, at x = 3
+    _, boxes = renderer.render(replace(_scene((1.5, 0.0), ego=(1.0, 0.0, 0.0)), field=f))
+    goals = [b for b in boxes if b.cls == ObjectClass.GOAL]
+    assert len(goals) == 1 and goals[0].position_robot == pytest.approx((2.0, 0.0), abs=1e-9)
