@@ -461,29 +461,33 @@ def solve_extrinsics(
 
 
 def load_field(name: str | None = None, path: str | Path | None = None) -> FieldGeometry:
-    """A named field, or a custom one from a JSON object of ``FieldGeometry`` keyword values."""
+    """A named field or a lab field's ``.toml`` (``perception.field.get_field``), or from ``path`` a lab
+    field's ``.toml`` or a JSON object of the same keys (``perception.field.field_from_table``; a JSON
+    ``name`` names the field)."""
     import json
+
+    from perception.field import field_from_table
+    from perception.field import load_field as load_field_toml
 
     if path is None:
         return get_field(name or "division_b")
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"field file {path} does not exist")
+    if path.suffix == ".toml":
+        return load_field_toml(path)
     try:
         values = json.loads(path.read_text())
     except json.JSONDecodeError as exc:
         raise CalibrationError(f"field file {path} is not valid JSON: {exc}") from None
     if not isinstance(values, dict):
-        raise CalibrationError(f"field file {path} must hold a JSON object of FieldGeometry values")
-    known = set(FieldGeometry.__dataclass_fields__)
-    unknown = sorted(set(values) - known)
-    if unknown:
-        raise CalibrationError(f"field file {path}: unknown keys {unknown}; known: {sorted(known)}")
-    values.setdefault("name", path.stem)
+        raise CalibrationError(f"field file {path} must hold a JSON object of field sizes")
+    values = dict(values)
+    values["label"] = values.pop("name", path.stem)
     try:
-        return FieldGeometry(**values)
-    except (TypeError, ValueError) as exc:
-        raise CalibrationError(f"field file {path}: {exc}") from None
+        return field_from_table(values, f"field file {path}")
+    except ValueError as exc:
+        raise CalibrationError(str(exc)) from None
 
 
 __all__ = [

@@ -46,8 +46,9 @@ def register(groups) -> None:
     )
     p.add_argument("points", help="CSV of u, v, landmark | x, y[, z]")
     p.add_argument("--camera", required=True, help="camera YAML with the intrinsics")
-    p.add_argument("--field", default="division_b", help="division_b | division_a | challenge_2021 (landmark names)")
-    p.add_argument("--field-file", help="JSON of FieldGeometry values for a custom field (overrides --field)")
+    p.add_argument("--field", default="division_b",
+                   help="division_b | division_a | challenge_2021 | a lab field's .toml (landmark names)")
+    p.add_argument("--field-file", help="a lab field's .toml, or JSON of the same keys (overrides --field)")
     p.add_argument("--robot-pose", nargs=3, type=float, metavar=("X", "Y", "THETA_DEG"), help="robot pose on the field")
     p.add_argument("--out", help="camera YAML to write (default: update --camera)")
     p.set_defaults(func=_extrinsics)

@@ -311,7 +311,7 @@ CHALLENGE_FIELD = CHALLENGE_2021.name
 
 
 FIELD_SIZES: tuple[str, ...] = ("length", "width", "goal_width", "goal_depth", "defense_width", "defense_depth",
-                                "boundary_width", "center_circle_radius")
+                                "boundary_width", "center_circle_radius", "wall_height", "wall_thickness", "line_width")
 """The sizes (m) a lab field's TOML table may set; ``name`` picks the named field it starts from, ``goals``
 the number of goals (1: a half field)."""
 FIELD_KEYS: tuple[str, ...] = ("name", "goals") + FIELD_SIZES

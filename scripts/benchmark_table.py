@@ -8,7 +8,9 @@ runs the tasks its edition has a stage of. Policies: ``scripted``, the shipped l
 (``models/policies/<task>.onnx``) and the shipped learned residuals on the scripted policies
 (``models/policies/residual/<task>.onnx``); tasks without a file are skipped. The perception mode renders and
 runs the detector every step, so it gets fewer episodes (``--perception-episodes``; 0 skips it) and can be
-limited to some setups (``--perception-setups``); ``--learned-setups`` likewise limits the learned rows. Rows
+limited to some setups and policies (``--perception-setups``, ``--perception-policies``); ``--learned-setups``
+likewise limits the learned rows, ``--other-episodes`` the state trials of the setups after the first and
+``--mlp-episodes`` those of the learned MLPs (failed trials run the whole 60 s under the rules). Rows
 lead with the mean points per trial (of the maximum), then success and time. Writes ``table.md`` and
 ``table.json`` in ``--out`` (plus each run's benchmark files in sub-folders) and prints the table.
 """
@@ -44,8 +46,14 @@ def main(argv: list[str] | None = None) -> int:
                         help="setups that also run in perception mode (default: all)")
     parser.add_argument("--learned-setups", nargs="*", type=_setup, default=None,
                         help="setups that also run the learned policies (default: all)")
-    parser.add_argument("--episodes", type=int, default=100, help="trials per task in state mode")
+    parser.add_argument("--episodes", type=int, default=100, help="trials per task in state mode (the first setup)")
+    parser.add_argument("--other-episodes", type=int, default=None,
+                        help="trials per task in state mode in the other setups (default: --episodes)")
+    parser.add_argument("--mlp-episodes", type=int, default=None,
+                        help="state trials per task of the learned MLPs (default: as the other rows; 0 skips them)")
     parser.add_argument("--perception-episodes", type=int, default=20, help="trials per task in perception mode")
+    parser.add_argument("--perception-policies", nargs="*", default=None, choices=["scripted", "MLP", "residual"],
+                        help="policies that also run in perception mode (default: all)")
     parser.add_argument("--models", default=str(ROOT / "models" / "policies"), help="folder with <task>.onnx")
     parser.add_argument("--residual-models", default=str(ROOT / "models" / "policies" / "residual"),
                         help="folder with the residual policies' <task>.onnx")
@@ -70,10 +78,19 @@ def main(argv: list[str] | None = None) -> int:
                 have = tuple(t for t in tasks if (folder / f"{t}.onnx").is_file())
                 if have:
                     runs.append((label, str(folder), have))
-        for mode, episodes in (("state", args.episodes), ("perception", args.perception_episodes)):
-            if episodes <= 0 or (mode == "perception" and (field, edition) not in perception_setups):
+        state_episodes = args.episodes if (field, edition) == args.setups[0] else (args.other_episodes or args.episodes)
+        for mode, mode_episodes in (("state", state_episodes), ("perception", args.perception_episodes)):
+            if mode_episodes <= 0 or (mode == "perception" and (field, edition) not in perception_setups):
                 continue
             for label, spec, run_tasks in runs:
+                kind = label.split()[-1]
+                if mode == "perception" and args.perception_policies is not None and kind not in args.perception_policies:
+                    continue
+                episodes = mode_episodes
+                if kind == "MLP" and mode == "state" and args.mlp_episodes is not None:
+                    episodes = args.mlp_episodes
+                if episodes <= 0:
+                    continue
                 config = BenchmarkConfig(policies=(spec,), tasks=run_tasks, episodes=episodes, obs_mode=mode,
                                          field_name=field, rules=edition, seed=args.seed, workers=args.workers,
                                          noise_model=args.noise_model)

@@ -279,8 +279,13 @@ def test_custom_field_file(tmp_path):
     f = load_field(path=p)
     assert f.name == "lab" and f.landmarks()["goal_pos_centre"][0] == pytest.approx(1.5)
     p.write_text('{"lenght": 3.0}')
-    with pytest.raises(CalibrationError, match="unknown keys"):
+    with pytest.raises(CalibrationError, match="unknown key"):
         load_field(path=p)
+    t = tmp_path / "half.toml"  # the same keys in TOML, as everywhere a field is named
+    t.write_text('name = "challenge_2021"\nwidth = 3.0\n')
+    half = load_field(path=t)
+    assert half.goals == 1 and half.width == 3.0 and "goal_neg_centre" not in half.landmarks()
+    assert load_field(str(t)) == half
 
 
 # --- CLI -------------------------------------------------------------------------------------------------
