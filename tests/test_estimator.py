@@ -138,3 +138,13 @@ def test_the_seen_goal_without_a_map_is_the_mean_of_the_known_posts_until_it_is_
     np.testing.assert_allclose(est.raw_goal(slots), (2.0, 0.25), atol=1e-6)
     slots, _ = _slots(60.0, goal_post_left=(2.0, 1.0, False, 20.0), goal_post_right=(2.0, -0.5, False, 20.0))
     assert est.raw_goal(slots) is None
+
+
+def test_the_half_field_ends_at_the_halfway_line():
+    """On the half field a pose or a ball behind the halfway line (x < 0) contradicts the field; the same
+    points mirrored into the field do not."""
+    est = _estimator()
+    slots, _ = _slots(60.0, ball=(1.0, 0.0))
+    assert est._field_inconsistency(Pose2D(-0.5, 0.0, 0.0), slots) == 1.0  # the pose; its ball at x = 0.5 is in
+    assert est._field_inconsistency(Pose2D(-1.5, 0.0, 0.0), slots) == 2.0  # the pose and its ball at x = -0.5
+    assert est._field_inconsistency(Pose2D(0.5, 0.0, 0.0), slots) == 0.0

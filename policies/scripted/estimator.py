@@ -239,12 +239,12 @@ class Estimator:
         """How many of this frame's facts the attack-frame ``pose`` contradicts (0..3)."""
         f, r = self.field, self.robot.radius
         bad = 0.0
-        if abs(pose.x) > f.half_length + r + 0.1 or abs(pose.y) > f.half_width + r + 0.1:
+        if not _inside(f, pose.x, pose.y, r + 0.1):
             bad += 1.0
         ball = slots["ball"]
         if ball.visible:
             b = pose.to_parent((ball.x, ball.y))
-            if abs(b[0]) > f.half_length + 0.25 or abs(b[1]) > f.half_width + 0.25:
+            if not _inside(f, b[0], b[1], 0.25):
                 bad += 1.0
         robot = slots["robot"]
         if self.defender_in_target_area and robot.visible:
@@ -285,7 +285,7 @@ class Estimator:
             if self._pose is not None and self.pose_sigma < 0.5:
                 b = self._pose.to_parent(xy)
                 f = self.field
-                inside = abs(b[0]) < f.half_length + 0.3 and abs(b[1]) < f.half_width + 0.3
+                inside = _inside(f, b[0], b[1], 0.3)
             agree_track = track is not None and float(np.hypot(*(xy - track))) < tol
             if inside and (agree_track or self._ball_hits >= p.ball_confirm_frames):
                 track = xy
@@ -316,3 +316,9 @@ class Estimator:
 
 
 __all__ = ["NO_BALL", "Estimator", "mirrored_reading"]
+
+
+def _inside(f: FieldGeometry, x: float, y: float, margin: float) -> bool:
+    """Whether (x, y), attack frame, lies within the field lines grown by ``margin`` (a half field: from the
+    halfway line, x = 0, to the goal line)."""
+    return f.x_min - margin <= x <= f.x_max + margin and abs(y) <= f.half_width + margin

@@ -79,9 +79,10 @@ class Search:
         assert pose is not None
         mx = f.half_length - s.line_margin
         my = f.half_width - s.line_margin
-        nx = max(2, math.ceil(2 * mx / s.grid_spacing))
+        x0 = f.x_min + s.line_margin  # -mx, or on a half field the halfway line's margin
+        nx = max(2, math.ceil((mx - x0) / s.grid_spacing))
         ny = max(2, math.ceil(2 * my / s.grid_spacing))
-        xs = np.linspace(-mx, mx, nx + 1)
+        xs = np.linspace(x0, mx, nx + 1)
         ys = np.linspace(-my, my, ny + 1)
         rects = defense_rects(f, p.robot.radius + p.shield.defense_margin + 0.3)
         best, best_d = None, float("inf")
