@@ -140,7 +140,6 @@ class Task:
         self.robot_entered_defense_area = False
         self.stopped_with_ball = False
         self.kicked_since_touch = False
-        self.time = 0.0
         self.moved = False
         self.still_for = 0.0
         self._prev: tuple[float, float, float] | None = None
@@ -232,7 +231,6 @@ class Task:
         """Score the control step that the world just made."""
         f = self.field
         points_before = self.points
-        self.time += dt
         if world.touched_step:
             if not self.touched:
                 self.touched = True
