@@ -28,7 +28,7 @@ MODEL = ROOT / "models" / "detector.onnx"
 def cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
     env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
     return subprocess.run(
-        [sys.executable, "-m", "ssl_blackout_env.cli", *map(str, args)],
+        [sys.executable, "-m", "ssl_blackout.cli", *map(str, args)],
         capture_output=True, text=True, env=env, cwd=cwd, timeout=300,
     )
 
