@@ -11,10 +11,14 @@ import math
 
 import cv2
 import numpy as np
-from hypothesis import assume, given, settings
-from hypothesis import strategies as st
+import pytest
 
-from perception.camera import CameraModel, CameraMount
+pytest.importorskip("hypothesis", reason="property tests need hypothesis (the dev extra)")
+
+from hypothesis import assume, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from perception.camera import CameraModel, CameraMount  # noqa: E402
 
 
 @st.composite
