@@ -12,10 +12,10 @@ import importlib.util
 import sys
 
 from hardware import cli as hardware_cli
-from perception import calibration_cli, detector_cli, localization_cli
+from perception import ball_cli, calibration_cli, detector_cli, localization_cli
 
 GROUPS: dict[str, str] = {
-    "calibrate": "calibrate the onboard camera (intrinsics, extrinsics, ground regression)",
+    "calibrate": "calibrate the onboard camera (intrinsics, extrinsics, ground regression) and the ball model",
     "train": "train a detector or a policy",
     "eval": "evaluate the detector or the localisation",
 }
@@ -52,6 +52,7 @@ def registrations() -> list:
     return [
         *with_simulator[:1],
         calibration_cli.register,
+        ball_cli.register,
         localization_cli.register,
         lambda groups: detector_cli.register(groups, synthetic_frames=rendered_frames),
         *with_simulator[1:],

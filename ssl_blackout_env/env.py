@@ -5,6 +5,7 @@ from __future__ import annotations
 import copy
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -12,6 +13,7 @@ from gymnasium import spaces
 
 from perception import observation as layout
 from perception.action import ACTION_SIZE, CommandLimits, RobotCommand, validate_action
+from perception.ball_model import BallModel, load_ball_model
 from perception.camera import DEFAULT_CAMERA, CameraModel
 from perception.field import BALL, ROBOT, BallSpec, FieldGeometry, RobotSpec, get_field
 from perception.memory import OdometryDelta
@@ -52,7 +54,7 @@ class SSLBlackoutEnv(gym.Env):
         noise: "NoiseModel | bool" = True,
         physics: PhysicsConfig | None = None,
         max_acceleration: float | None = None,
-        ball_deceleration: float | None = None,
+        ball_model: "BallModel | str | Path | None" = None,
         trial_time: float = 60.0,
         sensor_range: float = DETECTION_RANGE,
         robot_spec: RobotSpec = ROBOT,
@@ -89,8 +91,12 @@ class SSLBlackoutEnv(gym.Env):
             changes["physics_hz"] = _positive("physics_hz", physics_hz)
         if max_acceleration is not None:
             changes["max_acceleration"] = _positive("max_acceleration", max_acceleration)
-        if ball_deceleration is not None:
-            changes["ball_deceleration"] = _positive("ball_deceleration", ball_deceleration)
+        if ball_model is not None:
+            if isinstance(ball_model, (str, Path)):
+                ball_model = load_ball_model(ball_model)
+            if not isinstance(ball_model, BallModel):
+                raise ValueError(f"ball_model must be a BallModel or the path of a model file, got {type(ball_model).__name__}")
+            changes["ball"] = ball_model
         self.physics = replace(physics, **changes) if changes else physics
         if self.physics.physics_hz < self.control_hz:
             raise ValueError(f"physics_hz ({self.physics.physics_hz}) must be at least control_hz ({self.control_hz})")
@@ -418,10 +424,11 @@ _DOC = """
     top-down beside the onboard camera view), ``control_hz`` (30), ``physics_hz`` (base substep rate,
     default ``PhysicsConfig.physics_hz``), ``camera`` (``CameraModel``, default the paper's camera),
     ``limits`` (``CommandLimits``), ``noise`` (``NoiseModel`` or bool; False: exact measurements and
-    odometry), ``physics`` (``PhysicsConfig``), ``max_acceleration``, ``ball_deceleration`` (override the
-    physics config), ``trial_time`` (60 s), ``sensor_range`` (3.5 m), ``rules`` (``"2020"``, ``"2021"``,
-    ``"2022"`` or None: the field's edition), ``early_end`` (False; True: the old ends at the lines and
-    defense areas, a training option, not the rules).
+    odometry), ``physics`` (``PhysicsConfig``), ``max_acceleration``, ``ball_model`` (a
+    ``perception.ball_model.BallModel`` or the path of a model file from ``ssl-blackout calibrate ball``;
+    these two override the physics config), ``trial_time`` (60 s), ``sensor_range`` (3.5 m), ``rules``
+    (``"2020"``, ``"2021"``, ``"2022"`` or None: the field's edition), ``early_end`` (False; True: the old
+    ends at the lines and defense areas, a training option, not the rules).
 
     ## Version History
     * v0: initial version.
