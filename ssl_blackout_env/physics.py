@@ -139,8 +139,8 @@ class World:
 
     State is exposed as plain floats (field frame) after every ``step``/``reset``: ``robot_x``,
     ``robot_y``, ``robot_theta``, ``robot_vx``, ``robot_vy``, ``robot_omega``, ``ball_x``, ``ball_y``,
-    ``ball_vx``, ``ball_vy``, ``ball_held``; events of the last control step: ``touched_step`` (any
-    robot-ball contact), ``captured_step`` (the dribbler took the ball), ``kicked_step``.
+    ``ball_vx``, ``ball_vy``, ``ball_held``, ``ball_sliding``; events of the last control step:
+    ``touched_step`` (any robot-ball contact), ``captured_step`` (the dribbler took the ball), ``kicked_step``.
     """
 
     def __init__(

@@ -231,3 +231,16 @@ def test_calibrate_ball_cli_errors_are_one_line(tmp_path, capsys, rows, extra, m
     assert main(["calibrate", "ball", str(csv_path), *extra]) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and "\n" not in err and "Traceback" not in err
+
+
+def test_env_takes_a_ball_model_or_its_file(tmp_path):
+    from ssl_blackout_env.env import SSLBlackoutEnv
+
+    m = BallModel(-2.0, -0.4, 0.7)
+    assert SSLBlackoutEnv(ball_model=m).physics.ball == m
+    assert SSLBlackoutEnv(ball_model=save_ball_model(m, tmp_path / "m.json")).physics.ball == m
+    assert SSLBlackoutEnv().physics.ball == BallModel()
+    with pytest.raises(ValueError, match="ball_model must be"):
+        SSLBlackoutEnv(ball_model=0.5)
+    with pytest.raises(FileNotFoundError):
+        SSLBlackoutEnv(ball_model=tmp_path / "missing.json")
