@@ -224,7 +224,8 @@ def run(args: argparse.Namespace, log=_log):
             try:
                 peer = SimPeer(cfg.trial.task, seed=args.seed, referee_port=start.address[1],
                                trial_time=cfg.trial.time_limit + 1.0,
-                               env_kwargs={"field": cfg.field, "rules": getattr(args, "rules", None)})
+                               env_kwargs={"field": cfg.field, "rules": getattr(args, "rules", None),
+                                           "ball_model": cfg.ball})
             except ModuleNotFoundError as exc:
                 raise ValueError(f"--sim needs the simulator installed (gymnasium, pymunk): {exc}") from exc
             stack.callback(peer.close)

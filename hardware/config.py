@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any, Mapping, get_type_hints
 
 from perception.action import RULE_MAX_KICK_SPEED, CommandLimits
+from perception.ball_model import BallModel, load_ball_model
 from perception.field import FieldGeometry, field_from_table
 
 if sys.version_info >= (3, 11):
@@ -69,11 +70,13 @@ class CameraConfig:
 
 @dataclass(frozen=True)
 class PerceptionConfig:
-    """The detector model (ONNX, or a TensorRT engine where the pipeline supports it) and the optional
-    ground-regression file from ``ssl-blackout calibrate``."""
+    """The detector model (ONNX, or a TensorRT engine where the pipeline supports it), the optional
+    ground-regression file from ``ssl-blackout calibrate`` and the optional ball model file from
+    ``ssl-blackout calibrate ball`` (read into ``RobotConfig.ball``)."""
 
     detector: Path | None = _key(path="file", required=True)
     regression: Path | None = _key(None, path="file")
+    ball_model: Path | None = _key(None, path="file")
 
 
 @dataclass(frozen=True)
@@ -161,6 +164,9 @@ class RobotConfig:
     start: StartConfig = field(default_factory=StartConfig)
     trial: TrialConfig = field(default_factory=TrialConfig)
     recording: RecordingConfig = field(default_factory=RecordingConfig)
+    ball: BallModel = field(default_factory=BallModel)
+    """The ball on this carpet: the model of ``[perception] ball_model``, else TIGERs' measured defaults
+    (the simulated world of ``--sim`` uses it)."""
     source: Path | None = None
     """The file this configuration was read from."""
 
@@ -315,6 +321,12 @@ def parse_config(data: Mapping[str, Any], base_dir: Path, where: str = "config",
         raise c._err("pipeline", "a GStreamer pipeline ending in 'appsink' is required for kind = \"gstreamer\"")
 
     perception = sec["perception"].read(PerceptionConfig, base_dir, check_files)
+    ball = BallModel()
+    if perception.ball_model is not None and check_files:
+        try:
+            ball = load_ball_model(perception.ball_model)
+        except ValueError as exc:
+            raise sec["perception"]._err("ball_model", str(exc)) from None
 
     t = sec["trial"]
     hint = t.table.get("goal_hint")
@@ -360,7 +372,7 @@ def parse_config(data: Mapping[str, Any], base_dir: Path, where: str = "config",
         raise ConfigError(str(exc)) from None
 
     return RobotConfig(camera=camera, perception=perception, policy=policy, field=field_geometry, link=link,
-                       limits=limits, safety=safety, start=start, trial=trial, recording=recording)
+                       limits=limits, safety=safety, start=start, trial=trial, recording=recording, ball=ball)
 
 
 def load_config(path: str | Path, check_files: bool = True) -> RobotConfig:

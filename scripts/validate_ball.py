@@ -28,10 +28,10 @@ from pathlib import Path
 
 import numpy as np
 
+from perception.action import RobotCommand
 from perception.ball_model import BallModel
 from perception.field import DIVISION_B, ROBOT
-from ssl_blackout_env.action import RobotCommand
-from ssl_blackout_env.cli import main as cli_main
+from ssl_blackout.cli import main as cli_main
 from ssl_blackout_env.physics import PhysicsConfig, World
 
 DT = 1 / 30

@@ -179,3 +179,19 @@ def test_every_ranged_key_refuses_values_above_its_range(tmp_path, section, key,
         BASE + f"[{section}]\n{key} = {value}\n"
     with pytest.raises(ConfigError, match=rf"\[{section}\] {key}: must be in"):
         load_config(write(tmp_path, body))
+
+
+def test_ball_model_file(tmp_path):
+    from perception.ball_model import BallModel, save_ball_model
+
+    assert load_config(write(tmp_path, BASE)).ball == BallModel()
+    save_ball_model(BallModel(-2.5, -0.3, 0.7), tmp_path / "ball.toml")
+    body = BASE.replace('detector = "det.onnx"', 'detector = "det.onnx"\nball_model = "ball.toml"')
+    cfg = load_config(write(tmp_path, body))
+    assert cfg.perception.ball_model == tmp_path / "ball.toml" and cfg.ball == BallModel(-2.5, -0.3, 0.7)
+    (tmp_path / "bad.json").write_text('{"a_slide": 1.0, "a_roll": -0.3, "k_switch": 0.7}')
+    with pytest.raises(ConfigError, match=r"\[perception\] ball_model: .*bad.json: a_slide must be") as info:
+        load_config(write(tmp_path, body.replace("ball.toml", "bad.json")))
+    assert "\n" not in str(info.value)
+    with pytest.raises(FileNotFoundError, match="ball_model"):
+        load_config(write(tmp_path, body.replace("ball.toml", "none.json")))
