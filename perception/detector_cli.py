@@ -17,7 +17,8 @@ def register(groups: dict, synthetic_frames=None) -> None:
     p = groups["train"].add_parser(
         "detector", help="train the object detector and export it to ONNX",
         description="Train the EfficientNet-Lite0 detector on the real SSL images (minus the validation frame "
-                    "blocks) plus optional rendered frames; writes OUT_DIR/last.pt, best.pt, best.onnx.")
+                    "blocks) plus optional rendered frames; writes OUT_DIR/last.pt, best.pt, best.onnx "
+                    "(a non-empty OUT_DIR only with --resume or --overwrite).")
     p.add_argument("--data", default=str(DEFAULT_DATA), help="YOLO-format dataset folder (default %(default)s)")
     p.add_argument("--out", default=d.out_dir, help="output folder (default %(default)s)")
     p.add_argument("--epochs", type=int, default=d.epochs)
@@ -36,6 +37,9 @@ def register(groups: dict, synthetic_frames=None) -> None:
     p.add_argument("--max-minutes", type=float, default=d.max_minutes, help="stop (resumably) after this")
     p.add_argument("--max-train-images", type=int, default=0, help="use only the first N real images (smoke runs)")
     p.add_argument("--resume", default=None, help="checkpoint (OUT_DIR/last.pt) to continue from")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an earlier run's last.pt, best.pt, best.onnx and history.json in --out (without "
+                        "--resume or --overwrite a non-empty --out is refused)")
     p.add_argument("--init", default=None,
                    help="start from this checkpoint's (EMA) weights with a fresh optimizer and schedule (fine-tuning)")
     p.add_argument("--export", default=None, help="copy the best ONNX model here at the end (e.g. models/detector.onnx)")
@@ -75,7 +79,7 @@ def _train(args: argparse.Namespace) -> int:
     if args.init and not Path(args.init).is_file():
         raise FileNotFoundError(f"checkpoint not found: {args.init}")
     summary = train(config, resume=args.resume, progress=not args.no_progress, init=args.init,
-                    synthetic_frames=args.synthetic_frames)
+                    synthetic_frames=args.synthetic_frames, overwrite=args.overwrite)
     best = Path(config.out_dir) / "best.onnx"
     if args.export:
         if not best.is_file():

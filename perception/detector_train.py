@@ -329,26 +329,32 @@ def _collate(batch, spec: ModelSpec):
     return torch.from_numpy(np.ascontiguousarray(imgs)), targets
 
 
+RUN_OUTPUTS: tuple[str, ...] = ("last.pt", "best.pt", "best.onnx", "history.json")
+"""What a run writes into ``out_dir`` (``overwrite`` removes these and nothing else)."""
+
+
 def train(config: TrainConfig, resume: str | Path | None = None, log: Callable[[str], None] = print,
           progress: bool = True, init: str | Path | None = None,
-          synthetic_frames: SyntheticFrames | None = None) -> dict:
+          synthetic_frames: SyntheticFrames | None = None, overwrite: bool = False) -> dict:
     """Train (or resume) and export the best EMA model to ``out_dir/best.onnx``. Returns a summary dict.
 
     ``init``: start from the weights of a checkpoint (``best.pt`` or ``last.pt``; its EMA weights) with a fresh
     optimizer, learning-rate schedule and history (fine-tuning, e.g. at another input size). Not with ``resume``.
     ``synthetic_frames``: where ``config.synthetic`` / ``config.synthetic_val`` frames come from (required when
-    either is set)."""
+    either is set). A non-empty ``out_dir`` is refused (``FileExistsError``) unless ``resume`` or ``overwrite``
+    is given."""
     if (config.synthetic or config.synthetic_val) and synthetic_frames is None:
         raise ValueError("TrainConfig.synthetic / synthetic_val need a source of rendered frames: pass "
                          "synthetic_frames (ssl_blackout_env.synthetic_frames.render_items)")
+    from perception.run_outputs import prepare_output_dir
+
+    out = prepare_output_dir(config.out_dir, RUN_OUTPUTS, resume=resume is not None, overwrite=overwrite)
     torch = _torch()
     from tqdm import tqdm
 
     from perception.detector_model import Detector, DetectorConfig, count_parameters, make_points
 
     torch.set_num_threads(config.threads)
-    out = Path(config.out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     spec = config.spec()
     samples = load_yolo_dataset(config.data_dir)
     train_samples, val_samples = split_train_val(samples)

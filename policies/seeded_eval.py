@@ -96,6 +96,8 @@ class SeededEvaluation(BaseCallback):
         self.best_dir = Path(best_dir)
         self.log_dir = Path(log_dir)
         self.best: EvalScore | None = None
+        self.best_timesteps: int | None = None
+        """Training steps at which the best model was saved."""
         self.success_floor = bool(success_floor)
         self.floor: int | None = None
         self.on_evaluation = on_evaluation
@@ -108,6 +110,7 @@ class SeededEvaluation(BaseCallback):
             self.floor = score.successes
         if improved:
             self.best = score
+            self.best_timesteps = int(timesteps)
             self.best_dir.mkdir(parents=True, exist_ok=True)
             model.save(str(self.best_dir / "best_model.zip"))
         self.log_dir.mkdir(parents=True, exist_ok=True)
@@ -123,6 +126,17 @@ class SeededEvaluation(BaseCallback):
         if self.on_evaluation is not None:
             self.on_evaluation(int(timesteps), score, self.best)
         return score
+
+    def continue_from(self, rows: Sequence[dict]) -> None:
+        """Continue an earlier run's selection from its ``evaluations.jsonl`` rows: its best (the last row
+        marked best) must be beaten, and with ``success_floor`` its first evaluation sets the floor."""
+        fields = EvalScore.__dataclass_fields__
+        kept = [r for r in rows if r.get("best")]
+        if kept:
+            self.best = EvalScore(**{k: kept[-1][k] for k in fields})
+            self.best_timesteps = int(kept[-1]["timesteps"])
+        if self.success_floor and rows:
+            self.floor = int(rows[0]["successes"])
 
     def _on_step(self) -> bool:
         if self.n_calls % self.eval_freq == 0:

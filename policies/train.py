@@ -14,7 +14,14 @@
   demonstrations' discounted returns) to K trials of the scripted policy, then lets RL improve on it.
 
 Outputs in ``--out``: ``<task>.zip`` (final), ``best/best_model.zip``, ``checkpoints/``, ``eval/``,
-``<task>.onnx`` (the exported deterministic actor of the best model), ``train.json`` (config and timings).
+``<task>.onnx`` (the exported deterministic actor of this run's best model, or of its final model when
+nothing was evaluated), ``train.json`` (config and timings). A non-empty ``--out`` is refused unless
+``--resume`` (continue the run there from its final model; its best model must be beaten) or
+``--overwrite`` (its outputs are removed first) is given.
+
+PPO collects whole rollouts of ``n_steps`` x ``n_envs`` steps (``ppo_rollout_steps``), so it
+trains ``timesteps`` rounded up to a whole rollout; the trained count is printed and kept in ``train.json``
+(``timesteps_trained``) and in the ONNX metadata.
 """
 
 from __future__ import annotations
@@ -34,6 +41,11 @@ from policies.scripted import TASK_NAMES, canonical_task
 from ssl_blackout_env.tasks import RewardConfig
 
 ALGOS = ("ppo", "sac")
+RUN_OUTPUTS: tuple[str, ...] = ("*.zip", "*.onnx", "train.json", "best", "checkpoints", "eval")
+"""What a run writes into ``--out`` (``--overwrite`` removes these and nothing else)."""
+RESUME_KEYS: tuple[str, ...] = ("task", "algo", "obs_mode", "field_name", "seed", "eval_seed", "eval_episodes", "residual",
+                                "residual_scale", "residual_gate", "gamma", "failure_reward")
+"""Settings a ``--resume`` must share with the run it continues (its evaluations must stay comparable)."""
 
 
 @dataclass(frozen=True)
@@ -298,6 +310,11 @@ def zero_actor_output(model) -> None:
         model.policy.action_net.bias.zero_()
 
 
+def ppo_rollout_steps(n_envs: int) -> int:
+    """PPO's ``n_steps`` (per env) for ``n_envs`` envs: rollouts of about 2,048 steps in all."""
+    return max(64, 2048 // n_envs)
+
+
 def build_model(config: TrainConfig, env):
     import torch
     from stable_baselines3 import PPO, SAC
@@ -315,7 +332,7 @@ def build_model(config: TrainConfig, env):
     if config.algo == "ppo":
         policy_kwargs["log_std_init"] = config.init_log_std
         policy_kwargs["activation_fn"] = torch.nn.Tanh
-        n_steps = max(64, 2048 // config.n_envs)
+        n_steps = ppo_rollout_steps(config.n_envs)
         careful = bool(config.bc_episodes or config.residual)
         model = PPO(
             "MlpPolicy",
@@ -348,9 +365,37 @@ def build_model(config: TrainConfig, env):
     )
 
 
-def train(config: TrainConfig, *, on_evaluation=None) -> dict[str, Any]:
+def _resume_state(config: TrainConfig, out: Path) -> tuple[TrainConfig, int, list[dict[str, Any]]]:
+    """For ``--resume``: ``config`` continuing from the run in ``out`` (its final model), the steps that run
+    trained and its evaluation rows. Refuses a run with other ``RESUME_KEYS`` settings."""
+    from dataclasses import replace
+
+    meta, final = out / "train.json", out / f"{config.task}.zip"
+    if not meta.is_file() or not final.is_file():
+        raise FileNotFoundError(f"--resume: {out} holds no finished {config.task} run (no train.json or {final.name})")
+    try:
+        previous = json.loads(meta.read_text())
+        before = previous["config"]
+    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise ValueError(f"--resume: {meta} is not a train.json of this program: {exc}") from None
+    for key in RESUME_KEYS:
+        if key in before and before[key] != getattr(config, key):
+            raise ValueError(f"--resume: {meta} has {key}={before[key]!r}, this run {key}={getattr(config, key)!r}")
+    trained = int(previous.get("timesteps_trained", before.get("timesteps", 0)))
+    rows = []
+    log = out / "eval" / "evaluations.jsonl"
+    if log.is_file():
+        rows = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
+    return replace(config, init_from=str(final)), trained, rows
+
+
+def train(config: TrainConfig, *, on_evaluation=None, resume: bool = False, overwrite: bool = False) -> dict[str, Any]:
     """Train, keep the best evaluated model, export it to ONNX; returns the run summary (also train.json).
-    ``on_evaluation`` (see ``SeededEvaluation``) sees every evaluation."""
+    ``on_evaluation`` (see ``SeededEvaluation``) sees every evaluation. ``config.out`` must be empty or absent
+    unless ``resume`` (continue the run there) or ``overwrite``."""
+    from perception.run_outputs import prepare_output_dir
+
+    out = prepare_output_dir(config.out, RUN_OUTPUTS, resume=resume, overwrite=overwrite)
     import torch
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
 
@@ -360,9 +405,10 @@ def train(config: TrainConfig, *, on_evaluation=None) -> dict[str, Any]:
 
     from policies.sb3_policy import load_model
 
+    trained_before, eval_rows = 0, []
+    if resume:
+        config, trained_before, eval_rows = _resume_state(config, out)
     torch.set_num_threads(1)
-    out = Path(config.out)
-    out.mkdir(parents=True, exist_ok=True)
     t_start = time.time()
     factory = config_env_factory(config)
     vec_cls = SubprocVecEnv if config.subproc else DummyVecEnv
@@ -398,6 +444,8 @@ def train(config: TrainConfig, *, on_evaluation=None) -> dict[str, Any]:
     eval_seeds = [2_000_000 + eval_seed * 10_000 + i for i in range(config.eval_episodes)]
     evaluation = SeededEvaluation(factory, eval_seeds, per_env(config.eval_freq), out / "best", out / "eval",
                                   success_floor=config.residual, on_evaluation=on_evaluation)
+    if eval_rows:
+        evaluation.continue_from(eval_rows)
     callbacks = CallbackList(
         [
             evaluation,
@@ -408,25 +456,34 @@ def train(config: TrainConfig, *, on_evaluation=None) -> dict[str, Any]:
     if config.bc_episodes or config.init_from or config.residual:
         # The warm-started model (a zero residual: the scripted policy) is the first candidate for the best
         # model: RL has to beat it.
-        score = evaluation.evaluate_and_keep(model, 0)
+        score = evaluation.evaluate_and_keep(model, trained_before)
         summary.setdefault("pretrain", {}).update(eval=asdict(score), eval_mean_reward=score.mean_return)
     t_learn = time.time()
+    model.num_timesteps = trained_before  # resumed: checkpoints and evaluation rows count on
     model.learn(total_timesteps=config.timesteps, callback=callbacks, progress_bar=config.progress_bar,
-                tb_log_name=f"{config.task}_{config.algo}")
+                tb_log_name=f"{config.task}_{config.algo}", reset_num_timesteps=not resume)
     summary["learn_seconds"] = time.time() - t_learn
     final = out / f"{config.task}.zip"
     model.save(str(final))
+    # Only a best model this run's evaluation kept (or, resumed, the one it has to beat) is exported: a
+    # best_model.zip of another run must never ship under this run's metadata.
     best_path = out / "best" / "best_model.zip"
-    best = load_model(best_path) if best_path.is_file() else model
-    onnx_path = export_trained(best, out / f"{config.task}.onnx", config)
+    use_best = evaluation.best is not None and best_path.is_file()
+    best = load_model(best_path) if use_best else model
+    trained = model.num_timesteps - trained_before
+    onnx_path = export_trained(best, out / f"{config.task}.onnx", config, timesteps_trained=trained_before + trained,
+                               exported="best" if use_best else "final",
+                               model_timesteps=evaluation.best_timesteps if use_best else model.num_timesteps)
     summary.update(
         final_model=str(final),
-        best_model=str(best_path) if best_path.is_file() else None,
+        best_model=str(best_path) if use_best else None,
         onnx=str(onnx_path),
+        timesteps_trained=trained_before + trained,
+        timesteps_this_run=trained,
+        best_eval=asdict(evaluation.best) if evaluation.best is not None else None,
         wall_seconds=time.time() - t_start,
     )
     (out / "train.json").write_text(json.dumps(summary, indent=2) + "\n")
-    summary["best_eval"] = asdict(evaluation.best) if evaluation.best is not None else None
     env.close()
     return summary
 
@@ -468,8 +525,14 @@ def config_from_args(args) -> TrainConfig:
 
 def main_train_policy(args) -> int:
     config = config_from_args(args)
-    summary = train(config)
-    print(f"trained {config.task} with {config.algo} for {config.timesteps} steps in {summary['wall_seconds']:.0f} s")
+    summary = train(config, resume=args.resume, overwrite=args.overwrite)
+    trained = summary["timesteps_this_run"]
+    why = ""
+    if trained != config.timesteps:
+        why = (f" (asked {config.timesteps}; PPO trains whole rollouts of {ppo_rollout_steps(config.n_envs)} steps x "
+               f"{config.n_envs} envs)" if config.algo == "ppo" else f" (asked {config.timesteps})")
+    total = f", {summary['timesteps_trained']} in all" if args.resume else ""
+    print(f"trained {config.task} with {config.algo} for {trained} steps{why}{total} in {summary['wall_seconds']:.0f} s")
     print(f"model: {summary['final_model']}  best: {summary['best_model']}  onnx: {summary['onnx']}")
     return 0
 
@@ -515,3 +578,8 @@ def add_arguments(parser) -> None:
                         help="reward of a failed trial (default %(default)s)")
     parser.add_argument("--gamma", type=float, default=0.99, help="discount factor (default %(default)s)")
     parser.add_argument("--no-progress", action="store_true")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue the run in --out from its final model (same task and settings; the steps "
+                             "count on from where it stopped; its best model has to be beaten)")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="replace the outputs of an earlier run in --out (without it a non-empty --out is refused)")
