@@ -165,11 +165,11 @@ def build_policy(cfg):
         return make_scripted_policy(cfg.policy.scripted_task, ScriptedParams(field=cfg.field))
     from policies.loader import load_onnx_policy
 
-    return load_onnx_policy(cfg.policy.onnx_path, field=cfg.field)
+    return load_onnx_policy(cfg.policy.onnx_path, field=cfg.field, task=cfg.trial.task)
 
 
 def build_link(cfg, host: str | None = None, port: int | None = None):
-    from hardware.links import DryRunLink, SerialLink, UdpLink
+    from hardware.links import DryRunLink, LinkError, SerialLink, UdpLink
 
     lk = cfg.link
     common = {"dribbler_speed": lk.dribbler_speed}
@@ -178,7 +178,10 @@ def build_link(cfg, host: str | None = None, port: int | None = None):
     if lk.kind == "udp":
         return UdpLink(lk.host, lk.port, cfg.limits, local_port=lk.local_port, **common)
     if lk.kind == "serial":
-        return SerialLink(lk.device, lk.baud, cfg.limits, **common)
+        try:
+            return SerialLink(lk.device, lk.baud, cfg.limits, **common)
+        except LinkError as exc:  # a missing or busy device: a configuration problem (one line, exit 2)
+            raise OSError(f"[link] {exc}") from None
     return DryRunLink(cfg.limits, **common)
 
 
@@ -208,6 +211,7 @@ def run(args: argparse.Namespace, log=_log):
     if args.sim and args.replay is not None:
         raise ValueError("--sim and --replay exclude each other")
     cfg, recording_dir = _load(args)
+    policy = build_policy(cfg)  # before anything starts: a model of another task is refused here
     with ExitStack() as stack:
         tmp = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="ssl-blackout-run-")))
         peer = None
@@ -263,7 +267,6 @@ def run(args: argparse.Namespace, log=_log):
                                                  config=PipelineConfig(field=cfg.field))
         providers = list(getattr(pipeline.detector, "providers", []))
         log(f"detector {cfg.perception.detector} on {', '.join(providers) or 'unknown providers'}")
-        policy = build_policy(cfg)
         if source is None:
             source = open_source(cfg.camera)
         stack.callback(source.close)

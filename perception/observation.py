@@ -105,7 +105,9 @@ class Proprioception:
 def encode(percepts: Mapping[str, Percept | None], proprio: Proprioception) -> np.ndarray:
     """Build the observation vector from one percept (or None) per slot and the proprioception.
 
-    Unknown slot names raise ``KeyError``; missing slots count as never seen. Returns a fresh array.
+    Unknown slot names raise ``KeyError``; missing slots count as never seen; a NaN age or covariance or
+    a NaN in the proprioception raises ``ValueError`` naming the field (infinities are clipped like any
+    other out-of-range value). Returns a fresh array.
     """
     for name in percepts:
         if name not in SLOTS:
@@ -119,13 +121,19 @@ def encode(percepts: Mapping[str, Percept | None], proprio: Proprioception) -> n
             obs[base + 4] = MAX_AGE
             obs[base + 5] = MAX_SIGMA
             continue
+        age, sigma = p.age, p.sigma
+        if age != age or sigma != sigma:  # NaN (would pass the clamps below)
+            raise ValueError(f"observation slot {slot!r}: percept age {age} / sigma {sigma} is NaN")
         obs[base + 0] = 1.0 if p.visible else 0.0
         obs[base + 1] = 1.0
         obs[base + 2] = min(max(p.x, -MAX_RANGE), MAX_RANGE)
         obs[base + 3] = min(max(p.y, -MAX_RANGE), MAX_RANGE)
-        obs[base + 4] = min(max(p.age, 0.0), MAX_AGE)
-        obs[base + 5] = min(p.sigma, MAX_SIGMA)
+        obs[base + 4] = min(max(age, 0.0), MAX_AGE)
+        obs[base + 5] = min(sigma, MAX_SIGMA)
     base = len(SLOTS) * n
+    values = (proprio.vx, proprio.vy, proprio.omega, proprio.time_left)
+    if any(v != v for v in values):
+        raise ValueError(f"observation proprioception has a NaN: {proprio}")
     obs[base + 0] = np.clip(proprio.vx, -MAX_SPEED, MAX_SPEED)
     obs[base + 1] = np.clip(proprio.vy, -MAX_SPEED, MAX_SPEED)
     obs[base + 2] = np.clip(proprio.omega, -MAX_OMEGA, MAX_OMEGA)

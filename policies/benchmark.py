@@ -97,7 +97,7 @@ def load_policy(spec: str, task: str, field_name: str = CHALLENGE_FIELD) -> Poli
         from perception.field import get_field
         from policies.loader import load_onnx_policy
 
-        return load_onnx_policy(path, field=get_field(field_name))
+        return load_onnx_policy(path, field=get_field(field_name), task=task)
     from policies.sb3_policy import SB3Policy
 
     return SB3Policy(path)
@@ -321,9 +321,17 @@ class BenchmarkConfig:
             default_edition(field, _ENV_TASK[task])
         if self.noise_model is not None:
             load_noise_model(self.noise_model)
-        for spec in self.policies:  # fail early on missing files
+        for spec in self.policies:  # fail early on missing files and on a model of another task
             for task in tasks:
-                resolve_policy_path(spec, task)
+                path = resolve_policy_path(spec, task)
+                if path is not None and path.suffix == ".onnx":
+                    from policies.onnx_policy import OnnxNetwork, PolicyFileError, check_task
+
+                    try:
+                        network = OnnxNetwork(path)
+                    except PolicyFileError:
+                        continue  # an unreadable file fails in its trials, which name it
+                    check_task(network, task)
 
 
 def run_benchmark(

@@ -140,3 +140,15 @@ class OnnxPolicy:
         if obs.ndim != 2 or obs.shape[1] != OBS_SIZE:
             raise ValueError(f"observations must have shape (n, {OBS_SIZE}), got {obs.shape}")
         return np.clip(self._net.run(obs), -1.0, 1.0)
+
+
+def check_task(network: OnnxNetwork, task: str) -> None:
+    """Refuse (``PolicyFileError``) a file whose metadata names another task than ``task``; files without a
+    ``task`` entry pass."""
+    trained = network.metadata.get("task")
+    if trained is None:
+        return
+    from policies.scripted import canonical_task
+
+    if canonical_task(str(trained)) != canonical_task(task):
+        raise PolicyFileError(f"{network.path} is a policy for task {trained!r}, not {task!r}")

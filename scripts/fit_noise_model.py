@@ -383,6 +383,22 @@ def fit(data: dict, edges) -> tuple[dict, dict]:
     return params, measured
 
 
+def _output_file(path: Path, default_name: str, flag: str) -> Path:
+    """The file ``flag`` names: ``path``, or ``path/default_name`` when ``path`` is a folder; its folder is
+    created now and its suffix must be ``default_name``'s (SystemExit with one line otherwise)."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / default_name
+    suffix = Path(default_name).suffix
+    if path.suffix.lower() != suffix:
+        raise SystemExit(f"{flag} {path}: expected a {suffix} file or a folder")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise SystemExit(f"{flag} {path}: cannot create its folder: {exc}") from None
+    return path
+
+
 def plot(params: dict, measured: dict, path: Path, title: str) -> None:
     import matplotlib
 
@@ -454,6 +470,9 @@ def main(argv=None) -> int:
         raise SystemExit("--pose-jitter must be >= 0")
     if args.model != "ground_truth" and not Path(args.model).is_file():
         raise SystemExit(f"detector model not found: {args.model} (pass --model ground_truth to use renderer boxes)")
+    # Both outputs settled before the (long) measurement: a folder gets the default file name inside it.
+    args.out = _output_file(args.out, "noise_model.json", "--out")
+    args.plot = _output_file(args.plot, "noise_model.png", "--plot")
     t0 = time.perf_counter()
     data = collect(args)
     edges = np.array([0.0, 0.3, 0.6, 0.9, 1.2, 1.6, 2.0, 2.5, 3.0, 3.5, 4.0, 5.0])
@@ -468,7 +487,6 @@ def main(argv=None) -> int:
         "randomized": args.randomize, "seconds": round(time.perf_counter() - t0, 1),
         "counts": {k: {n: measured[k][n] for n in ("n_visible", "n_hits", "n_pairs", "n_fp", "n_extra")} for k in KINDS},
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(out, indent=2) + "\n")
     plot(params, measured, args.plot, f"noise model fit: {data['frames']} frames, detector {Path(args.model).name}")
     print(f"{data['frames']} frames in {time.perf_counter() - t0:.0f} s; wrote {args.out} and {args.plot}")

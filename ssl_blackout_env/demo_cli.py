@@ -179,6 +179,10 @@ def demo(task: str = "all", out: str = "demo", seed: int = 0, controller: str = 
         raise ValueError(f"controller must be 'scripted' or 'random', got {controller!r}")
     if fmt not in ("gif", "mp4", "png"):
         raise ValueError(f"format must be gif, mp4 or png, got {fmt!r}")
+    if fmt == "mp4":
+        from ssl_blackout_env.video import check_mp4_writer
+
+        check_mp4_writer()  # before any episode runs or any folder is made
     out_dir = Path(out)
     summaries = []
     for env_id in chosen:

@@ -7,9 +7,12 @@ import math
 from dataclasses import replace
 from pathlib import Path
 
+from typing import Mapping
+
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.error import ResetNeeded
 
 from perception import observation as layout
 from perception.action import ACTION_SIZE, CommandLimits, RobotCommand, validate_action
@@ -28,12 +31,28 @@ from ssl_blackout_env.sensor import DETECTION_RANGE, IdealSensor, NoiseModel, No
 from ssl_blackout_env.tasks import StartState, Task, make_task
 
 RENDER_MODES = ("rgb_array", "rgb_array_onboard")
+RESET_OPTION_KEYS: tuple[str, ...] = ("start", "scenario")
+"""The keys ``reset(options=...)`` accepts; any other key is refused. ``start``: a ``StartState``;
+``scenario``: an entry of a scenario file (``ssl_blackout_env.scenarios``)."""
 
 
 def _positive(name: str, value: float, low: float = 0.0) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= low:
         raise ValueError(f"{name} must be a finite number > {low}, got {value!r}")
     return float(value)
+
+
+def _reset_options(options) -> dict:
+    """``options`` of ``reset`` as a dict, refused (ValueError, one line) unless None or a dict of
+    ``RESET_OPTION_KEYS``."""
+    if options is None:
+        return {}
+    if not isinstance(options, Mapping):
+        raise ValueError(f"reset options must be a dict or None, got {type(options).__name__} {options!r}")
+    unknown = [k for k in options if k not in RESET_OPTION_KEYS]
+    if unknown:
+        raise ValueError(f"unknown reset option(s) {unknown}; accepted: {list(RESET_OPTION_KEYS)}")
+    return dict(options)
 
 
 class SSLBlackoutEnv(gym.Env):
@@ -129,16 +148,18 @@ class SSLBlackoutEnv(gym.Env):
         self._reward_keys = {name: f"reward_{name}" for name in self.task.reward_terms}
         self._renderer = None
         self._onboard = None
+        self._needs_reset = True
 
     # --- Gymnasium API --------------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Start a trial. ``options={"start": StartState(...)}`` places everything as given instead of
         sampling it from the task; ``options={"scenario": {...}}`` starts from one entry of a scenario file
         (``ssl_blackout_env.scenarios``: field-frame positions, validated against this env's field)."""
+        options = _reset_options(options)
         super().reset(seed=seed)
         self._normals.reset(self.np_random)
-        start = (options or {}).get("start")
-        scenario = (options or {}).get("scenario")
+        start = options.get("start")
+        scenario = options.get("scenario")
         if start is not None and scenario is not None:
             raise ValueError("reset options 'start' and 'scenario' exclude each other")
         if scenario is not None:
@@ -165,9 +186,13 @@ class SSLBlackoutEnv(gym.Env):
         self._measure()
         self.observation_type.reset()
         obs = self.observation_type.observe()
+        self._needs_reset = False
         return obs, self._info(False, None, {})
 
     def step(self, action):
+        if self._needs_reset:
+            raise ResetNeeded("step() called after the episode terminated (or before the first reset); call "
+                              "reset() first")
         w = self.world
         x0, y0, t0 = w.robot_x, w.robot_y, w.robot_theta
         w.step_values(*self._command_values(action), self.dt)
@@ -195,6 +220,7 @@ class SSLBlackoutEnv(gym.Env):
         reward = 0.0
         for v in terms.values():
             reward += v
+        self._needs_reset = result.terminated
         return obs, reward, result.terminated, False, self._info(result.success, result.failure, terms)
 
     def _command(self, action) -> RobotCommand:
@@ -400,7 +426,8 @@ _DOC = """
     scoring tasks), the target goal side at random (a half field's one goal). ScoreDefendedGoal puts the
     robot on the target goal's half and a static defender 0.02-0.35 m from the goal line, up to 0.95 m
     aside, facing the field. ``reset(options={"start": StartState(...)})`` places everything as given;
-    ``reset(options={"scenario": {...}})`` starts from a scenario file's entry (``ssl_blackout_env.scenarios``).
+    ``reset(options={"scenario": {...}})`` starts from a scenario file's entry (``ssl_blackout_env.scenarios``);
+    other option keys (and options that are not a dict) are refused.
 
     ## Episode End
     By the rules edition (docs/env.md): terminated on success (GrabBall: the ball on the dribbler and the
@@ -410,6 +437,7 @@ _DOC = """
     unless ``early_end=True`` (a training option: ``ball_left_field``, ``robot_left_field``,
     ``robot_in_defense_area``). Truncated by the registration's ``max_episode_steps`` = 60 s x control rate
     (1800 at 30 Hz); with another ``control_hz`` pass ``max_episode_steps=round(trial_time * control_hz)``.
+    ``step`` after a termination (or before the first ``reset``) raises ``gymnasium.error.ResetNeeded``.
 
     ## Info
     ``points`` (the rules' points so far), ``max_points``, ``criteria`` (each criterion of the stage: met

@@ -26,10 +26,19 @@ def _check_frames(frames: Sequence[np.ndarray]) -> list[np.ndarray]:
     return out
 
 
+def check_mp4_writer() -> None:
+    """Raise ``ValueError`` naming the fix when ``.mp4`` cannot be written (no imageio-ffmpeg)."""
+    try:
+        import imageio_ffmpeg  # noqa: F401
+    except ImportError:
+        raise ValueError("writing .mp4 needs the imageio-ffmpeg package (pip install imageio-ffmpeg); "
+                         "use --format gif or png") from None
+
+
 def write_video(frames: Sequence[np.ndarray], path: str | Path, fps: float = 30.0) -> Path:
     """Write RGB frames as ``.mp4`` (needs imageio-ffmpeg) or ``.gif``; returns the path written.
 
-    An ``.mp4`` request without the ffmpeg plugin raises ``RuntimeError`` naming the fix."""
+    An ``.mp4`` request without the ffmpeg plugin raises ``ValueError`` naming the fix (``check_mp4_writer``)."""
     import imageio.v2 as imageio
 
     frames = _check_frames(frames)
@@ -38,12 +47,10 @@ def write_video(frames: Sequence[np.ndarray], path: str | Path, fps: float = 30.
         raise ValueError(f"video path must end in one of {VIDEO_SUFFIXES}, got {path}")
     if not (np.isfinite(fps) and fps > 0):
         raise ValueError(f"fps must be positive, got {fps!r}")
+    if path.suffix == ".mp4":
+        check_mp4_writer()
     path.parent.mkdir(parents=True, exist_ok=True)
     if path.suffix == ".mp4":
-        try:
-            import imageio_ffmpeg  # noqa: F401
-        except ImportError:
-            raise RuntimeError("writing .mp4 needs the imageio-ffmpeg package (pip install imageio-ffmpeg); use .gif") from None
         imageio.mimwrite(path, frames, fps=fps, macro_block_size=1)
     else:
         imageio.mimwrite(path, frames, duration=1000.0 / fps, loop=0)

@@ -391,7 +391,7 @@ def test_the_robot_program_builds_a_residual_policy_for_its_field(tmp_path):
 
     path = _export(_ppo(_residual_env(), zero=True), tmp_path / "empty_goal.onnx")
     division_b = get_field("division_b")
-    cfg = SimpleNamespace(policy=PolicyConfig(str(path), path), field=division_b)
+    cfg = SimpleNamespace(policy=PolicyConfig(str(path), path), field=division_b, trial=SimpleNamespace(task="empty_goal"))
     policy = build_policy(cfg)
     assert isinstance(policy, ResidualPolicy) and policy.field is division_b
     assert policy.scripted.params.field is division_b
