@@ -72,6 +72,9 @@ def _train_policy(args: argparse.Namespace) -> int:
     if args.ray is not None:
         from policies.ray_train import main_sweep
 
+        if args.resume or args.overwrite:
+            raise ValueError("--resume and --overwrite are for one run; a --ray sweep needs a new, empty --out")
+
         return main_sweep(args, config_from_args(args))
     swept = [f"--{name.replace('_', '-')}" for name in ("sweep_seed", "sweep_learning_rate", "sweep_ent_coef",
                                                          "sweep_bc_episodes", "asha_grace") if getattr(args, name)]

@@ -20,9 +20,15 @@ DETECTOR = ROOT / "models" / "detector.onnx"
 
 
 def _entry() -> list[str]:
-    """The installed ``ssl-blackout`` script next to this interpreter (what the README runs), else the module."""
-    script = Path(sys.executable).with_name("ssl-blackout")
-    return [str(script)] if script.is_file() else [sys.executable, "-m", "ssl_blackout_env.cli"]
+    """``ssl-blackout`` as pyproject.toml declares it (the script an install makes; an installed script of an
+    older checkout may point elsewhere)."""
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10
+        import tomli as tomllib
+    target = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]["ssl-blackout"]
+    module, func = target.split(":")
+    return [sys.executable, "-c", f"import sys; from {module} import {func}; sys.exit({func}())"]
 
 
 def _run(args: list[str], cwd: Path, timeout: float = 300) -> subprocess.CompletedProcess:
