@@ -81,7 +81,7 @@ def _agreement(obs_options: dict, seeds, steps: int) -> tuple[int, list[str]]:
         rng = np.random.default_rng(seed)
         for k in range(steps):
             a = np.array([rng.uniform(-0.3, 0.6), rng.uniform(-0.3, 0.3), rng.uniform(-0.4, 0.4), 0, 0], np.float32)
-            o_s = state.step(a)[0]
+            o_s, _, ended, _, _ = state.step(a)
             o_p = perc.step(a)[0]
             s_slots, s_prop = decode(o_s)
             p_slots, p_prop = decode(o_p)
@@ -95,6 +95,8 @@ def _agreement(obs_options: dict, seeds, steps: int) -> tuple[int, list[str]]:
                 err = float(np.hypot(s.x - p.x, s.y - p.y))
                 if err > tol:
                     bad.append(f"seed {seed} step {k} {name}: {err:.3f} m > {tol:.3f} m")
+            if ended:  # the same world in both modes: the trial is over (a step after it raises)
+                break
     return compared, bad
 
 
