@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 
 from perception import observation as ob
 from perception.percept import Percept
-from ssl_blackout_env.cli import main
+from ssl_blackout.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 POLICIES = ROOT / "models" / "policies"

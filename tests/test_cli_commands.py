@@ -79,7 +79,7 @@ def test_train_policy_with_progress_bar_then_benchmark_it(tmp_path):
 # --- perception: detector, calibration, localisation ---------------------------------------------------
 def _yolo_folder(root: Path, frames: dict[int, int]) -> None:
     """A YOLO folder of rendered frames: ``frames`` maps frame numbers (the train/val split goes by them) to seeds."""
-    from perception.detector_train import render_items
+    from ssl_blackout_env.synthetic_frames import render_items
 
     (root / "images").mkdir(parents=True)
     (root / "labels").mkdir()
