@@ -261,6 +261,7 @@ def test_detector_with_other_class_list_is_refused(tmp_path):
     assert Detector(two).classes == ("robot", "ball")  # the rewritten model still loads
     line = assert_one_line_error(cli("eval", "detector", data, "--model", two), "two.onnx", str(data))
     assert "['robot', 'ball']" in line and "['robot', 'ball', 'goal']" in line
+    pytest.importorskip("faster_coco_eval", reason="the metrics of the matching model need faster-coco-eval (eval extra)")
     r = cli("eval", "detector", data, "--model", MODEL, "--json")
     assert r.returncode == 0, r.stderr
 
