@@ -76,7 +76,7 @@ class PhysicsConfig:
     """The held ball is lost when the robot turns faster than this (rad/s)."""
     dribbler_capture_speed: float = 1.5
     """The dribbler captures a ball only below this speed (m/s) relative to the dribbler; faster ones bounce."""
-    dribbler_max_lateral_acceleration: float = 6.0
+    dribbler_max_lateral_acceleration: float = 8.0
     """The held ball is lost when the dribbler accelerates sideways faster than this (m/s^2, control-step mean)."""
     dribbler_capture_margin: float = 0.004
     """How far (m) the ball centre may lie beyond the touching distance and still count as on the face."""
