@@ -6,7 +6,8 @@
     ssl-blackout run --config robot.toml --replay frames/  # a video file or image folder, dry-run link
 
 Exit code: 0 when the trial succeeded (``--sim``: the simulator agrees), for ``--replay`` when the stream
-was processed to its end without a fault; 1 otherwise; 2 for a bad configuration.
+was processed to its end without a fault (and a recorded run was reproduced exactly); 1 otherwise; 2 for a
+bad configuration.
 The real-robot and replay paths import no simulator code (no gymnasium, pymunk or torch).
 """
 
@@ -68,11 +69,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run_command(args: argparse.Namespace) -> int:
-    result, sim_success = run(args)
+    result, verdict = run(args)
     if args.sim:
-        return 0 if (result.success and sim_success) else 1
-    if args.replay is not None:
-        return 0 if result.outcome not in ("error", "watchdog", "interrupted") else 1
+        return 0 if (result.success and verdict) else 1
+    if args.replay is not None:  # verdict False: a recorded run that was not reproduced
+        return 0 if result.outcome not in ("error", "watchdog", "interrupted") and verdict is not False else 1
     return 0 if result.success else 1
 
 
@@ -132,7 +133,8 @@ def _load(args: argparse.Namespace):
 
 
 def _recording_dir(path: Path) -> Path | None:
-    return path if path.is_dir() and (path / "log.jsonl").is_file() else None
+    """The absolute path of a recorded run's folder, or None when ``path`` is not one."""
+    return path.resolve() if path.is_dir() and (path / "log.jsonl").is_file() else None
 
 
 def _config_from_recording(directory: Path):
@@ -200,11 +202,14 @@ def _log(msg: str) -> None:
 
 
 def run(args: argparse.Namespace, log=_log):
-    """Run one trial as the arguments say; returns (TrialResult, simulator verdict or None)."""
+    """Run one trial as the arguments say; returns (TrialResult, verdict): ``--sim``: whether the simulator
+    agrees the trial succeeded; ``--replay`` of a recorded run as it was made (no --task, --detector,
+    --time-limit or --config): whether the replay reproduced its observations and actions exactly (else the
+    first differing frame is logged); otherwise None."""
     from hardware.camera_source import open_replay, open_source
     from hardware.config import config_summary
     from hardware.links import DryRunLink, RobotState
-    from hardware.runner import QueueSignal, Recorder, Runner, UdpRefereeSignal, read_log
+    from hardware.runner import QueueSignal, Recorder, Runner, UdpRefereeSignal, first_divergence, new_run_dir, read_log
     from hardware.watchdog import Watchdog
     from perception.pipeline import PerceptionPipeline, PipelineConfig
 
@@ -244,6 +249,7 @@ def run(args: argparse.Namespace, log=_log):
                 f"robot-silent deadline {cfg.link.reply_timeout:.2f} s")
             if goal_hint is None:  # as the env's perception mode does (its goal_hint option, default on)
                 goal_hint = tuple(float(v) for v in peer.goal_hint())
+                cfg = replace(cfg, trial=replace(cfg.trial, goal_hint=goal_hint))  # recorded in the header
             peer.start()
             link = build_link(cfg, "127.0.0.1", peer.link_port)
             stack.callback(link.close)
@@ -282,9 +288,16 @@ def run(args: argparse.Namespace, log=_log):
         stack.callback(wd.close)
         wd.install_signal_handlers()
 
+        # A recorded run replayed as it was made must reproduce it: the replay is recorded (into a temporary
+        # folder unless --record) and compared frame by frame.
+        check = recording_dir is not None and args.config is None and not (args.task or args.detector or args.time_limit
+                                                                            or args.field)
         recorder = None
+        if cfg.recording.dir is None and check:
+            recorder = Recorder(tmp / "replay", video=False, fps=nominal_fps)
+            stack.callback(recorder.close)
         if cfg.recording.dir is not None:
-            run_dir = Path(cfg.recording.dir) / time.strftime("%Y-%m-%d_%H%M%S")
+            run_dir = new_run_dir(cfg.recording.dir)
             recorder = Recorder(run_dir, video=cfg.recording.video, fps=nominal_fps)
             stack.callback(recorder.close)
             shutil.copyfile(cfg.camera.calibration, run_dir / "camera.yaml")
@@ -322,6 +335,15 @@ def run(args: argparse.Namespace, log=_log):
         if recorder is not None:
             recorder.write({"type": "summary", "sim": None if peer is None else peer.outcome.__dict__,
                             "stops_sent": wd.stops_sent})
+        if check:
+            recorder.flush()
+            problem = first_divergence(read_log(recording_dir / "log.jsonl"), read_log(recorder.log_path),
+                                       complete=args.max_frames is None)
+            if problem is None:
+                log(f"replay reproduces {recording_dir}: {result.frames} frames, observations and actions identical")
+            else:
+                log(f"replay diverges from the recording {recording_dir} at {problem}")
+            return result, problem is None
         return result, sim_success
 
 

@@ -231,7 +231,7 @@ class Recorder:
         self.dir = Path(directory)
         self.dir.mkdir(parents=True, exist_ok=True)
         self.log_path = self.dir / "log.jsonl"
-        self._log = self.log_path.open("w", encoding="utf-8")
+        self._log = self.log_path.open("x", encoding="utf-8")  # never over another run's log
         self._video_enabled = video
         self._writer = None
         self.fps = fps
@@ -259,12 +259,61 @@ class Recorder:
         self._writer.write(image)
         self.frames_written += 1
 
+    def flush(self) -> None:
+        self._log.flush()
+
     def close(self) -> None:
         if self._writer is not None:
             self._writer.release()
             self._writer = None
         if not self._log.closed:
             self._log.close()
+
+
+def new_run_dir(root: str | Path, stamp: str | None = None) -> Path:
+    """A new folder ``root/<stamp>`` for one run's recording (``stamp``: default the local date and time,
+    ``%Y-%m-%d_%H%M%S``), created here. A name already taken (runs started in the same second) gets ``_2``,
+    ``_3``, ...: a recording never goes into another run's folder."""
+    root = Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    stamp = stamp or time.strftime("%Y-%m-%d_%H%M%S")
+    n = 1
+    while True:
+        path = root / (stamp if n == 1 else f"{stamp}_{n}")
+        try:
+            path.mkdir()
+            return path
+        except FileExistsError:
+            n += 1
+
+
+REPLAYED_KEYS: tuple[str, ...] = ("running", "observation", "action")
+"""What a replay of a recorded run must reproduce exactly, frame by frame."""
+
+
+def first_divergence(recorded: list[dict[str, Any]], replayed: list[dict[str, Any]],
+                     complete: bool = True) -> str | None:
+    """Where the frame records of a replay first differ from the recording's in ``REPLAYED_KEYS`` (exact
+    equality), as ``"frame N: ..."``; None when they agree. ``complete``: the replay must also have as many
+    frames as the recording."""
+    from perception.observation import describe
+
+    names = [row[1] for row in describe()]
+    rec = [r for r in recorded if r.get("type") == "frame"]
+    rep = [r for r in replayed if r.get("type") == "frame"]
+    for a, b in zip(rec, rep):
+        for key in REPLAYED_KEYS:
+            x, y = a.get(key), b.get(key)
+            if x == y:
+                continue
+            if isinstance(x, list) and isinstance(y, list) and len(x) == len(y):
+                k = next(i for i, (u, v) in enumerate(zip(x, y)) if u != v)
+                name = f" ({names[k]})" if key == "observation" and k < len(names) else ""
+                return f"frame {a.get('index')}: {key}[{k}]{name} recorded {x[k]!r}, replayed {y[k]!r}"
+            return f"frame {a.get('index')}: {key} recorded {x!r}, replayed {y!r}"
+    if complete and len(rec) != len(rep):
+        return f"frame {min(len(rec), len(rep))}: the recording has {len(rec)} frames, the replay {len(rep)}"
+    return None
 
 
 def read_log(path: str | Path) -> list[dict[str, Any]]:

@@ -105,6 +105,43 @@ def test_a_second_run_exports_its_own_model_and_resume_counts_on(tmp_path, capsy
     _one_line_error(capsys, "seed")
 
 
+# --- 3., 4. recordings and replay ----------------------------------------------------------------------
+def test_a_replay_that_diverges_exits_1_naming_the_first_frame(tmp_path, capsys):
+    from hardware.cli import main as robot_main
+
+    robot_main(["--sim", "--task", "grab_ball", "--record", str(tmp_path / "rec"), "--max-frames", "30"])
+    (run,) = (tmp_path / "rec").iterdir()
+    header = json.loads((run / "log.jsonl").read_text().splitlines()[0])
+    assert header["config"]["trial"]["goal_hint"] is not None  # what the loop consumed, recorded
+    capsys.readouterr()
+    assert robot_main(["--replay", str(run)]) == 0
+    assert "30 frames, observations and actions identical" in capsys.readouterr().err
+
+    lines = (run / "log.jsonl").read_text().splitlines()
+    for i, line in enumerate(lines):
+        rec = json.loads(line)
+        if rec.get("type") == "frame" and rec["index"] == 12:
+            rec["observation"][2] += 0.25  # ball.x
+            lines[i] = json.dumps(rec)
+    (run / "log.jsonl").write_text("\n".join(lines) + "\n")
+    assert robot_main(["--replay", str(run)]) == 1
+    err = capsys.readouterr().err
+    assert "diverges from the recording" in err and "frame 12: observation[2] (ball.x)" in err
+
+
+def test_recordings_started_in_the_same_second_get_their_own_folders(tmp_path):
+    from concurrent.futures import ThreadPoolExecutor
+
+    from hardware.runner import Recorder, new_run_dir
+
+    with ThreadPoolExecutor(3) as pool:
+        dirs = list(pool.map(lambda _: new_run_dir(tmp_path, "2026-12-16_141354"), range(3)))
+    assert sorted(d.name for d in dirs) == ["2026-12-16_141354", "2026-12-16_141354_2", "2026-12-16_141354_3"]
+    Recorder(dirs[0], video=False).close()
+    with pytest.raises(FileExistsError):
+        Recorder(dirs[0], video=False)  # never over another run's log
+
+
 # --- 5. tracebacks where one line belongs -------------------------------------------------------------
 def _robot_config(tmp_path: Path, **sections: dict) -> Path:
     from perception.camera import DEFAULT_CAMERA, save_camera

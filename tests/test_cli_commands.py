@@ -166,5 +166,8 @@ def test_robot_program_sim_then_replay(tmp_path):
     python("hardware/run_on_robot.py", "--sim", "--task", "grab_ball", "--record", "rec", cwd=tmp_path)
     (run,) = (tmp_path / "rec").iterdir()
     assert (run / "log.jsonl").is_file() and (run / "frames.avi").is_file()
-    ssl_blackout("run", "--replay", str(run), cwd=tmp_path)
+    # a relative path, from the folder holding rec/, as docs/jetson.md shows; the replay is exact
+    for replay in (lambda: ssl_blackout("run", "--replay", f"rec/{run.name}", cwd=tmp_path),
+                   lambda: python("hardware/run_on_robot.py", "--replay", f"rec/{run.name}", cwd=tmp_path)):
+        assert "observations and actions identical" in replay().stderr
     ssl_blackout("run", "--sim", "--task", "grab_ball", "--seed", "1", cwd=tmp_path)
