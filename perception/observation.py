@@ -1,8 +1,14 @@
 """The observation vector shared by the simulator (all observation modes) and the robot. numpy only.
 
-Layout (float32, ``OBS_SIZE`` elements): for each slot in ``SLOTS`` the fields ``SLOT_FIELDS``, then
-``PROPRIO_FIELDS``. ``index(slot, field)`` gives a position; ``describe()`` the full table that the
+Layout version ``LAYOUT_VERSION`` (float32, ``OBS_SIZE`` elements): for each slot in ``SLOTS`` the fields
+``SLOT_FIELDS``, then ``PROPRIO_FIELDS``, then ``TASK_FIELDS``. ``index(slot, field)`` gives a position
+(``slot`` ``"proprio"`` or ``"task"`` for the last two groups); ``describe()`` the full table that the
 environment's docstring reproduces.
+
+Versions (``LAYOUT_SIZES``): each one appends to the one before, so an older layout is a prefix of the
+current vector. 1: the slots and the proprioception (35 floats; the shipped learned policies were trained
+on it). 2: adds ``TASK_FIELDS``, the MoveToPoint target (38 floats). ``layout_prefix(obs, version)`` gives
+a model trained on an older version the part it knows.
 
 Slots: ``ball``; the target goal's ``goal_centre``, ``goal_post_left`` and ``goal_post_right`` (left and
 right as seen facing the goal from the field); ``robot`` (the nearest other robot, e.g. the defender).
@@ -18,10 +24,17 @@ Proprioception:
   odom_omega         angular velocity, rad/s
   ball_sensor        1 if the dribbler's break-beam sees the ball
   time_left          seconds left in the trial
+Task (what the robot was told before the trial):
+  target_given       1 if the trial has a target position (MoveToPoint), else 0 (then x = y = 0)
+  target_x, target_y the target in the attack frame (m): the field frame turned so that x points at the
+                     target goal (the goal of the ``goal_*`` slots), origin at the centre mark. The robot
+                     is told field coordinates, not where the target lies relative to itself: getting
+                     there needs a pose estimate (``policies.goal_map``).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Mapping
 
@@ -32,6 +45,7 @@ from perception.percept import Percept
 SLOTS: tuple[str, ...] = ("ball", "goal_centre", "goal_post_left", "goal_post_right", "robot")
 SLOT_FIELDS: tuple[str, ...] = ("visible", "known", "x", "y", "age", "sigma")
 PROPRIO_FIELDS: tuple[str, ...] = ("odom_vx", "odom_vy", "odom_omega", "ball_sensor", "time_left")
+TASK_FIELDS: tuple[str, ...] = ("target_given", "target_x", "target_y")
 
 MAX_RANGE = 15.0
 MAX_AGE = 60.0
@@ -40,7 +54,11 @@ MAX_SPEED = 10.0
 MAX_OMEGA = 30.0
 MAX_TIME = 600.0
 
-OBS_SIZE = len(SLOTS) * len(SLOT_FIELDS) + len(PROPRIO_FIELDS)
+_TASK_BASE = len(SLOTS) * len(SLOT_FIELDS) + len(PROPRIO_FIELDS)
+OBS_SIZE = _TASK_BASE + len(TASK_FIELDS)
+LAYOUT_VERSION = 2
+LAYOUT_SIZES: dict[int, int] = {1: _TASK_BASE, 2: OBS_SIZE}
+"""Length of each layout version's vector (each version a prefix of the next)."""
 
 _SLOT_RANGES = {
     "visible": (0.0, 1.0, "flag"),
@@ -57,10 +75,54 @@ _PROPRIO_RANGES = {
     "ball_sensor": (0.0, 1.0, "flag"),
     "time_left": (0.0, MAX_TIME, "s"),
 }
+_TASK_RANGES = {
+    "target_given": (0.0, 1.0, "flag"),
+    "target_x": (-MAX_RANGE, MAX_RANGE, "m"),
+    "target_y": (-MAX_RANGE, MAX_RANGE, "m"),
+}
+
+
+class LayoutError(ValueError):
+    """An observation or a model of a layout version this code cannot serve."""
+
+
+def layout_version_of(size: int) -> int | None:
+    """The layout version whose vector has ``size`` elements, or None."""
+    for version, n in LAYOUT_SIZES.items():
+        if n == size:
+            return version
+    return None
+
+
+def check_layout(version, size: int | None = None, what: str = "the model") -> int:
+    """``version`` as a known layout version (an int of ``LAYOUT_SIZES``), consistent with ``size`` (the
+    input width, when known). ``LayoutError`` with one line naming both layouts otherwise."""
+    here = f"this version's layout is {LAYOUT_VERSION} ({OBS_SIZE} floats)"
+    if isinstance(version, bool) or not isinstance(version, int) or version not in LAYOUT_SIZES:
+        raise LayoutError(f"{what} uses observation layout {version!r}, which this version does not know; {here}")
+    if size is not None and LAYOUT_SIZES[version] != size:
+        raise LayoutError(f"{what} says observation layout {version} ({LAYOUT_SIZES[version]} floats) but takes "
+                          f"{size} floats; {here}")
+    return version
+
+
+def layout_prefix(obs: np.ndarray, version: int) -> np.ndarray:
+    """The part of current-layout observation(s) ``obs`` (last axis ``OBS_SIZE``) that layout ``version``
+    has: a view of the first ``LAYOUT_SIZES[version]`` elements."""
+    check_layout(version)
+    obs = np.asarray(obs)
+    if obs.shape[-1:] != (OBS_SIZE,):
+        raise ValueError(f"observation must have {OBS_SIZE} elements (layout {LAYOUT_VERSION}), got shape {obs.shape}")
+    return obs[..., : LAYOUT_SIZES[version]]
 
 
 def index(slot: str, name: str) -> int:
-    """Position of ``slot``'s field ``name`` (or of a proprioceptive field when ``slot == "proprio"``)."""
+    """Position of ``slot``'s field ``name`` (of a proprioceptive field when ``slot == "proprio"``, of a task
+    field when ``slot == "task"``)."""
+    if slot == "task":
+        if name not in TASK_FIELDS:
+            raise KeyError(f"unknown task field {name!r}; choose from {TASK_FIELDS}")
+        return _TASK_BASE + TASK_FIELDS.index(name)
     if slot == "proprio":
         if name not in PROPRIO_FIELDS:
             raise KeyError(f"unknown proprioceptive field {name!r}; choose from {PROPRIO_FIELDS}")
@@ -88,18 +150,23 @@ def describe() -> list[tuple[int, str, str, float, float]]:
     for name in PROPRIO_FIELDS:
         lo, hi, unit = _PROPRIO_RANGES[name]
         rows.append((index("proprio", name), name, unit, lo, hi))
+    for name in TASK_FIELDS:
+        lo, hi, unit = _TASK_RANGES[name]
+        rows.append((index("task", name), name, unit, lo, hi))
     return rows
 
 
 @dataclass(frozen=True)
 class Proprioception:
-    """What the robot knows of itself: odometry velocity (robot frame), break-beam, time left."""
+    """What the robot knows of itself and of its trial: odometry velocity (robot frame), break-beam, time
+    left, and the target position it was told (attack frame, m; None when the task has none)."""
 
     vx: float = 0.0
     vy: float = 0.0
     omega: float = 0.0
     ball_sensor: bool = False
     time_left: float = 0.0
+    target: tuple[float, float] | None = None
 
 
 def encode(percepts: Mapping[str, Percept | None], proprio: Proprioception) -> np.ndarray:
@@ -139,6 +206,13 @@ def encode(percepts: Mapping[str, Percept | None], proprio: Proprioception) -> n
     obs[base + 2] = np.clip(proprio.omega, -MAX_OMEGA, MAX_OMEGA)
     obs[base + 3] = 1.0 if proprio.ball_sensor else 0.0
     obs[base + 4] = np.clip(proprio.time_left, 0.0, MAX_TIME)
+    if proprio.target is not None:
+        tx, ty = (float(v) for v in proprio.target)
+        if not (math.isfinite(tx) and math.isfinite(ty)):
+            raise ValueError(f"the target must be finite (x, y) metres, got {proprio.target!r}")
+        obs[_TASK_BASE] = 1.0
+        obs[_TASK_BASE + 1] = min(max(float(tx), -MAX_RANGE), MAX_RANGE)
+        obs[_TASK_BASE + 2] = min(max(float(ty), -MAX_RANGE), MAX_RANGE)
     return obs
 
 
@@ -172,6 +246,7 @@ def decode(obs: np.ndarray) -> tuple[dict[str, SlotView], Proprioception]:
     for i, slot in enumerate(SLOTS):
         v = obs[i * n : (i + 1) * n]
         slots[slot] = SlotView(bool(v[0] > 0.5), bool(v[1] > 0.5), float(v[2]), float(v[3]), float(v[4]), float(v[5]))
-    b = len(SLOTS) * n
-    p = obs[b:]
-    return slots, Proprioception(float(p[0]), float(p[1]), float(p[2]), bool(p[3] > 0.5), float(p[4]))
+    p = obs[len(SLOTS) * n :]
+    t = obs[_TASK_BASE:]
+    target = (float(t[1]), float(t[2])) if t[0] > 0.5 else None
+    return slots, Proprioception(float(p[0]), float(p[1]), float(p[2]), bool(p[3] > 0.5), float(p[4]), target)

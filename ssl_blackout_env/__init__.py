@@ -1,7 +1,7 @@
-"""The SSL Vision Blackout simulator: Gymnasium environments of the three technical-challenge tasks.
+"""The SSL Vision Blackout simulator: Gymnasium environments of the technical-challenge tasks.
 
-``import ssl_blackout_env`` registers ``SSLBlackout/GrabBall-v0``, ``SSLBlackout/ScoreEmptyGoal-v0`` and
-``SSLBlackout/ScoreDefendedGoal-v0`` (keyword arguments of ``gymnasium.make`` go to ``SSLBlackoutEnv``).
+``import ssl_blackout_env`` registers ``SSLBlackout/GrabBall-v0``, ``SSLBlackout/ScoreEmptyGoal-v0``,
+``SSLBlackout/ScoreDefendedGoal-v0`` and ``SSLBlackout/MoveToPoint-v0`` (keyword arguments of ``gymnasium.make`` go to ``SSLBlackoutEnv``).
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ ENV_IDS: dict[str, str] = {
     "SSLBlackout/GrabBall-v0": "grab_ball",
     "SSLBlackout/ScoreEmptyGoal-v0": "score_empty_goal",
     "SSLBlackout/ScoreDefendedGoal-v0": "score_defended_goal",
+    "SSLBlackout/MoveToPoint-v0": "move_to_point",
 }
 
 for _env_id, _task in ENV_IDS.items():

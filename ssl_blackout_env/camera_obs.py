@@ -2,16 +2,18 @@
 
 Each observation is the ego robot's view rendered by :class:`~ssl_blackout_env.onboard.OnboardRenderer`
 from the true scene, with the env's camera (``env.camera``) scaled to ``resolution``. With
-``include_proprio`` the observation is a ``Dict`` holding the frame and the proprioceptive part of the
-state observation (same order, units and bounds as the last five entries of ``perception.observation``).
+``include_proprio`` the observation is a ``Dict`` holding the frame and the part of the state observation
+after its slots: the proprioception and the task fields (same order, units and bounds as the last eight
+entries of ``perception.observation``).
 
 =========  ====================================  ==========================================================
 key        space                                 meaning
 =========  ====================================  ==========================================================
 image      ``Box(0, 255, (H, W, 3), uint8)``     onboard frame, RGB by default (``channel_order="bgr"``
                                                  gives OpenCV's order, as a real camera's frames come)
-proprio    ``Box((5,), float32)``                odom_vx, odom_vy (m/s, robot frame), odom_omega (rad/s),
-                                                 ball_sensor (0/1), time_left (s)
+proprio    ``Box((8,), float32)``                odom_vx, odom_vy (m/s, robot frame), odom_omega (rad/s),
+                                                 ball_sensor (0/1), time_left (s), target_given (0/1),
+                                                 target_x, target_y (m, attack frame)
 =========  ====================================  ==========================================================
 
 Without ``include_proprio`` the observation is the ``image`` Box alone.
@@ -34,7 +36,7 @@ from gymnasium import spaces
 from perception import observation as layout
 from ssl_blackout_env.onboard import DomainRandomization, OnboardRenderer, RenderConfig
 
-_N_PROPRIO = len(layout.PROPRIO_FIELDS)
+_N_PROPRIO = len(layout.PROPRIO_FIELDS) + len(layout.TASK_FIELDS)
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,8 @@ def _wrap(a: float) -> float:
 
 class TrueStateController:
     """Drive to the ball facing it with the dribbler on; then stop (GrabBall) or turn towards the goal
-    and kick (scoring tasks), aiming at the side of the goal the defender leaves open."""
+    and kick (scoring tasks), aiming at the side of the goal the defender leaves open. MoveToPoint: drive
+    to the target, slowing down near it, and stop there."""
 
     def __init__(self, kick_distance: float = 2.5, approach_speed: float = 1.5, turn_gain: float = 4.0) -> None:
         self.kick_distance = kick_distance
@@ -32,6 +33,8 @@ class TrueStateController:
         env = env.unwrapped
         w, f, task = env.world, env.field, env.task
         rx, ry, th = w.robot_x, w.robot_y, w.robot_theta
+        if not task.has_ball:
+            return self._to_target(task.target, rx, ry, th)
         if not w.ball_held:
             dx, dy = w.ball_x - rx, w.ball_y - ry
             dist = math.hypot(dx, dy)
@@ -61,6 +64,17 @@ class TrueStateController:
         if abs(err) < 0.03 and abs(gx - rx) <= keep_out + 0.05:
             kick = 6.5
         return RobotCommand(forward, 0.0, omega, True, kick)
+
+    def _to_target(self, target, rx: float, ry: float, th: float) -> RobotCommand:
+        dx, dy = target[0] - rx, target[1] - ry
+        dist = math.hypot(dx, dy)
+        if dist < 0.01:
+            return RobotCommand(0.0, 0.0, 0.0, False, 0.0)
+        # Brake in time: v = sqrt(2 a d) with a margin under the 3 m/s^2 acceleration limit.
+        speed = min(self.approach_speed, math.sqrt(2.0 * 1.5 * dist), 2.0 * dist)
+        c, s = math.cos(th), math.sin(th)
+        vx, vy = speed * dx / dist, speed * dy / dist
+        return RobotCommand(c * vx + s * vy, -s * vx + c * vy, 0.0, False, 0.0)
 
     def _avoid_defense_areas(self, env, vx: float, vy: float) -> tuple[float, float]:
         """Field-frame velocity with the part towards a nearby defense area removed (scoring tasks)."""
@@ -146,6 +160,7 @@ def run_episode(env_id: str, seed: int, controller: str = "scripted", record: bo
             "failure": info["failure"],
             "points": info["points"],
             "rules": info["rules"],
+            "distance": info.get("distance"),
             "return": total,
             "truncated": truncated,
         }
@@ -209,6 +224,8 @@ def _handler(args: argparse.Namespace) -> int:
             outcome = f"failure: {s['failure']}"
         else:
             outcome = "time out" if s["truncated"] else "stopped"
+        if s["distance"] is not None:
+            outcome += f" ({s['distance']:.3f} m from the target)"
         print(f"{s['env_id']:34s} {outcome:32s} {s['points']:>6d} {s['elapsed']:>7.2f} {s['return']:>8.2f}  {s['file']}")
     return 0
 
@@ -220,7 +237,7 @@ def register(groups) -> None:
         description="Run one episode per task (a controller that reads the true state, or random actions), "
         "write a top-down video (gif/mp4) or a PNG strip per task and print the outcome.",
     )
-    p.add_argument("--task", default="all", help="all (default), grab_ball, score_empty_goal, score_defended_goal or an env id")
+    p.add_argument("--task", default="all", help="all (default), grab_ball, score_empty_goal, score_defended_goal, move_to_point or an env id")
     p.add_argument("--out", default="demo", help="output folder (default: demo)")
     p.add_argument("--seed", type=int, default=0, help="reset seed (default: 0)")
     p.add_argument("--controller", choices=("scripted", "random"), default="scripted")

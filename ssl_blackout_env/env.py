@@ -128,6 +128,7 @@ class SSLBlackoutEnv(gym.Env):
             check_edition(rules)
         self.task.bind(self.field, robot_spec, ball_spec, rules, early_end)
         self.rules = self.task.rules
+        self.task.trial_time = self.trial_time
         self.world = World(self.field, self.physics, robot_spec, ball_spec)
         self.sensor = IdealSensor(self.camera, noise, sensor_range, robot_spec, ball_spec)
         self._normals = NormalStream(np.random.default_rng(0))
@@ -144,6 +145,7 @@ class SSLBlackoutEnv(gym.Env):
         self.start: StartState | None = None
         self.odometry_floats = (0.0, 0.0, 0.0)
         self.proprio_floats = (0.0, 0.0, 0.0, False, self.trial_time)
+        self.target_obs: tuple[float, float] | None = None
         self._goal_points = ((0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
         self._reward_keys = {name: f"reward_{name}" for name in self.task.reward_terms}
         self._renderer = None
@@ -172,6 +174,8 @@ class SSLBlackoutEnv(gym.Env):
         self.world.reset(start.robot, start.ball, start.defenders)
         self.task.reset(self.world, start)
         side = start.target_side
+        # The observation gives a target in the attack frame (x towards the target goal).
+        self.target_obs = None if start.target is None else (side * start.target[0], side * start.target[1])
         goal = self.field.goal_center(side)
         left, right = self.field.goal_posts(side)
         self._goal_points = (
@@ -280,6 +284,7 @@ class SSLBlackoutEnv(gym.Env):
         keys = self._reward_keys
         for name in t.reward_terms:
             info[keys[name]] = terms.get(name, 0.0)
+        info.update(t.extra_info())
         return info
 
     # --- what other components read ------------------------------------------------------------------------
@@ -294,12 +299,14 @@ class SSLBlackoutEnv(gym.Env):
             field=self.field,
             ball_spec=self.ball_spec,
             robot_spec=self.robot_spec,
+            ball_in_play=self.task.has_ball,
+            target=None if self.start is None or self.start.target is None else np.array(self.start.target),
         )
 
     def proprioception(self) -> Proprioception:
-        """Odometry velocity (robot frame, noisy), break-beam, time left."""
+        """Odometry velocity (robot frame, noisy), break-beam, time left, the target (attack frame) or None."""
         vx, vy, om, sensor, left = self.proprio_floats
-        return Proprioception(vx=vx, vy=vy, omega=om, ball_sensor=bool(sensor), time_left=left)
+        return Proprioception(vx=vx, vy=vy, omega=om, ball_sensor=bool(sensor), time_left=left, target=self.target_obs)
 
     @property
     def last_odometry(self) -> OdometryDelta:

@@ -143,6 +143,8 @@ class StateObservation:
             values += (1.0 if visible else 0.0, 1.0, x, y, age, math.sqrt(lam) if lam > 0.0 else 0.0)
         vx, vy, om, sensor, left = env.proprio_floats
         values += (vx, vy, om, 1.0 if sensor else 0.0, left)
+        target = env.target_obs
+        values += (0.0, 0.0, 0.0) if target is None else (1.0, target[0], target[1])
         obs = np.array(values, dtype=np.float32)
         # encode's clipping limits are the space's bounds (exact in float32, so clipping after the cast is the same).
         np.maximum(obs, self._low, out=obs)

@@ -121,6 +121,13 @@ class TopDownRenderer:
         for pose in scene.robots:
             self._draw_robot(img, np.asarray(pose, dtype=float), scene.robot_spec, DEFENDER_MARK)
         self._draw_robot(img, ego, scene.robot_spec, EGO_MARK)
+        if scene.target is not None:
+            t = np.asarray(scene.target, dtype=float)[:2]
+            arm = 0.08
+            for d in (np.array([arm, arm]), np.array([arm, -arm])):
+                cv2.line(img, tuple(self.to_px(t - d)), tuple(self.to_px(t + d)), TARGET_COLOR, 2, cv2.LINE_AA, _SHIFT)
+        if not scene.ball_in_play:
+            return img
         b = self.to_px(np.asarray(scene.ball, dtype=float)[:2])
         radius = max(2.0, scene.ball_spec.radius * self.px_per_m)
         cv2.circle(img, tuple(b), round(radius * _S), BALL_COLOR, -1, cv2.LINE_AA, _SHIFT)

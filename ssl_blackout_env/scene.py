@@ -12,7 +12,9 @@ from perception.field import BALL, DIVISION_B, ROBOT, BallSpec, FieldGeometry, R
 @dataclass(frozen=True)
 class Scene:
     """Field-frame poses: ``ego`` = (x, y, theta) of the robot carrying the camera, ``ball`` = (x, y, z)
-    of the ball centre, ``robots`` = (x, y, theta) of every other robot, ``target_side`` = +1 or -1."""
+    of the ball centre, ``robots`` = (x, y, theta) of every other robot, ``target_side`` = +1 or -1;
+    ``ball_in_play`` False: no ball on the field (MoveToPoint); ``target``: the (x, y) a MoveToPoint robot
+    must reach, or None."""
 
     ego: np.ndarray
     ball: np.ndarray
@@ -22,3 +24,4 @@ class Scene:
     ball_spec: BallSpec = BALL
     robot_spec: RobotSpec = ROBOT
     ball_in_play: bool = True
+    target: np.ndarray | None = None

@@ -30,7 +30,7 @@ def test_shapes_and_spaces():
     obs, _ = env.reset(seed=3)
     assert isinstance(env.observation_space, gym.spaces.Dict)
     assert obs["image"].shape == (96, 128, 3) and obs["image"].dtype == np.uint8
-    assert obs["proprio"].shape == (5,) and obs["proprio"].dtype == np.float32
+    assert obs["proprio"].shape == (8,) and obs["proprio"].dtype == np.float32
     assert env.observation_space.contains(obs)
     obs2, *_ = env.step(env.action_space.sample())
     assert env.observation_space.contains(obs2)

@@ -99,7 +99,7 @@ def test_pickle(env_id):
     clone = pickle.loads(pickle.dumps(env))
     assert_same(rollout(env, seed=5, n=100), rollout(clone, seed=5, n=100))
     # Mid-episode: the copy goes on exactly like the original (robot and ball not in contact here).
-    env.reset(seed=1, options={"start": StartState(robot=(0.0, 0.0, 0.0), ball=(2.0, 1.0))})
+    env.reset(seed=1, options={"start": StartState(robot=(0.0, 0.0, 0.0), ball=(2.0, 1.0), target=(-1.0, 1.0))})
     action = np.array([0.5, 0.1, 0.3, 1.0, -1.0], dtype=np.float32)
     for _ in range(10):
         env.step(action)
@@ -138,7 +138,7 @@ def test_reward_terms_sum_to_reward_and_info_keys(env_id):
         assert sum(terms.values()) == pytest.approx(reward, abs=1e-12)
         seen_nonzero |= {k for k, v in terms.items() if v != 0}
         assert env.observation_space.contains(obs)
-    assert {"reward_time", "reward_approach", "reward_face"} <= seen_nonzero
+    assert {"reward_time", "reward_approach", "reward_face"} & {f"reward_{t}" for t in task.reward_terms} <= seen_nonzero
 
 
 def test_observations_are_fresh_arrays():

@@ -15,7 +15,8 @@ def test_layout_indices_are_unique_and_complete():
     low, high = ob.bounds()
     assert low.shape == high.shape == (ob.OBS_SIZE,) and np.all(low < high)
     assert ob.index("ball", "visible") == 0
-    assert ob.index("proprio", "time_left") == ob.OBS_SIZE - 1
+    assert ob.index("proprio", "time_left") == ob.LAYOUT_SIZES[1] - 1
+    assert ob.index("task", "target_y") == ob.OBS_SIZE - 1
     with pytest.raises(KeyError):
         ob.index("ball", "colour")
     with pytest.raises(KeyError):
@@ -39,6 +40,32 @@ def test_encode_decode_round_trip_and_bounds():
     low, high = ob.bounds()
     far = ob.encode({"ball": Percept(100.0, -100.0)}, ob.Proprioception(time_left=1e9))
     assert np.all(far >= low) and np.all(far <= high)
+
+
+def test_layout_versions_are_prefixes_and_the_target_round_trips():
+    # Version 1 (35 floats, what the shipped learned policies know) is the start of version 2.
+    assert ob.LAYOUT_SIZES == {1: 35, 2: 38} and ob.LAYOUT_VERSION == 2 and ob.OBS_SIZE == 38
+    percepts = {"ball": Percept(1.2, -0.3, np.eye(2) * 0.01)}
+    plain = ob.encode(percepts, ob.Proprioception(0.5, -0.1, 1.0, True, 42.0))
+    told = ob.encode(percepts, ob.Proprioception(0.5, -0.1, 1.0, True, 42.0, target=(2.0, -1.25)))
+    assert np.array_equal(plain[:35], told[:35])
+    assert list(plain[35:]) == [0.0, 0.0, 0.0] and list(told[35:]) == [1.0, 2.0, -1.25]
+    assert ob.decode(plain)[1].target is None and ob.decode(told)[1].target == (2.0, -1.25)
+    assert np.array_equal(ob.layout_prefix(told, 1), told[:35]) and ob.layout_prefix(told, 2) is not None
+    assert ob.layout_prefix(np.stack([told, plain]), 1).shape == (2, 35)
+    assert ob.layout_version_of(35) == 1 and ob.layout_version_of(38) == 2 and ob.layout_version_of(36) is None
+    with pytest.raises(ValueError, match="finite"):
+        ob.encode({}, ob.Proprioception(target=(float("nan"), 0.0)))
+
+
+def test_check_layout_names_both_layouts():
+    assert ob.check_layout(1, 35) == 1 and ob.check_layout(2) == 2
+    with pytest.raises(ob.LayoutError, match=r"layout 3.*this version's layout is 2 \(38 floats\)"):
+        ob.check_layout(3)
+    with pytest.raises(ob.LayoutError, match=r"layout 1 \(35 floats\) but takes 38 floats.*layout is 2"):
+        ob.check_layout(1, 38)
+    with pytest.raises(ValueError, match="38 elements"):
+        ob.layout_prefix(np.zeros(35), 1)
 
 
 def test_encode_and_decode_refuse_bad_input():

@@ -14,14 +14,16 @@ from ssl_blackout_env.tasks.base import (
     TaskStep,
 )
 from ssl_blackout_env.tasks.grab_ball import GrabBall
+from ssl_blackout_env.tasks.move_to_point import FAIL_OFF_TARGET, MoveToPoint
 from ssl_blackout_env.tasks.score_defended_goal import ScoreDefendedGoal
 from ssl_blackout_env.tasks.score_empty_goal import ScoreEmptyGoal
 
-TASKS: dict[str, type[Task]] = {cls.name: cls for cls in (GrabBall, ScoreEmptyGoal, ScoreDefendedGoal)}
+TASKS: dict[str, type[Task]] = {cls.name: cls for cls in (GrabBall, ScoreEmptyGoal, ScoreDefendedGoal, MoveToPoint)}
 
 
 def make_task(task: "str | Task") -> Task:
-    """A task object from its name (``grab_ball``, ``score_empty_goal``, ``score_defended_goal``) or as given."""
+    """A task object from its name (``grab_ball``, ``score_empty_goal``, ``score_defended_goal``,
+    ``move_to_point``) or as given."""
     if isinstance(task, Task):
         return task
     try:
@@ -40,6 +42,8 @@ __all__ = [
     "GrabBall",
     "ScoreEmptyGoal",
     "ScoreDefendedGoal",
+    "MoveToPoint",
+    "FAIL_OFF_TARGET",
     "FAIL_BALL_LEFT_FIELD",
     "FAIL_ROBOT_LEFT_FIELD",
     "FAIL_ROBOT_IN_DEFENSE_AREA",

@@ -27,12 +27,14 @@ FAIL_ROBOT_IN_DEFENSE_AREA = "robot_in_defense_area"
 
 @dataclass(frozen=True)
 class StartState:
-    """Where a trial starts: robot pose (x, y, theta), ball (x, y), static robots' poses, target goal side."""
+    """Where a trial starts: robot pose (x, y, theta), ball (x, y), static robots' poses, target goal side,
+    and the target position (x, y) of MoveToPoint (None in the other tasks)."""
 
     robot: tuple[float, float, float]
     ball: tuple[float, float]
     target_side: int = 1
     defenders: tuple[tuple[float, float, float], ...] = ()
+    target: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         robot = tuple(float(v) for v in self.robot)
@@ -44,6 +46,11 @@ class StartState:
             raise ValueError(f"StartState values must be finite, got {self}")
         if self.target_side not in (1, -1):
             raise ValueError(f"StartState.target_side must be +1 or -1, got {self.target_side!r}")
+        if self.target is not None:
+            target = tuple(float(v) for v in self.target)
+            if len(target) != 2 or not all(math.isfinite(v) for v in target):
+                raise ValueError(f"StartState.target must be None or finite (x, y), got {self.target!r}")
+            object.__setattr__(self, "target", target)
         object.__setattr__(self, "robot", robot)
         object.__setattr__(self, "ball", ball)
         object.__setattr__(self, "defenders", defenders)
@@ -110,6 +117,9 @@ class Task:
     reward_terms: tuple[str, ...] = ()
     scores_defense_zones: bool = False
     """The robot entering a (counting) defense zone costs a point (the scoring tasks)."""
+    has_ball: bool = True
+    trial_time: float = 60.0
+    """The trial's time limit (s); the env sets it to its own ``trial_time``."""
 
     def __init__(self, reward: RewardConfig | None = None, start_margin: float = 0.3, min_ball_distance: float = 0.5) -> None:
         if not (math.isfinite(start_margin) and start_margin >= 0):
@@ -143,6 +153,10 @@ class Task:
         self.moved = False
         self.still_for = 0.0
         self._prev: tuple[float, float, float] | None = None
+
+    def extra_info(self) -> dict:
+        """Task-specific entries of the env's ``info`` (none by default)."""
+        return {}
 
     def bind(self, field: FieldGeometry, robot_spec: RobotSpec, ball_spec: BallSpec, rules: "Rules | str | None" = None,
              early_end: bool = False) -> None:
