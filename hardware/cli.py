@@ -26,7 +26,7 @@ from typing import Any
 
 from perception.field import CHALLENGE_FIELD, FIELD_KEYS, FIELDS, get_field
 
-TASKS = ("grab_ball", "empty_goal", "defended_goal")
+TASKS = ("grab_ball", "empty_goal", "defended_goal", "move_to_point")
 RULES_CHOICES = ("2020", "2021", "2022")
 DESCRIPTION = "Run the robot program (camera -> perception -> policy -> robot link) for one trial.\n\n" + "\n\n".join(
     __doc__.split("\n\n")[1:3])
@@ -70,8 +70,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run_command(args: argparse.Namespace) -> int:
     result, verdict = run(args)
-    if args.sim:
-        return 0 if (result.success and verdict) else 1
+    if args.sim:  # move_to_point: the robot may end the trial itself by standing still, the simulator judges
+        return 0 if ((result.success or result.outcome == "still") and verdict) else 1
     if args.replay is not None:  # verdict False: a recorded run that was not reproduced
         return 0 if result.outcome not in ("error", "watchdog", "interrupted") and verdict is not False else 1
     return 0 if result.success else 1
@@ -221,6 +221,7 @@ def run(args: argparse.Namespace, log=_log):
         tmp = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="ssl-blackout-run-")))
         peer = None
         goal_hint = cfg.trial.goal_hint
+        target = cfg.trial.target if cfg.trial.task == "move_to_point" else None
         on_frame = None
         nominal_fps = cfg.camera.fps
         if args.sim:
@@ -234,7 +235,8 @@ def run(args: argparse.Namespace, log=_log):
                 peer = SimPeer(cfg.trial.task, seed=args.seed, referee_port=start.address[1],
                                trial_time=cfg.trial.time_limit + 1.0,
                                env_kwargs={"field": cfg.field, "rules": getattr(args, "rules", None),
-                                           "ball_model": cfg.ball})
+                                           "ball_model": cfg.ball},
+                               target=target)
             except ModuleNotFoundError as exc:
                 raise ValueError(f"--sim needs the simulator installed (gymnasium, pymunk): {exc}") from exc
             stack.callback(peer.close)
@@ -250,6 +252,9 @@ def run(args: argparse.Namespace, log=_log):
             if goal_hint is None:  # as the env's perception mode does (its goal_hint option, default on)
                 goal_hint = tuple(float(v) for v in peer.goal_hint())
                 cfg = replace(cfg, trial=replace(cfg.trial, goal_hint=goal_hint))  # recorded in the header
+            if cfg.trial.task == "move_to_point" and target is None:  # the simulator's sampled target
+                target = peer.target()
+                cfg = replace(cfg, trial=replace(cfg.trial, target=target))  # recorded in the header
             peer.start()
             link = build_link(cfg, "127.0.0.1", peer.link_port)
             stack.callback(link.close)
@@ -319,7 +324,7 @@ def run(args: argparse.Namespace, log=_log):
             task=cfg.trial.task, time_limit=cfg.trial.time_limit, success_hold=cfg.trial.success_hold,
             stopped_speed=cfg.trial.stopped_speed, stopped_omega=cfg.trial.stopped_omega,
             recorder=recorder, on_frame=on_frame, nominal_fps=nominal_fps, log=log,
-            max_frames=args.max_frames, goal_hint=goal_hint,
+            max_frames=args.max_frames, goal_hint=goal_hint, target=target,
         )
         result = runner.run()
         sim_success = None

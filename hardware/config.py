@@ -26,7 +26,7 @@ if sys.version_info >= (3, 11):
 else:  # Python 3.10 (JetPack 6)
     import tomli as tomllib
 
-TASKS: tuple[str, ...] = ("grab_ball", "empty_goal", "defended_goal")
+TASKS: tuple[str, ...] = ("grab_ball", "empty_goal", "defended_goal", "move_to_point")
 CAMERA_KINDS: tuple[str, ...] = ("v4l2", "gstreamer", "video", "images", "sim")
 LINK_KINDS: tuple[str, ...] = ("udp", "serial", "dry-run")
 START_KINDS: tuple[str, ...] = ("keyboard", "udp", "immediate")
@@ -141,6 +141,10 @@ class TrialConfig:
     goal_hint: tuple[float, float] | None = None
     """Rough (x, y) of the target goal's centre in the robot frame at the start (m), only used to tell the
     target goal from the other one; None: the first goal seen is taken as the target. Read by ``parse_config``."""
+    target: tuple[float, float] | None = None
+    """move_to_point: the position to reach (m), field frame with x towards the target goal (the goal the
+    robot localises from) and the origin at the centre mark; given to the policy in the observation. Read by
+    ``parse_config``."""
 
 
 @dataclass(frozen=True)
@@ -329,14 +333,19 @@ def parse_config(data: Mapping[str, Any], base_dir: Path, where: str = "config",
             raise sec["perception"]._err("ball_model", str(exc)) from None
 
     t = sec["trial"]
-    hint = t.table.get("goal_hint")
-    if hint is not None:
-        ok = isinstance(hint, list) and len(hint) == 2 and all(
-            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in hint)
-        if not ok:
-            raise t._err("goal_hint", f"must be [x, y] in metres (robot frame), got {hint!r}")
-        hint = (float(hint[0]), float(hint[1]))
-    trial = t.read(TrialConfig, base_dir, check_files, given={"goal_hint": hint})
+    xy = {}
+    for key, frame in (("goal_hint", "robot frame"), ("target", "field frame")):
+        value = t.table.get(key)
+        if value is not None:
+            ok = isinstance(value, list) and len(value) == 2 and all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)
+            if not ok:
+                raise t._err(key, f"must be [x, y] in metres ({frame}), got {value!r}")
+            value = (float(value[0]), float(value[1]))
+        xy[key] = value
+    trial = t.read(TrialConfig, base_dir, check_files, given=xy)
+    if trial.target is not None and trial.task != "move_to_point":
+        raise t._err("target", f"only move_to_point has a target; [trial] task is {trial.task!r}")
 
     pol = sec["policy"]
     pol.check_keys(("model",))

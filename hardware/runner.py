@@ -10,7 +10,10 @@ stopped: the watchdog repeats the stop command until the program exits.
 
 Success: for ``grab_ball`` the robot decides itself (ball sensor on with the robot stopped for
 ``success_hold`` s, the task's rule); for the goal tasks the referee says so (``SUCCESS`` / ``GOAL``;
-in ``--sim`` the simulator peer sends it).
+in ``--sim`` the simulator peer sends it). ``move_to_point``: the observation carries ``target`` (the
+robot config's, attack frame); the trial ends (outcome ``still``) once the robot, having moved, has stood
+still for ``still_time`` s (10, the rules; still: speed below ``stopped_speed`` and turn rate below
+``stopped_omega``); only the referee can measure the distance and say SUCCESS.
 
 Referee-style start signal (UDP, one ASCII word per datagram, case-insensitive, surrounding whitespace
 ignored; e.g. ``echo -n START | nc -u -w0 ROBOT_IP 10010``):
@@ -401,9 +404,13 @@ class Runner:
         log: Callable[[str], None] | None = None,
         max_frames: int | None = None,
         goal_hint: np.ndarray | None = None,
+        target: tuple[float, float] | None = None,
+        still_time: float = 10.0,
     ) -> None:
         if not (math.isfinite(time_limit) and time_limit > 0):
             raise ValueError(f"time_limit must be a positive number of seconds, got {time_limit!r}")
+        if task == "move_to_point" and target is None:
+            raise ValueError("task move_to_point needs a target: [trial] target = [x, y] in the robot config")
         self.source, self.pipeline, self.policy, self.link = source, pipeline, policy, link
         self.onboard = OnboardStep(pipeline)
         self.watchdog, self.start = watchdog, start
@@ -420,6 +427,8 @@ class Runner:
         self.log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
         self.max_frames = max_frames
         self.goal_hint = None if goal_hint is None else np.asarray(goal_hint, dtype=float)
+        self.target = None if target is None else (float(target[0]), float(target[1]))
+        self.still_time = float(still_time)
         self._start_requested = False
         self.timer = StageTimer()
         self.commands: list[dict[str, Any]] = []
@@ -439,6 +448,7 @@ class Runner:
         last_stamp: float | None = None
         prev_pose: np.ndarray | None = None
         hold_since: float | None = None
+        moved, still_since = False, None
         frames = running_frames = 0
         last_report = time.monotonic()
         outcome, reason = "error", "loop ended unexpectedly"
@@ -502,7 +512,8 @@ class Runner:
                 t1 = time.perf_counter()
                 vel = state.velocity if state is not None else (0.0, 0.0, 0.0)
                 ball = bool(state.ball_on_dribbler) if state is not None else False
-                obs, out = self.onboard.step(frame.image, odom, dt, Proprioception(vel[0], vel[1], vel[2], ball, time_left))
+                obs, out = self.onboard.step(frame.image, odom, dt,
+                                             Proprioception(vel[0], vel[1], vel[2], ball, time_left, self.target))
                 t2 = time.perf_counter()
                 wd.feed_percept()
                 action = None
@@ -546,11 +557,19 @@ class Runner:
                             break
                     else:
                         hold_since = None
+                if self.task == "move_to_point" and state is not None:
+                    if state.speed >= self.stopped_speed or abs(state.velocity[2]) >= self.stopped_omega:
+                        moved, still_since = True, None
+                    elif moved:
+                        still_since = frame.timestamp if still_since is None else still_since
+                        if frame.timestamp - still_since >= self.still_time - 1e-9:
+                            outcome, reason = "still", f"{self.still_time:.0f} s without moving after moving"
+                            break
                 if elapsed >= self.time_limit:
                     outcome, reason = "time_limit", f"time limit of {self.time_limit:.1f} s reached"
                     break
 
-        trip = wd.trip(f"trial ended: {outcome} ({reason})", fault=outcome not in ("success", "time_limit", "stopped", "halted", "end_of_stream"))
+        trip = wd.trip(f"trial ended: {outcome} ({reason})", fault=outcome not in ("success", "time_limit", "stopped", "halted", "end_of_stream", "still"))
         duration = 0.0
         if started and t_start is not None and last_stamp is not None:
             duration = last_stamp - t_start

@@ -40,6 +40,7 @@ TASK_ENV_IDS = {
     "grab_ball": "SSLBlackout/GrabBall-v0",
     "empty_goal": "SSLBlackout/ScoreEmptyGoal-v0",
     "defended_goal": "SSLBlackout/ScoreDefendedGoal-v0",
+    "move_to_point": "SSLBlackout/MoveToPoint-v0",
 }
 
 
@@ -120,8 +121,10 @@ class _FrameSender:
 
 
 class SimPeer:
-    """See the module docstring. ``task``: grab_ball / empty_goal / defended_goal; ``seed``: the env's
-    reset seed (start state); ``env_kwargs`` go to ``gymnasium.make``."""
+    """See the module docstring. ``task``: grab_ball / empty_goal / defended_goal / move_to_point;
+    ``seed``: the env's reset seed (start state); ``target`` (move_to_point): the position to reach in the
+    attack frame (as the robot config gives it) instead of the sampled one; ``env_kwargs`` go to
+    ``gymnasium.make``."""
 
     def __init__(
         self,
@@ -135,6 +138,7 @@ class SimPeer:
         env_kwargs: dict | None = None,
         link_port: int = 0,
         camera_port: int = 0,
+        target: tuple[float, float] | None = None,
     ) -> None:
         import gymnasium as gym
 
@@ -151,6 +155,14 @@ class SimPeer:
         self.task = task
         self.env = gym.make(TASK_ENV_IDS[task], **kwargs).unwrapped
         self.env.reset(seed=seed)
+        if target is not None:
+            from dataclasses import replace
+
+            if task != "move_to_point":
+                raise ValueError(f"only move_to_point has a target, not {task!r}")
+            side = self.env.start.target_side
+            start = replace(self.env.start, target=(side * float(target[0]), side * float(target[1])))
+            self.env.reset(seed=seed, options={"start": start})
         self.renderer = OnboardRenderer(self.env.camera, render_config)
         self.referee_port = referee_port
         self.start_after = int(start_after)
@@ -190,6 +202,10 @@ class SimPeer:
 
         scene = self.env.scene()
         return field_to_robot(scene.field.goal_center(scene.target_side), scene.ego)[:2]
+
+    def target(self) -> tuple[float, float] | None:
+        """The trial's target in the attack frame (what the robot config's ``target`` says), or None."""
+        return self.env.target_obs
 
     # --- serving -----------------------------------------------------------------------------------
     def start(self) -> "SimPeer":

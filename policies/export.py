@@ -3,7 +3,8 @@
 The graph: ``obs`` float32 (batch, OBS_SIZE) raw observation -> the model's feature extractor (the fixed
 scaling of ``policies.features``) -> actor MLP -> mean action (PPO) or tanh of the mean (SAC) -> clipped to
 [-1, 1] -> ``action`` float32 (batch, 5): exactly what ``model.predict(obs, deterministic=True)`` returns.
-Metadata (``custom_metadata_map``, JSON values): kind, obs_size, action_size, action_names, algo, task, source.
+Metadata (``custom_metadata_map``, JSON values): kind, obs_layout (the ``perception.observation`` layout
+version, ``LAYOUT_VERSION``), obs_size, action_size, action_names, algo, task, source.
 
 A residual model (``kind="residual"``, ``policies.residual``) is exported the same way: ``features``
 (batch, residual_feature_size(gated)) -> ``delta`` (batch, 3, or 4 gated); ``metadata["gate"]`` says which.
@@ -19,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from perception.action import ACTION_NAMES, ACTION_SIZE
-from perception.observation import OBS_SIZE
+from perception.observation import LAYOUT_VERSION, OBS_SIZE
 
 
 def _actor_module(model):
@@ -106,6 +107,7 @@ def export_onnx(model, path: str | Path, metadata: dict[str, Any] | None = None,
     algo = "ppo" if type(model).__name__.lower() == "ppo" else type(model).__name__.lower()
     meta = {
         "kind": kind,
+        "obs_layout": LAYOUT_VERSION,
         "obs_size": OBS_SIZE,
         "action_size": ACTION_SIZE,
         "action_names": names,

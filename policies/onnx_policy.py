@@ -2,12 +2,19 @@
 
 Two kinds of file, told apart by the ``kind`` metadata entry (written by ``policies.export``):
 
-* ``policy`` (the default when the entry is missing): ``obs`` float32 (batch, OBS_SIZE), the raw
-  observation vector of ``perception.observation`` (any scaling is inside the graph) -> ``action`` float32
-  (batch, 5) in [-1, 1], the deterministic action in the layout of ``perception.action``.
-  ``OnnxPolicy`` runs it.
+* ``policy`` (the default when the entry is missing): ``obs`` float32 (batch, n), the raw observation
+  vector of ``perception.observation`` (any scaling is inside the graph) -> ``action`` float32 (batch, 5)
+  in [-1, 1], the deterministic action in the layout of ``perception.action``. ``OnnxPolicy`` runs it.
 * ``residual``: a correction of the scripted policy's motion command; ``policies.residual.ResidualPolicy``
   runs it (``policies.loader.load_onnx_policy`` picks the class by the file's kind).
+
+Observation layouts: a file says which layout version of ``perception.observation`` it was trained on in
+its ``obs_layout`` metadata entry (written by ``policies.export`` since layout 2); a file without it (the
+policies shipped before layout 2) is of the version whose vector length matches its input. The policy
+classes take current-layout observations and feed a model of an older version the prefix it knows
+(``perception.observation.layout_prefix``: each version appends to the one before). A model of an unknown
+version, or whose metadata and input size disagree, is refused with a ``PolicyFileError`` naming both
+layouts.
 """
 
 from __future__ import annotations
@@ -19,7 +26,8 @@ from typing import Any
 import numpy as np
 
 from perception.action import ACTION_SIZE
-from perception.observation import OBS_SIZE
+from perception.observation import (LAYOUT_SIZES, LAYOUT_VERSION, OBS_SIZE, LayoutError, check_layout,
+                                    layout_version_of)
 
 POLICY_KINDS = ("policy", "residual")
 
@@ -36,6 +44,31 @@ def as_observation(observation) -> np.ndarray:
     if not np.all(np.isfinite(obs)):
         raise ValueError("observation contains non-finite values")
     return obs
+
+
+def model_layout(path, metadata: dict[str, Any], obs_width: int | None) -> int:
+    """The observation layout version a model file was trained on: its ``obs_layout`` metadata, else the
+    version of its observation width ``obs_width`` (None: unknown, then the current one); checked against
+    the width and a legacy ``obs_size`` entry. ``PolicyFileError`` (one line, both layouts) otherwise."""
+    what = f"ONNX policy {path}"
+    size = metadata.get("obs_size")
+    if obs_width is None and isinstance(size, int) and not isinstance(size, bool):
+        obs_width = size
+    elif size is not None and obs_width is not None and size != obs_width:
+        raise PolicyFileError(f"{what} records obs_size {size} but takes {obs_width}-float observations")
+    try:
+        if "obs_layout" in metadata:
+            return check_layout(metadata["obs_layout"], obs_width, what)
+        if obs_width is None:
+            return LAYOUT_VERSION
+        version = layout_version_of(obs_width)
+        if version is None:
+            raise LayoutError(f"{what} takes {obs_width}-float observations, which is no observation layout "
+                              f"this version knows ({', '.join(f'{v}: {n}' for v, n in LAYOUT_SIZES.items())}); "
+                              f"this version's layout is {LAYOUT_VERSION} ({OBS_SIZE} floats)")
+        return version
+    except LayoutError as exc:
+        raise PolicyFileError(str(exc)) from None
 
 
 class OnnxNetwork:
@@ -80,6 +113,12 @@ class OnnxNetwork:
             raise PolicyFileError(f"ONNX policy {self.path} has kind {kind!r}; this version knows {list(POLICY_KINDS)}")
         self.kind: str = kind
 
+    @property
+    def input_width(self) -> int | None:
+        """The input's second dimension, None when the model leaves it dynamic."""
+        shape = self.input_shape
+        return shape[1] if len(shape) == 2 and isinstance(shape[1], int) else None
+
     def check_sizes(self, input_size: int, output_size: int, input_what: str, output_what: str) -> None:
         """Refuse a model whose input or output width differs from the ones given."""
         in_shape, out_shape = self.input_shape, self.output_shape
@@ -105,7 +144,9 @@ class OnnxPolicy:
     """``action = policy(observation)`` with an ONNX model of kind ``policy``; stateless, so ``reset()``
     does nothing.
 
-    ``metadata`` holds the model's custom metadata (task, algo, obs_size, action_size, ...).
+    ``metadata`` holds the model's custom metadata (task, algo, obs_layout, obs_size, action_size, ...);
+    ``obs_layout`` the layout version it was trained on (see the module docstring). Observations are always
+    of the current layout (``OBS_SIZE``).
     """
 
     def __init__(self, path: str | Path, intra_op_threads: int = 1, network: OnnxNetwork | None = None) -> None:
@@ -115,10 +156,9 @@ class OnnxPolicy:
         if self._net.kind != "policy":
             raise PolicyFileError(f"ONNX policy {self.path} is a {self._net.kind} model: load it with "
                                   "policies.loader.load_onnx_policy")
-        self._net.check_sizes(OBS_SIZE, ACTION_SIZE, "observation", "action")
-        size = self.metadata.get("obs_size")
-        if size is not None and int(size) != OBS_SIZE:
-            raise PolicyFileError(f"ONNX policy {self.path} was trained on {size}-element observations, not {OBS_SIZE}")
+        self.obs_layout = model_layout(self.path, self.metadata, self._net.input_width)
+        self._width = LAYOUT_SIZES[self.obs_layout]
+        self._net.check_sizes(self._width, ACTION_SIZE, f"observation (layout {self.obs_layout})", "action")
 
     def reset(self) -> None:
         """Nothing to reset (the exported actor is feed-forward); kept for the policy interface."""
@@ -139,7 +179,7 @@ class OnnxPolicy:
         obs = np.asarray(observations, dtype=np.float32)
         if obs.ndim != 2 or obs.shape[1] != OBS_SIZE:
             raise ValueError(f"observations must have shape (n, {OBS_SIZE}), got {obs.shape}")
-        return np.clip(self._net.run(obs), -1.0, 1.0)
+        return np.clip(self._net.run(np.ascontiguousarray(obs[:, : self._width])), -1.0, 1.0)
 
 
 def check_task(network: OnnxNetwork, task: str) -> None:

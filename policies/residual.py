@@ -19,8 +19,9 @@ above ``TRUST_THRESHOLD`` in approach or localise calls ``ScriptedPolicy.trust_p
 the pose as it is instead of stopping to watch the goal, the longest phase of a scoring trial). It acts from
 the next step on and, as every output, is 0 for a zero network: the scripted policy.
 
-Feature layout (``residual_feature_size(gated)`` float32): the observation (``OBS_SIZE``, raw; the network
-scales it), the scripted action (5), a one-hot of the scripted state (``STATE_NAMES``), then ``localised`` (1
+Feature layout (``residual_feature_size(gated, layout)`` float32): the observation (raw, the network scales
+it; of the observation layout version the model was trained on: ``LAYOUT_SIZES[layout]`` floats, the
+prefix of the current vector, see ``policies.onnx_policy``), the scripted action (5), a one-hot of the scripted state (``STATE_NAMES``), then ``localised`` (1
 if the scripted policy has a pose), the pose's x / half length, y / half width, cos and sin of its heading
 (attack frame: the target goal at +x; zeros when not localised); gated, then ``GATE_FEATURES``: the pose fit's
 position std (m, clipped to 1; 1 without a fit) and the time spent in localise / ``LOOK_TIME_SCALE``
@@ -37,8 +38,8 @@ import numpy as np
 
 from perception.action import ACTION_SIZE
 from perception.field import FieldGeometry
-from perception.observation import OBS_SIZE
-from policies.onnx_policy import OnnxNetwork, PolicyFileError, as_observation
+from perception.observation import LAYOUT_SIZES, LAYOUT_VERSION, OBS_SIZE
+from policies.onnx_policy import OnnxNetwork, PolicyFileError, as_observation, model_layout
 from policies.scripted import ScriptedParams, ScriptedPolicy, Snapshot, State, canonical_task
 
 STATE_NAMES: tuple[str, ...] = tuple(s.value for s in State)
@@ -53,8 +54,9 @@ LOOK_TIME_SCALE = 10.0
 DEFAULT_SCALE = 0.5
 
 
-def residual_feature_size(gated: bool = False) -> int:
-    return RESIDUAL_FEATURE_SIZE + (len(GATE_FEATURES) if gated else 0)
+def residual_feature_size(gated: bool = False, layout: int = LAYOUT_VERSION) -> int:
+    """Length of the features of a (gated) residual trained on observation layout ``layout``."""
+    return RESIDUAL_FEATURE_SIZE - OBS_SIZE + LAYOUT_SIZES[layout] + (len(GATE_FEATURES) if gated else 0)
 
 
 def residual_output_size(gated: bool = False) -> int:
@@ -62,13 +64,15 @@ def residual_output_size(gated: bool = False) -> int:
 
 
 def residual_features(observation: np.ndarray, scripted_action: np.ndarray, snapshot: Snapshot,
-                      field: FieldGeometry, gated: bool = False) -> np.ndarray:
-    """The network input (``residual_feature_size(gated)``,) float32 from the observation, the scripted
-    action and the scripted policy's ``snapshot`` after that action; see the module docstring."""
-    f = np.zeros(residual_feature_size(gated), dtype=np.float32)
-    f[:OBS_SIZE] = observation
-    f[OBS_SIZE : OBS_SIZE + ACTION_SIZE] = scripted_action
-    base = OBS_SIZE + ACTION_SIZE
+                      field: FieldGeometry, gated: bool = False, layout: int = LAYOUT_VERSION) -> np.ndarray:
+    """The network input (``residual_feature_size(gated, layout)``,) float32 from a current-layout
+    observation, the scripted action and the scripted policy's ``snapshot`` after that action; see the
+    module docstring."""
+    f = np.zeros(residual_feature_size(gated, layout), dtype=np.float32)
+    n = LAYOUT_SIZES[layout]
+    f[:n] = observation[:n]
+    f[n : n + ACTION_SIZE] = scripted_action
+    base = n + ACTION_SIZE
     f[base + STATE_NAMES.index(snapshot.state.value)] = 1.0
     base += len(STATE_NAMES)
     pose = snapshot.pose
@@ -76,9 +80,10 @@ def residual_features(observation: np.ndarray, scripted_action: np.ndarray, snap
         f[base : base + 5] = (1.0, pose.x / field.half_length, pose.y / field.half_width, math.cos(pose.theta),
                               math.sin(pose.theta))
     if gated:
+        g = base + len(POSE_FEATURES)
         sigma = snapshot.pose_sigma
-        f[RESIDUAL_FEATURE_SIZE] = 1.0 if sigma is None else min(float(sigma), 1.0)
-        f[RESIDUAL_FEATURE_SIZE + 1] = min(float(snapshot.look_time) / LOOK_TIME_SCALE, 1.0)
+        f[g] = 1.0 if sigma is None else min(float(sigma), 1.0)
+        f[g + 1] = min(float(snapshot.look_time) / LOOK_TIME_SCALE, 1.0)
     return f
 
 
@@ -129,7 +134,11 @@ class ResidualPolicy:
         if not isinstance(gate, bool):
             raise PolicyFileError(f"residual policy {self.path}: metadata gate must be true or false, got {gate!r}")
         self.gated = gate
-        self._net.check_sizes(residual_feature_size(gate), residual_output_size(gate), "residual feature vector",
+        width = self._net.input_width
+        rest = residual_feature_size(gate) - OBS_SIZE
+        self.obs_layout = model_layout(self.path, meta, None if width is None else width - rest)
+        self._net.check_sizes(residual_feature_size(gate, self.obs_layout), residual_output_size(gate),
+                              f"residual feature vector (observation layout {self.obs_layout})",
                               "gated residual" if gate else "residual")
         try:
             task = canonical_task(meta["task"])
@@ -163,7 +172,7 @@ class ResidualPolicy:
     def act(self, observation: np.ndarray) -> np.ndarray:
         obs = as_observation(observation)
         base = self.scripted(obs)
-        features = residual_features(obs, base, self.scripted.snapshot, self.field, self.gated)
+        features = residual_features(obs, base, self.scripted.snapshot, self.field, self.gated, self.obs_layout)
         delta = np.clip(self._net.run(features[None])[0], -1.0, 1.0)
         self._last_delta = delta
         action = residual_action(self.scripted, base, delta, self.scale)

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from perception.observation import OBS_SIZE
+from perception.observation import LAYOUT_SIZES, OBS_SIZE, layout_version_of
 from policies.onnx_policy import PolicyFileError
 
 ALGOS = ("ppo", "sac")
@@ -48,22 +48,27 @@ def load_model(path: str | Path, device: str = "cpu"):
     from policies.residual import residual_feature_size
 
     shape = model.observation_space.shape
-    residual_shapes = ((residual_feature_size(False),), (residual_feature_size(True),))
-    if shape != (OBS_SIZE,) and shape not in residual_shapes:
-        raise PolicyFileError(f"{path} was trained on observations of shape {shape}, not ({OBS_SIZE},) "
-                              f"(or a residual policy's {residual_shapes[0]} or, gated, {residual_shapes[1]})")
+    residual_shapes = [(residual_feature_size(g, v),) for v in LAYOUT_SIZES for g in (False, True)]
+    if not (len(shape) == 1 and layout_version_of(shape[0]) is not None) and shape not in residual_shapes:
+        raise PolicyFileError(f"{path} was trained on observations of shape {shape}, not those of an observation "
+                              f"layout ({', '.join(f'{v}: ({n},)' for v, n in LAYOUT_SIZES.items())}) or a "
+                              f"residual policy's features {residual_shapes[-2]} or, gated, {residual_shapes[-1]}")
     return model
 
 
 class SB3Policy:
-    """Deterministic actions of an SB3 model; stateless, so ``reset()`` does nothing."""
+    """Deterministic actions of an SB3 model; stateless, so ``reset()`` does nothing. Takes current-layout
+    observations; a model trained on an older layout gets the prefix it knows (``obs_layout``)."""
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         self.model = load_model(self.path)
-        if self.model.observation_space.shape != (OBS_SIZE,):
+        version = layout_version_of(self.model.observation_space.shape[0])
+        if version is None:
             raise PolicyFileError(f"{self.path} is a residual policy: run its ONNX export "
                                   "(ssl-blackout train writes <task>.onnx beside it)")
+        self.obs_layout = version
+        self._width = LAYOUT_SIZES[version]
         self.algo = detect_algo(self.path)
 
     def reset(self) -> None:
@@ -77,5 +82,5 @@ class SB3Policy:
         obs = np.asarray(observation, dtype=np.float32)
         if obs.shape != (OBS_SIZE,):
             raise ValueError(f"observation must have shape ({OBS_SIZE},), got {obs.shape}")
-        action, _ = self.model.predict(obs, deterministic=True)
+        action, _ = self.model.predict(obs[: self._width], deterministic=True)
         return np.clip(np.asarray(action, dtype=np.float32), -1.0, 1.0)

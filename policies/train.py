@@ -421,6 +421,9 @@ def train(config: TrainConfig, *, on_evaluation=None, resume: bool = False, over
         previous = load_model(config.init_from)
         if type(previous).__name__.lower() != config.algo:
             raise ValueError(f"--init-from {config.init_from} is a {type(previous).__name__} model, not {config.algo}")
+        if previous.observation_space.shape != model.observation_space.shape:
+            raise ValueError(f"--init-from {config.init_from} takes inputs of shape {previous.observation_space.shape}, "
+                             f"this run's are {model.observation_space.shape} (an older observation layout: retrain)")
         model.policy.load_state_dict(previous.policy.state_dict())
 
     summary: dict[str, Any] = {"config": asdict(config)}

@@ -91,6 +91,7 @@ EXTRA_REFUSED = [
     ("[start]\nkind = \"whistle\"", ConfigError, "[start] kind"),
     ("[trial]\ntime_limit = -3", ConfigError, "time_limit"),
     ("[trial]\ntask = \"penalty\"", ConfigError, "[trial] task"),
+    ("[trial]\ntarget = [1.0, 0.5]", ConfigError, "[trial] target: only move_to_point has a target"),
     ("[recording]\nvideo = \"yes\"", ConfigError, "true or false"),
     ("[recording]\nsize = 3", ConfigError, "unknown key(s) 'size' in [recording]"),
     ("limits = 3", ConfigError, "[limits] must be a table"),
@@ -195,3 +196,12 @@ def test_ball_model_file(tmp_path):
     assert "\n" not in str(info.value)
     with pytest.raises(FileNotFoundError, match="ball_model"):
         load_config(write(tmp_path, body.replace("ball.toml", "none.json")))
+
+
+def test_move_to_point_target(tmp_path):
+    body = BASE.replace("scripted:grab_ball", "scripted:move_to_point") + '[trial]\ntask = "move_to_point"\n'
+    cfg = load_config(write(tmp_path, body + "target = [2.0, -1.25]\n"))
+    assert cfg.trial.task == "move_to_point" and cfg.trial.target == (2.0, -1.25)
+    for bad in ("[2.0]", '["a", 1.0]', "[nan, 0.0]", "3.0"):
+        with pytest.raises(ConfigError, match=r"\[trial\] target: must be \[x, y\] in metres \(field frame\)"):
+            load_config(write(tmp_path, body + f"target = {bad}\n"))

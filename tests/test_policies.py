@@ -336,6 +336,7 @@ def test_onnx_policy_matches_sb3(tmp_path):
     path = export_onnx(model, tmp_path / "grab_ball.onnx", {"task": "grab_ball"})
     onnx_policy = OnnxPolicy(path)
     assert onnx_policy.metadata["task"] == "grab_ball" and onnx_policy.metadata["obs_size"] == OBS_SIZE
+    assert onnx_policy.metadata["obs_layout"] == 2 and onnx_policy.obs_layout == 2
     rng = np.random.default_rng(0)
     obs_batch = []
     obs, _ = env.reset(seed=0)
@@ -377,7 +378,7 @@ def test_onnx_policy_rejects_wrong_shapes(tmp_path):
 
     wrong_in = tmp_path / "wrong_in.onnx"
     onnx.save(model(10, 5), wrong_in)
-    with pytest.raises(PolicyFileError, match="input shape"):
+    with pytest.raises(PolicyFileError, match="no observation layout"):
         OnnxPolicy(wrong_in)
     ok = tmp_path / "ok.onnx"
     onnx.save(model(OBS_SIZE, 5), ok)

@@ -223,6 +223,43 @@ def test_grab_ball_success_needs_ball_and_stop_held():
     assert link.sent[-1].halt
 
 
+def test_move_to_point_feeds_the_target_and_ends_10_s_after_stopping():
+    link = DryRunLink(LIMITS)
+    seen = []
+
+    def on_frame(f):
+        v = 0.3 if 5 <= f.index < 20 else 0.01  # still, then moving, then still again from frame 20
+        link.feed_reply(RobotState(0, (0.0, 0.0, 0.0), (v, 0.0, 0.0), False, 16.0, True, 0.0))
+
+    def policy(obs):
+        seen.append(np.array(obs))
+        return forward_policy(obs)
+
+    r, wd = make_runner(ListSource(1000, fps=10.0), link, QueueSignal("START"), task="move_to_point",
+                        policy=policy, on_frame=on_frame, target=(2.0, -1.25))
+    try:
+        res = r.run()
+    finally:
+        wd.close()
+    # Standing still before the first motion does not count; from frame 20 on, 10 s = 100 frames.
+    assert res.outcome == "still" and res.frames == 121
+    from perception import observation as layout
+
+    assert all(list(o[layout.index("task", "target_given"):]) == [1.0, 2.0, -1.25] for o in seen)
+    with pytest.raises(ValueError, match="needs a target"):
+        make_runner(ListSource(1), link, QueueSignal("START"), task="move_to_point")
+
+
+def test_sim_peer_takes_the_configs_target():
+    from hardware.sim_peer import SimPeer
+
+    with SimPeer("move_to_point", seed=3, target=(1.5, -0.5)) as peer:
+        side = peer.env.start.target_side
+        assert peer.target() == (1.5, -0.5) and peer.env.start.target == (side * 1.5, side * -0.5)
+    with pytest.raises(ValueError, match="only move_to_point"):
+        SimPeer("grab_ball", target=(1.0, 0.0))
+
+
 @pytest.mark.parametrize("where", ["pipeline", "policy", "nan"])
 def test_exceptions_stop_the_robot(where):
     link = DryRunLink(LIMITS)
