@@ -380,6 +380,9 @@ def _observation_table() -> str:
         "odom_omega": "odometry angular velocity (CCW)",
         "ball_sensor": "dribbler break-beam sees the ball",
         "time_left": "time left in the trial",
+        "target_given": "the task has a target (MoveToPoint)",
+        "target_x": "target x (attack frame: x to the target goal)",
+        "target_y": "target y (attack frame)",
     }
     items = []
     for idx, name, unit, lo, hi in layout.describe():
@@ -397,7 +400,8 @@ _DOC = """
     ## Description
     The RoboCup SSL Vision Blackout challenge (2020-2022 technical challenges): one robot without the
     global vision system sees the world only through its onboard camera and must grab the ball, score into
-    an empty goal, or score past a static defender. The world is a 2-D pymunk simulation
+    an empty goal, score past a static defender, or (MoveToPoint, no ball) drive to a position it is told.
+    The world is a 2-D pymunk simulation
     (``ssl_blackout_env.physics``) of an SSL field (Division B by default; ``challenge_2021`` is the 2021
     half field with one goal), the ball and the robots; the task (``ssl_blackout_env.tasks``) samples the
     start, scores the trial by a rules edition (``ssl_blackout_env.rules``) and shapes the reward.
@@ -410,13 +414,17 @@ _DOC = """
     ``max_acceleration`` (3 m/s^2 by default).
 
     ## Observation Space
-    Mode ``"state"`` (default): ``Box((35,), float32)``, egocentric, only what the onboard camera could
-    know (``perception.observation``; the robot builds the same vector from real percepts). Each slot is
+    Mode ``"state"`` (default): ``Box((38,), float32)``, observation layout version 2, egocentric, only
+    what the onboard camera could know and what the robot is told (``perception.observation``; the robot
+    builds the same vector from real percepts and its config). Each slot is
     visible when its point is inside the camera image, within 3.5 m and not hidden behind a robot; out of
     view it keeps the last estimate carried along by the (noisy) odometry, with its age and uncertainty.
     Slots: the ball, the target goal's centre and posts (left/right as seen facing the goal), the nearest
     other robot. Positions are relative to the robot: x forward, y left. Unknown slots read x = y = 0,
-    age = 60, sigma = 5. Modes ``"camera"`` and ``"perception"`` come from their own modules.
+    age = 60, sigma = 5. The last three elements are the task's: MoveToPoint's target in the attack frame
+    (the field frame turned so that x points at the target goal), 0 without a target; a model trained on
+    layout 1 (the first 35 elements) gets that prefix (``policies.onnx_policy``). Modes ``"camera"`` and
+    ``"perception"`` come from their own modules.
 
 {table}
 
@@ -425,22 +433,25 @@ _DOC = """
     ``approach`` +1 per metre the dribbler centre gets closer to the ball; ``face`` +0.2 per unit increase
     of the cosine of the ball's bearing; ``ball_progress`` (scoring tasks) +2 per metre the ball gets
     closer to the target goal centre; ``points`` +1 per rule point gained (-1 per point lost);
-    ``time`` -0.1 per second; ``success`` +10 on success; ``failure`` -5 on a failure.
+    ``time`` -0.1 per second; ``success`` +10 on success; ``failure`` -5 on a failure. MoveToPoint:
+    ``approach`` pays per metre the robot centre gets closer to the target; no ``face`` nor ``points``.
 
     ## Starting State
     Sampled by the task from ``np_random``: a robot pose and a stationary ball anywhere on the field (at
     least 0.3 m inside the lines, ball at least 0.5 m from the robot, outside the defense areas in the
     scoring tasks), the target goal side at random (a half field's one goal). ScoreDefendedGoal puts the
     robot on the target goal's half and a static defender 0.02-0.35 m from the goal line, up to 0.95 m
-    aside, facing the field. ``reset(options={"start": StartState(...)})`` places everything as given;
-    ``reset(options={"scenario": {...}})`` starts from a scenario file's entry (``ssl_blackout_env.scenarios``);
-    other option keys (and options that are not a dict) are refused.
+    aside, facing the field. MoveToPoint: no ball, a target inside the field, the robot within 0.5 m of a
+    random start seed with a random heading (2022 stage 3). ``reset(options={"start": StartState(...)})``
+    places everything as given; ``reset(options={"scenario": {...}})`` starts from a scenario file's entry
+    (``ssl_blackout_env.scenarios``); other option keys (and options that are not a dict) are refused.
 
     ## Episode End
     By the rules edition (docs/env.md): terminated on success (GrabBall: the ball on the dribbler and the
     robot stopped; the scoring tasks: the ball fully in a goal that counts, in 2021 stage 3 by a flat kick)
     or on the rules' failures (``info["failure"]``: ``goal_not_kicked`` in 2021 stage 3, ``idle`` after 10 s
-    without moving in 2022 stage 1). Leaving the field lines or entering a defense zone does not end a trial
+    without moving in 2022 stage 1); MoveToPoint ends 10 s without moving after moving, or at the time
+    limit, a success within 0.1 m of the target, else the failure ``off_target``. Leaving the field lines or entering a defense zone does not end a trial
     unless ``early_end=True`` (a training option: ``ball_left_field``, ``robot_left_field``,
     ``robot_in_defense_area``). Truncated by the registration's ``max_episode_steps`` = 60 s x control rate
     (1800 at 30 Hz); with another ``control_hz`` pass ``max_episode_steps=round(trial_time * control_hz)``.
@@ -450,7 +461,9 @@ _DOC = """
     ``points`` (the rules' points so far), ``max_points``, ``criteria`` (each criterion of the stage: met
     so far), ``rules`` (the edition), ``success``, ``failure`` (None or a reason), ``elapsed`` and
     ``trial_time`` (s), ``reward_<term>`` for each reward term, ``ball_on_dribbler``, ``touched`` and
-    ``touched_with_dribbler`` (since reset), ``kicked`` (a kick this step).
+    ``touched_with_dribbler`` (since reset), ``kicked`` (a kick this step); MoveToPoint adds ``target``,
+    ``distance``, ``score`` (minus the distance), ``moved``, ``still_time``, ``end`` and ``trial_time`` (10 s
+    less at a still end).
 
     ## Arguments
     ``task`` (name or ``Task``), ``field`` (``division_b``, ``division_a``, ``challenge_2021``, a lab field's

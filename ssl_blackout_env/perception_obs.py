@@ -4,7 +4,7 @@ Each control step the onboard camera's frame is rendered from the true scene (``
 optional domain randomisation drawn from the env's ``np_random``), and the same ``PerceptionPipeline`` that
 runs on the robot turns it into percepts: the ONNX detector, the impossible-detection filters, ground
 localisation and the tracker, fed with the env's *noisy* odometry of the step (``env.last_odometry``). The
-observation is ``perception.observation.encode(tracker output, env.proprioception())`` -- the same 35-float
+observation is ``perception.observation.encode(tracker output, env.proprioception())`` -- the same 38-float
 layout as the state mode. Pipeline and encoder are ``perception.onboard_step.OnboardStep``, the step the robot
 program runs (``hardware.runner``); it also sets the rule of the first frame after a reset (no odometry,
 ``dt = 0``).
