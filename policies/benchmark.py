@@ -4,8 +4,10 @@ For every task, ``episodes`` seeded trials (trial ``i`` resets the env with ``se
 faces the same start states) run in worker processes; each trial records success, the time to success
 (the env's ``info["elapsed"]``, s), the rules' points and their maximum, and why it ended. The summary per
 task holds the mean points (of the maximum), the success rate with its Wilson 95 % interval, the median and
-90th-percentile time to success, and the failure reasons. ``rank`` orders policies by the challenge's rule:
-more points first, then the shorter time. ``run_scenarios`` runs the starts of a scenario file instead
+90th-percentile time to success, and the failure reasons; move_to_point trials also record the final distance
+to the target, summarised as ``median_distance_m``, ``p90_distance_m`` and ``mean_distance_m``. ``rank``
+orders policies by the challenge's rule: more points first, then the shorter time (move_to_point: the
+shorter final distance first). ``run_scenarios`` runs the starts of a scenario file instead
 (``ssl_blackout_env.scenarios``), each ``repeats`` times.
 """
 
@@ -33,6 +35,7 @@ ENV_IDS: dict[str, str] = {
     "grab_ball": "SSLBlackout/GrabBall-v0",
     "empty_goal": "SSLBlackout/ScoreEmptyGoal-v0",
     "defended_goal": "SSLBlackout/ScoreDefendedGoal-v0",
+    "move_to_point": "SSLBlackout/MoveToPoint-v0",
 }
 OBS_MODES: tuple[str, ...] = ("state", "perception")
 
@@ -106,7 +109,8 @@ def load_policy(spec: str, task: str, field_name: str = CHALLENGE_FIELD) -> Poli
 # ---------------------------------------------------------------------------------------------- trials
 @dataclass(frozen=True)
 class TrialResult:
-    """One trial: ``time_s`` is the elapsed time at the end (at success, if it succeeded), s."""
+    """One trial: ``time_s`` is the elapsed time at the end (at success, if it succeeded), s;
+    ``distance_m`` the final distance to the target (move_to_point; None in the other tasks)."""
 
     task: str
     seed: int
@@ -117,6 +121,7 @@ class TrialResult:
     steps: int
     max_points: float | None = None
     scenario: str | None = None
+    distance_m: float | None = None
 
 
 def _failure_reason(info: dict[str, Any], terminated: bool, truncated: bool) -> str:
@@ -196,6 +201,7 @@ def run_trial(env, policy: Policy, task: str, seed: int, scenario: dict | None =
         steps=steps,
         max_points=info.get("max_points"),
         scenario=None if scenario is None else scenario.get("name"),
+        distance_m=None if info.get("distance") is None else float(info["distance"]),
     )
 
 
@@ -259,16 +265,27 @@ def summarise(results: Sequence[TrialResult]) -> dict[str, Any]:
         "total_points": float(points.sum()),
         "failure_reasons": dict(sorted(reasons.items(), key=lambda kv: (-kv[1], kv[0]))),
         "seeds": [r.seed for r in results],
+        **_distance_summary(results),
     }
+
+
+def _distance_summary(results: Sequence[TrialResult]) -> dict[str, Any]:
+    """move_to_point: the median, 90th percentile and mean of the final distance to the target (m)."""
+    d = np.array([r.distance_m for r in results if r.distance_m is not None], dtype=float)
+    if not d.size:
+        return {}
+    return {"median_distance_m": float(np.median(d)), "p90_distance_m": float(np.percentile(d, 90)),
+            "mean_distance_m": float(d.mean())}
 
 
 def rank(entries: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     """Entries (each with ``mean_points`` and ``median_time_s``) ordered by the challenge's rule: more
-    points first, then the shorter time (no successful time counts as the slowest)."""
+    points first, then the shorter time (no successful time counts as the slowest); move_to_point (entries
+    with ``median_distance_m``) by the final distance first (closer is better)."""
 
-    def key(e: dict[str, Any]) -> tuple[float, float]:
+    def key(e: dict[str, Any]) -> tuple[float, float, float]:
         t = e.get("median_time_s")
-        return (-float(e["mean_points"]), float("inf") if t is None else float(t))
+        return (float(e.get("median_distance_m", 0.0)), -float(e["mean_points"]), float("inf") if t is None else float(t))
 
     return sorted(entries, key=key)
 
@@ -509,11 +526,12 @@ def _fmt(v: float | None, digits: int = 1) -> str:
 
 def markdown_table(report: dict[str, Any]) -> str:
     """One row per policy x task: mean points (of the maximum), success rate (95 % CI), median / p90 time,
-    failures."""
+    median / p90 final distance to the target (move_to_point), failures."""
     mode = report["config"]["obs_mode"]
     lines = [
-        "| policy | task | rules | obs mode | mean points (of max) | success | 95 % CI | median time (s) | p90 time (s) | failures |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| policy | task | rules | obs mode | mean points (of max) | success | 95 % CI | median time (s) | p90 time (s) "
+        "| final distance median / p90 (m) | failures |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for task in report["config"]["tasks"]:
         for label in report["ranking"][task]:
@@ -521,11 +539,14 @@ def markdown_table(report: dict[str, Any]) -> str:
             lo, hi = s["ci95"]
             failures = ", ".join(f"{k} {v}" for k, v in s["failure_reasons"].items()) or "-"
             rules = report["config"].get("rules", {}).get(task, "-")
+            distance = "-"
+            if "median_distance_m" in s:
+                distance = f"{s['median_distance_m']:.3f} / {s['p90_distance_m']:.3f}"
             lines.append(
                 f"| {label} | {task} | {rules} | {mode} | {_points(s['mean_points'], s.get('max_points'))} "
                 f"| {100 * s['success_rate']:.0f} % ({s['successes']}/{s['episodes']}) "
                 f"| {100 * lo:.0f}-{100 * hi:.0f} % | {_fmt(s['median_time_s'])} | {_fmt(s['p90_time_s'])} "
-                f"| {failures} |"
+                f"| {distance} | {failures} |"
             )
     return "\n".join(lines) + "\n"
 

@@ -11,15 +11,32 @@ from perception.field import CHALLENGE_FIELD
 
 
 def _benchmark(args: argparse.Namespace) -> int:
-    from policies.benchmark import BenchmarkConfig, expand_tasks, markdown_table, run_benchmark, write_report
+    from policies.benchmark import (BenchmarkConfig, expand_tasks, markdown_table, resolve_policy_path,
+                                    run_benchmark, write_report)
 
     if args.scenarios is not None:
         return _benchmark_scenarios(args)
     if args.repeats is not None:
         raise ValueError("--repeats goes with --scenarios (use --episodes otherwise)")
+    policies = tuple(args.policy or ["scripted"])
+    tasks = expand_tasks(args.task, args.rules)
+    if args.task == "all":  # a directory of learned policies runs the tasks it has files for
+
+        def has(spec: str, task: str) -> bool:
+            try:
+                resolve_policy_path(spec, task)
+            except FileNotFoundError:
+                return not Path(spec).is_dir()  # a missing file is reported by BenchmarkConfig
+            return True
+
+        kept = tuple(t for t in tasks if all(has(spec, t) for spec in policies))
+        if kept and kept != tasks:
+            print(f"--task all: skipping {', '.join(t for t in tasks if t not in kept)} (no policy file for it)",
+                  file=sys.stderr)
+            tasks = kept
     config = BenchmarkConfig(
-        policies=tuple(args.policy or ["scripted"]),
-        tasks=expand_tasks(args.task, args.rules),
+        policies=policies,
+        tasks=tasks,
         episodes=args.episodes,
         obs_mode=args.obs_mode,
         field_name=args.field or CHALLENGE_FIELD,
@@ -89,12 +106,14 @@ def register(groups: dict) -> None:
         "benchmark",
         help="points and success rate of a policy on the tasks (seeded trials or a scenario file)",
         description="Run N seeded trials per task and report mean points (of the maximum), success rate (Wilson "
-        "95 %% CI), median and p90 time to success, the ranking (points, then time) and failure reasons; or, "
-        "with --scenarios FILE, each scenario of the file --repeats times, per scenario and per stage.",
+        "95 %% CI), median and p90 time to success, the ranking (points, then time) and failure reasons (for "
+        "move_to_point also the median and p90 final distance to the target); or, with --scenarios FILE, each "
+        "scenario of the file --repeats times, per scenario and per stage.",
     )
     p.add_argument("--policy", action="append", default=None,
                    help="'scripted', a .onnx or SB3 .zip file, or a directory with <task>.onnx; repeat to compare")
-    p.add_argument("--task", default="all", choices=["grab_ball", "empty_goal", "defended_goal", "all"])
+    p.add_argument("--task", default="all", choices=["grab_ball", "empty_goal", "defended_goal", "move_to_point", "all"],
+                   help="a task, or all (default; a directory of learned policies: the tasks it has a file for)")
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--obs-mode", default="state", choices=["state", "perception"])
     p.add_argument("--seed", type=int, default=0, help="trial i uses seed S + i")

@@ -49,6 +49,18 @@ def test_summary_statistics():
     assert s["failure_reasons"] == {"robot_left_field": 1, "timeout": 1}
 
 
+def test_move_to_point_distance_statistics_and_rank():
+    trials = [TrialResult("move_to_point", i, d <= 0.1, 20.0, 0, "success" if d <= 0.1 else "off_target", 600, d)
+              for i, d in enumerate([0.02, 0.05, 0.08, 0.3, 1.0])]
+    s = summarise(trials)
+    assert s["median_distance_m"] == pytest.approx(0.08) and s["p90_distance_m"] == pytest.approx(0.72)
+    assert s["mean_distance_m"] == pytest.approx(0.29) and s["failure_reasons"] == {"off_target": 2}
+    assert "median_distance_m" not in summarise([_trial(0, True, 2.0, 3)])
+    entries = [{"policy": "far", "mean_points": 0.0, "median_time_s": 5.0, "median_distance_m": 0.4},
+               {"policy": "near", "mean_points": 0.0, "median_time_s": 9.0, "median_distance_m": 0.05}]
+    assert [e["policy"] for e in rank(entries)] == ["near", "far"]
+
+
 def test_rank_by_points_then_time():
     entries = [
         {"policy": "a", "mean_points": 2.0, "median_time_s": 3.0},
