@@ -127,6 +127,8 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.gamma must be in (0, 1), got {self.gamma!r}")
         if not (math.isfinite(self.residual_scale) and 0 < self.residual_scale <= 2):
             raise ValueError(f"TrainConfig.residual_scale must be in (0, 2], got {self.residual_scale!r}")
+        if self.residual and self.task == "move_to_point":
+            raise ValueError("residual policies correct the ball tasks' state machine; move_to_point has none")
         if self.residual and self.algo != "ppo":
             raise ValueError("residual policies are trained with PPO (--algo ppo)")
         if not (math.isfinite(self.failure_reward) and self.failure_reward <= 0):

@@ -14,7 +14,9 @@ onnx = pytest.importorskip("onnx")
 ort = pytest.importorskip("onnxruntime")
 from onnx import TensorProto, helper  # noqa: E402
 
-from policies.onnx_policy import OnnxPolicy, PolicyFileError, load_onnx_policy  # noqa: E402
+from perception.field import CHALLENGE_2021  # noqa: E402
+from policies.loader import load_onnx_policy  # noqa: E402
+from policies.onnx_policy import OnnxPolicy, PolicyFileError  # noqa: E402
 from policies.residual import (ResidualPolicy, residual_action, residual_feature_size,  # noqa: E402
                                residual_features)
 
@@ -71,17 +73,17 @@ def test_other_mismatches_are_refused_in_one_line(tmp_path, n_in, meta, match):
 @pytest.mark.parametrize("path", sorted(MODELS.glob("*.onnx")) + sorted((MODELS / "residual").glob("*.onnx")),
                          ids=lambda p: f"{p.parent.name}/{p.name}")
 def test_shipped_models_are_layout_1_and_get_the_prefix(path):
-    policy = load_onnx_policy(path)
+    policy = load_onnx_policy(path, CHALLENGE_2021)
     assert policy.obs_layout == 1
     session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     obs = observation(3)
     if isinstance(policy, ResidualPolicy):
         assert session.get_inputs()[0].shape[1] == residual_feature_size(policy.gated, 1)
         action = policy(obs)
-        twin = load_onnx_policy(path)  # the same steps by hand, on the layout-1 features
+        twin = load_onnx_policy(path, CHALLENGE_2021)  # the same steps by hand, on the layout-1 features
         base = twin.scripted(obs)
-        features = residual_features(obs, base, twin.scripted.info, twin.field, twin.gated, layout=1)
-        current = residual_features(obs, base, twin.scripted.info, twin.field, twin.gated)
+        features = residual_features(obs, base, twin.scripted.snapshot, twin.field, twin.gated, layout=1)
+        current = residual_features(obs, base, twin.scripted.snapshot, twin.field, twin.gated)
         # Layout 1's features are the current ones without the three task floats after the observation.
         np.testing.assert_array_equal(features, np.delete(current, range(35, 38)))
         delta = np.clip(session.run(None, {session.get_inputs()[0].name: features[None]})[0][0], -1, 1)

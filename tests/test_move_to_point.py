@@ -11,7 +11,7 @@ import pytest
 import ssl_blackout_env  # noqa: F401
 from perception import observation as layout
 from perception.field import DIVISION_B
-from ssl_blackout_env.action import RobotCommand, command_to_action
+from perception.action import RobotCommand, command_to_action
 from ssl_blackout_env.demo_cli import TrueStateController
 from ssl_blackout_env.env import SSLBlackoutEnv
 from ssl_blackout_env.tasks import FAIL_OFF_TARGET, MoveToPoint, StartState

@@ -64,7 +64,7 @@ from policies.scripted.motion import Motion
 from policies.scripted.params import ScriptedParams
 from policies.scripted.search import Search
 from policies.scripted.shield import Shield
-from policies.scripted.states import State, canonical_task
+from policies.scripted.states import BALL_TASKS, State, canonical_task
 
 
 @dataclass(frozen=True)
@@ -100,6 +100,9 @@ class ScriptedPolicy:
 
     def __init__(self, task: str, params: ScriptedParams) -> None:
         self.task = canonical_task(task)
+        if self.task not in BALL_TASKS:
+            raise ValueError(f"ScriptedPolicy plays {', '.join(BALL_TASKS)}, not {self.task}: use "
+                             "make_scripted_policy (move_to_point: policies.scripted.move_to_point)")
         if not isinstance(params, ScriptedParams):
             raise ValueError(f"params must be a ScriptedParams, got {type(params).__name__}")
         self.params = params
@@ -356,7 +359,12 @@ class ScriptedPolicy:
         return cmd
 
 
-def make_scripted_policy(task_name: str, params: ScriptedParams) -> ScriptedPolicy:
-    """The scripted policy for ``task_name`` (``grab_ball``, ``empty_goal``, ``defended_goal`` or an env id);
-    ``params`` carries the field played on."""
+def make_scripted_policy(task_name: str, params: ScriptedParams):
+    """The scripted policy for ``task_name`` (``grab_ball``, ``empty_goal``, ``defended_goal``, ``move_to_point``
+    or an env id): a ``ScriptedPolicy``, or for move_to_point a ``MoveToPointPolicy``; ``params`` carries the
+    field played on."""
+    if canonical_task(task_name) == "move_to_point":
+        from policies.scripted.move_to_point import MoveToPointPolicy
+
+        return MoveToPointPolicy(params)
     return ScriptedPolicy(task_name, params)

@@ -237,6 +237,42 @@ class CarryParams:
 
 
 @dataclass(frozen=True)
+class MoveParams:
+    """MoveToPoint (``policies.scripted.move_to_point``): how to get to the target and stop there."""
+
+    look_sigma: float = 0.1
+    """Drive once the pose's position std (m) is at most this ..."""
+    look_budget: float = 4.0
+    """... or after watching the goal this long (s)."""
+    look_omega: float = 2.0
+    """Turn rate (rad/s) while looking for the goal."""
+    look_min_distance: float = 1.2
+    """Nearer to the goal than this (m) the posts leave the image: back off while looking."""
+    drive_speed: float = 1.5
+    decel: float = 1.2
+    """Planned braking (m/s^2), under the 3 m/s^2 the robot can do, so it stops where it means to."""
+    final_gain: float = 2.0
+    min_speed: float = 0.05
+    """Near the target the speed is ``final_gain`` x distance + ``min_speed`` (m/s)."""
+    arrive_distance: float = 0.01
+    """At the target by the pose (m): settle."""
+    settle_time: float = 2.0
+    """Watch the goal this long (s) at the target before judging the pose ..."""
+    settle_sigma: float = 0.05
+    """... and until its std is at most this (m), at most ``settle_budget`` s."""
+    settle_budget: float = 5.0
+    correct_distance: float = 0.03
+    """After settling, drive again if the target is farther than this (m) by the refined pose ..."""
+    max_corrections: int = 3
+    """... at most this many times."""
+    face_tolerance: float = 0.05
+    """Heading error (rad) to the goal that needs no turn (a turn counts as moving for the rules' end)."""
+
+    def __post_init__(self) -> None:
+        _check_numbers(self)
+
+
+@dataclass(frozen=True)
 class ScriptedParams:
     """Tuning of the scripted policies, one part per job. ``field`` must be the field the robot plays on
     (required: a default would plan silently against another field's lines and defense areas)."""
@@ -252,13 +288,14 @@ class ScriptedParams:
     localise: LocaliseParams = dc_field(default_factory=LocaliseParams)
     approach: ApproachParams = dc_field(default_factory=ApproachParams)
     carry: CarryParams = dc_field(default_factory=CarryParams)
+    move: MoveParams = dc_field(default_factory=MoveParams)
 
     def __post_init__(self) -> None:
         if not isinstance(self.field, FieldGeometry):
             raise ValueError(f"ScriptedParams.field must be a FieldGeometry, got {type(self.field).__name__}")
         for name, kind in (("estimator", EstimatorParams), ("shield", ShieldParams), ("motion", MotionParams),
                            ("search", SearchParams), ("localise", LocaliseParams), ("approach", ApproachParams),
-                           ("carry", CarryParams)):
+                           ("carry", CarryParams), ("move", MoveParams)):
             if not isinstance(getattr(self, name), kind):
                 raise ValueError(f"ScriptedParams.{name} must be a {kind.__name__}, "
                                  f"got {type(getattr(self, name)).__name__}")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from enum import Enum
 
-TASK_NAMES: tuple[str, ...] = ("grab_ball", "empty_goal", "defended_goal")
+TASK_NAMES: tuple[str, ...] = ("grab_ball", "empty_goal", "defended_goal", "move_to_point")
 _TASK_ALIASES: dict[str, str] = {
     "grab_ball": "grab_ball",
     "grabball": "grab_ball",
@@ -17,11 +17,17 @@ _TASK_ALIASES: dict[str, str] = {
     "score_defended_goal": "defended_goal",
     "scoredefendedgoal": "defended_goal",
     "sslblackout/scoredefendedgoal_v0": "defended_goal",
+    "move_to_point": "move_to_point",
+    "movetopoint": "move_to_point",
+    "sslblackout/movetopoint_v0": "move_to_point",
 }
+BALL_TASKS: tuple[str, ...] = ("grab_ball", "empty_goal", "defended_goal")
+"""The tasks of the ball state machine (``policies.scripted.machine``); move_to_point has its own policy."""
 
 
 def canonical_task(name: str) -> str:
-    """``grab_ball`` / ``empty_goal`` / ``defended_goal`` from a task name, the env's task name or an env id."""
+    """``grab_ball`` / ``empty_goal`` / ``defended_goal`` / ``move_to_point`` from a task name, the env's task
+    name or an env id."""
     key = str(name).strip().lower().replace("-", "_")
     try:
         return _TASK_ALIASES[key]
