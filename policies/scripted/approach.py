@@ -2,7 +2,9 @@
 
 The approach drives to the ball facing it, slowing down as it gets near. A ball far from the target goal
 (near the own defense area) is taken from the goal side, or from the field's side beside that area;
-otherwise, localised, from a direction that keeps the robot out of the defense areas and inside the field.
+otherwise, localised, from a direction that keeps the robot out of the defense areas and clear of the walls
+(a ball against a wall from the field side, a ball in a corner along the diagonal). A ball the robot makes no
+progress to (its side against a wall the ball touches) is approached again from 45 deg nearer the wall.
 The capture creeps onto the ball with the dribbler on and the flat front centred on it."""
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import numpy as np
 from perception.action import RobotCommand
 from perception.observation import SlotView
 from policies.scripted.estimator import Estimator
-from policies.scripted.geometry import clip
+from policies.scripted.geometry import clip, wall_clearance
 from policies.scripted.motion import Motion
 from policies.scripted.params import ScriptedParams
 from policies.scripted.shield import Shield
@@ -45,9 +47,11 @@ class Approach:
 
     def forget_progress(self) -> None:
         self._closest: tuple[float, float] | None = None  # (nearest gap to the ball, when) of this approach
+        self._goal_side_blocked = False  # the goal-side approach made no progress (a wall in the way)
 
     def forget_plan(self) -> None:
         self._approach_plan: dict | None = None
+        self._side_plan: np.ndarray | None = None  # start-frame point of a sidestep round a blocked ball
 
     def localise(self) -> RobotCommand:
         """Face the mapped goal and watch it; farther than ``localise_distance``, drive towards it."""
@@ -64,26 +68,43 @@ class Approach:
 
     def _approach_direction(self, slots: dict[str, SlotView]) -> tuple[np.ndarray, float] | None:
         """Localised: (unit approach direction in the robot frame, standoff distance) for which the capture
-        spot and the standoff point behind the ball are allowed, nearest to the direct approach (longest
-        standoff first); None for the direct approach (also when nothing is allowed)."""
+        spot and the standoff point behind the ball are allowed (by the barriers) and reachable (clear of
+        the walls), nearest to the direct approach (longest standoff first); None for the direct approach.
+        When no direction has a reachable capture spot (a ball in a corner), the one whose spot keeps the
+        robot farthest from the walls; when none is allowed, the direct approach."""
         pose = self._est.pose
         if pose is None:
             return None
         p = self.params
         a_p = p.approach
+        f, r = p.field, p.robot.radius
         ball = slots["ball"]
         b = pose.to_parent((ball.x, ball.y))
         direct = math.atan2(ball.y, ball.x) + pose.theta
+        best: tuple[float, int, np.ndarray] | None = None  # (wall clearance, k, direction) of the best allowed spot
+
+        def reachable(q) -> bool:
+            return wall_clearance(f, q, r) >= a_p.wall_tolerance
+
         for k in range(0, 13):
             for sign in ((1,) if k == 0 else (1, -1)):
                 a = direct + sign * k * math.radians(15.0)
                 u = np.array([math.cos(a), math.sin(a)])
-                if not self._shield.allows_spot(b - u * p.ball_offset):
+                spot = b - u * p.ball_offset
+                if not self._shield.allows_spot(spot):
+                    continue
+                clearance = wall_clearance(f, spot, r)
+                if best is None or clearance > best[0] + 1e-3:
+                    best = (clearance, k, u)
+                if clearance < a_p.wall_tolerance:
                     continue
                 for standoff in (a_p.standoff, 0.6 * a_p.standoff, 0.3 * a_p.standoff):
-                    if self._shield.allows_spot(b - u * (p.ball_offset + standoff)):
+                    q = b - u * (p.ball_offset + standoff)
+                    if self._shield.allows_spot(q) and reachable(q):
                         return None if k == 0 else (pose.vector_to_local(u), standoff)
-        return None
+        if best is None or best[1] == 0:
+            return None
+        return pose.vector_to_local(best[2]), 0.3 * a_p.standoff
 
     def _standoff_target(self, slots: dict[str, SlotView]) -> np.ndarray | None:
         """The standoff point (robot frame) to reach before the final approach, or None to approach the ball
@@ -124,7 +145,9 @@ class Approach:
         decimetres), and then turns in place towards the goal. When the pose estimate (however uncertain)
         puts the ball beside the own defense area (wider than its half-width less 0.1 m), the approach comes
         from the field's side, 60 deg from the goal direction, instead. The final approach is direct once the
-        robot is in a 20 deg cone round that direction; from elsewhere it goes round the ball."""
+        robot is in a 20 deg cone round that direction; from elsewhere it goes round the ball. Not when the
+        localised pose puts the robot's capture spot on that side into a wall (a ball against a wall), nor
+        after this approach made no progress for ``no_progress_time`` (``approach`` skips it then)."""
         p = self.params
         goal = self._est.mapped_goal()
         ball = slots["ball"]
@@ -142,6 +165,10 @@ class Approach:
             if abs(ba[1]) > p.field.defense_width / 2 - 0.1:
                 out = np.array([0.5, 0.866 * math.copysign(1.0, ba[1])])  # attack frame
                 u = est.vector_to_local(out)
+        pose = self._est.pose
+        if pose is not None and wall_clearance(p.field, pose.to_parent(b + u * p.ball_offset),
+                                               p.robot.radius) < p.approach.wall_tolerance:
+            return False, None  # a ball against a wall cannot be taken from the goal side: see _standoff_target
         rel = -b  # the robot relative to the ball
         along = float(rel @ u)
         n = np.array([-u[1], u[0]])
@@ -152,6 +179,18 @@ class Approach:
             side = 1.0 if across >= 0 else -1.0
             return True, b + n * side * (p.ball_offset + p.approach.standoff)  # round the ball first
         return True, b + u * (p.ball_offset + p.approach.standoff)
+
+    def _sidestep(self, ball: SlotView) -> np.ndarray:
+        """A ball the robot makes no progress to, lying off its centre line: the robot's side is against
+        a wall that the ball touches (the robot centre cannot come as near the wall as the ball). The point
+        (start frame) from which the final approach comes at ``sidestep_angle`` to the direct one, turned
+        towards the ball's side, i.e. more nearly facing the wall (in a corner: about the diagonal).
+        Needs no pose."""
+        p = self.params
+        a = ball.bearing + math.copysign(p.approach.sidestep_angle, ball.y)
+        u = np.array([math.cos(a), math.sin(a)])
+        q = np.array([ball.x, ball.y]) - u * (p.ball_offset + p.approach.standoff)
+        return self._est.odom.to_parent(q)
 
     def approach(self, slots: dict[str, SlotView], state: State) -> RobotCommand:
         """One step of ``state`` (approach or capture)."""
@@ -168,8 +207,19 @@ class Approach:
             self._closest = (gap, t)
         elif t - self._closest[1] > a_p.no_progress_time:
             self._shield.relax()  # the barriers keep the robot from a ball in a tight spot: accept the risk
+            self._goal_side_blocked = True
+            if self._side_plan is None and gap < a_p.sidestep_distance and abs(ball.y) > 0.02:
+                self._side_plan = self._sidestep(ball)
+                self._closest = (gap, t)
+        if state is State.APPROACH and self._side_plan is not None:
+            target = self._est.odom.to_local(self._side_plan)
+            if float(np.hypot(*target)) > 0.08 and gap > 0.1:
+                return self._motion.drive(target, a_p.capture_speed, face=bearing, with_ball=False)
+            self._side_plan = None  # there: the final approach is direct
         if state is State.APPROACH:
             far, goal_side = self._goal_side_target(slots)
+            if self._goal_side_blocked:  # going round the ball to its goal side led into a wall: not again
+                far, goal_side = False, None
             standoff = goal_side if far else self._standoff_target(slots)
             if standoff is not None and gap > 0.1:
                 # Go round to the standoff point first, facing the ball.

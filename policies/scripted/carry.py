@@ -1,6 +1,9 @@
 """With the ball: carry it to the kick spot, aim and kick.
 
-Localised, the ball goes to the kick spot (at most ``kick_distance`` from the goal, outside the defense area)
+A ball taken near a wall or behind a goal line (by the pose, however uncertain) is first dragged out: the
+robot, which faces the wall it took the ball from, backs off straight with the dribbler on, since turning
+about a ball against a wall pushes it along the wall. Then, localised, the ball goes to the kick spot (at
+most ``kick_distance`` from the goal, outside the defense area)
 while the robot turns about the ball to face the aim point: the goal centre, or in ScoreDefendedGoal the
 middle of the wider gap between the defender and a post; the flat kick comes once aligned and settled. Not
 yet localised, the robot dribbles towards the seen goal."""
@@ -54,9 +57,36 @@ class Carry:
         self.aim: Aim | None = None
         self.kicks = 0
         self._narrow_for = 0.0
+        self._drag_since: float | None = None
+        self._dragged = False
 
     def forget_aim(self) -> None:
+        """Leaving ``carry``: the aim, and whether the ball was dragged out, start afresh next time."""
         self.aim = None
+        self._drag_since = None
+        self._dragged = False
+
+    def _near_wall(self, ball_attack: np.ndarray, clear: float) -> bool:
+        """Whether a ball at ``ball_attack`` lies within ``clear`` of the walls or behind a goal line."""
+        f = self.params.field
+        return not f.in_field(ball_attack, f.boundary_width - clear) or abs(ball_attack[0]) > f.half_length
+
+    def _drag(self) -> RobotCommand | None:
+        """The drag-out command while the ball (on the dribbler, by the pose or its estimate) is near a wall;
+        None once it is clear, after ``drag_time``, or without any pose."""
+        c, t = self.params.carry, self._est.time
+        pose = self._est.pose or self._est.pose_estimate
+        if self._dragged or pose is None:
+            return None
+        ball = pose.to_parent((self.params.ball_offset, 0.0))
+        if self._drag_since is None:
+            if not self._near_wall(ball, c.drag_clear):
+                return None
+            self._drag_since = t
+        if t - self._drag_since > c.drag_time or not self._near_wall(ball, c.drag_clear + 0.1):
+            self._dragged = True
+            return None
+        return RobotCommand(vx=-c.drag_speed, dribbler=True)
 
     def _aim_point(self, slots: dict[str, SlotView], from_attack: np.ndarray) -> tuple[np.ndarray, float]:
         """The aim point (attack frame) and the half-width (rad) of its open window, seen from
@@ -90,7 +120,7 @@ class Carry:
         rects = defense_rects(f, clearance)
 
         def ok(q) -> bool:
-            if abs(q[0]) > f.half_length - 0.3 or abs(q[1]) > f.half_width - 0.3:
+            if not f.in_field(q, -0.3):
                 return False
             return all(point_rect_distance(q, r) > 0.0 for r in rects)
 
@@ -148,6 +178,9 @@ class Carry:
     def carry(self, slots: dict[str, SlotView], proprio: Proprioception) -> RobotCommand | None:
         """One step of ``carry`` (or the kick); None when the goal is lost (neither localised nor seen)."""
         p, m, c = self.params, self.params.motion, self.params.carry
+        drag = self._drag()
+        if drag is not None:
+            return drag
         pose = self._est.pose
         if pose is None:
             goal = self._est.raw_goal(slots)

@@ -204,8 +204,8 @@ class Estimator:
 
         A wrong guess of the nearer post of an obliquely seen goal mirrors the posts' ranges and with them
         the pose. So a second map takes the mirrored reading (the two posts' ranges swapped along their
-        bearings), and the field decides: a hypothesis that puts the robot outside the field, a seen ball
-        outside it or (``defender_in_target_area``) the defender outside the defense area collects
+        bearings), and the field decides: a hypothesis that puts the robot outside the walls, a seen ball
+        outside them or (``defender_in_target_area``) the defender outside the defense area collects
         inconsistency (decaying by ``mirror_decay`` per frame); the other takes over when it has
         ``mirror_margin`` less."""
         p = self.params
@@ -239,12 +239,13 @@ class Estimator:
         """How many of this frame's facts the attack-frame ``pose`` contradicts (0..3)."""
         f, r = self.field, self.robot.radius
         bad = 0.0
-        if not _inside(f, pose.x, pose.y, r + 0.1):
+        # The robot and the ball may go anywhere within the walls (the rules), not only inside the lines.
+        if not _inside(f, pose.x, pose.y, f.boundary_width - r + 0.1):
             bad += 1.0
         ball = slots["ball"]
         if ball.visible:
             b = pose.to_parent((ball.x, ball.y))
-            if not _inside(f, b[0], b[1], 0.25):
+            if not _inside(f, b[0], b[1], f.boundary_width + 0.05):
                 bad += 1.0
         robot = slots["robot"]
         if self.defender_in_target_area and robot.visible:
@@ -258,7 +259,7 @@ class Estimator:
         """Keep the estimate of the ball (robot frame, carried by odometry) and put it in ``slots["ball"]``.
         A detection is accepted when it agrees with the current estimate, or after ``ball_confirm_frames``
         consecutive agreeing detections (a false positive is a single frame at a random spot, and it would
-        otherwise replace the remembered ball); localised, a ball outside the field is rejected. An estimate
+        otherwise replace the remembered ball); localised, a ball outside the walls is rejected. An estimate
         that should be in view but is not seen for ``stale_time`` is forgotten (the ball moved, or the
         estimate drifted)."""
         ball = slots["ball"]
@@ -285,7 +286,7 @@ class Estimator:
             if self._pose is not None and self.pose_sigma < 0.5:
                 b = self._pose.to_parent(xy)
                 f = self.field
-                inside = _inside(f, b[0], b[1], 0.3)
+                inside = _inside(f, b[0], b[1], f.boundary_width + 0.05)  # within the walls
             agree_track = track is not None and float(np.hypot(*(xy - track))) < tol
             if inside and (agree_track or self._ball_hits >= p.ball_confirm_frames):
                 track = xy

@@ -48,6 +48,15 @@ class Pose2D:
         return np.array([c * v[0] + s * v[1], -s * v[0] + c * v[1]])
 
 
+def wall_clearance(f: FieldGeometry, q, radius: float) -> float:
+    """How far (m) a disc of ``radius`` at attack-frame ``q`` stays from the boundary walls' inner faces
+    (negative: it would overlap them). On a two-goal field the attack frame's walls are the field frame's."""
+    corners = f.boundary()
+    x0, y0 = corners.min(axis=0)
+    x1, y1 = corners.max(axis=0)
+    return float(min(q[0] - x0, x1 - q[0], q[1] - y0, y1 - q[1])) - radius
+
+
 def defense_rects(f: FieldGeometry, grow: float) -> list[tuple[float, float, float, float]]:
     """Both defense areas, the target's then the own, as (x_lo, x_hi, y_lo, y_hi) in the attack frame, grown
     by ``grow`` (m)."""

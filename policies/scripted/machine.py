@@ -27,7 +27,8 @@ search      turn in place at ``search_omega`` for a full turn, looking for the b
 explore     drive to the next exploration waypoint, then search again. Localised: a grid over the field,
             nearest unvisited point first, never near a defense area or a field line. Not localised: a
             star of out-and-back legs of growing length around the start point (the field's position is
-            unknown, so every leg is a risk; going back to the start point is not);
+            unknown, so every leg is a risk; going back to the start point is not); a waypoint blocked by
+            a wall is given up;
 localise    (scoring tasks) about to approach the ball without a pose, or with a pose too rough for a ball
             near a defense area: turn to the goal's mapped position (and drive towards it while it is
             farther than ``localise_distance``) and watch it until the pose is good enough (at most
@@ -37,9 +38,10 @@ approach    drive to the ball facing it, slowing down as it gets near; a ball fa
             the own defense area) from the goal side, or from the field's side beside that area; otherwise,
             localised, from a direction that keeps the robot out of the defense areas and inside the field;
 capture     dribbler on, creep onto the ball with the flat front centred on it until the break-beam fires,
-            then on for ``secure_time`` (slower before a line or defense area: ``secure_min_speed``);
+            then on for ``secure_time`` (slower before a defense area: ``secure_min_speed``);
 hold        (GrabBall) stop with the ball on the dribbler;
-carry       holding the ball, goal known: localised, move the ball to the kick spot (at most
+carry       holding the ball, goal known: a ball taken at a wall (or behind a goal line) is first dragged
+            out, the robot backing off straight with it (``drag_clear``); localised, move the ball to the kick spot (at most
             ``kick_distance`` from the goal, outside the defense area) while turning about the ball to face
             the aim point: the goal centre, or in ScoreDefendedGoal the middle of the wider gap between the
             defender and a post; not yet localised, dribble towards the seen goal;
@@ -214,8 +216,8 @@ class ScriptedPolicy:
 
     def shield(self, action: np.ndarray, own_action: np.ndarray) -> np.ndarray:
         """``action`` (e.g. ``own_action``, this policy's action, plus a learned correction) limited so
-        that it drives the robot no faster towards a field line or (scoring tasks) a defense area than this
-        policy's own limits allow or than ``own_action`` does, whichever is more (``Shield.shield_action``).
+        that it drives the robot no faster towards a defense area (scoring tasks) than this policy's own
+        limits allow or than ``own_action`` does, whichever is more (``Shield.shield_action``).
         Call it after ``act`` on the same observation; it changes no state."""
         return self._shield.shield_action(action, own_action)
 

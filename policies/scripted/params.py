@@ -72,16 +72,14 @@ class EstimatorParams:
 
 @dataclass(frozen=True)
 class ShieldParams:
-    """The velocity barriers before the field lines and (scoring tasks) the defense areas
-    (``policies.scripted.shield``), and the margins of the spots the robot plans to stand on."""
+    """The velocity barriers before the defense areas (scoring tasks; ``policies.scripted.shield``), and the
+    margins of the spots the robot plans to stand on."""
 
     defense_margin: float = 0.06
     """Localised: keep the robot's footprint this far from the defense areas."""
     barrier_gain: float = 2.5
-    """Localised: speed (m/s) allowed towards a field line or defense area per metre of clearance."""
+    """Localised: speed (m/s) allowed towards a defense area per metre of clearance."""
     barrier_margin: float = 0.08
-    line_margin_hard: float = 0.15
-    """Localised: the barrier keeps the robot centre this far inside (field line + robot radius)."""
     max_uncertainty_margin: float = 0.2
     """Localised: the pose's std (up to this) is added to the margins of the barriers."""
     stuck_time: float = 1.0
@@ -90,7 +88,7 @@ class ShieldParams:
     relaxed_margin: float = 0.02
     secure_min_speed: float = 0.3
     """The creep after the break-beam fires is limited like a barrier (by the pose, else the pose estimate;
-    ``relaxed_margin``) but never below this speed (m/s) towards a line or defense area: a ball within a
+    ``relaxed_margin``) but never below this speed (m/s) towards a defense area: a ball within a
     robot radius of an area needs the push to seat it, and at ``capture_speed`` the robot's own momentum
     carried it into the area."""
 
@@ -134,6 +132,9 @@ class SearchParams:
     pose_settle_omega: float = 0.8
     """Scoring tasks: the search turn slows to this while the goal is in view and the pose has fewer than
     ``pose_settle_measurements`` looks."""
+    blocked_time: float = 0.7
+    """Exploring: a waypoint the robot makes no headway to for this long (s; odometry speed under 0.05 m/s
+    while it drives at more than 0.3 m/s: a wall is in the way) is given up."""
 
     def __post_init__(self) -> None:
         _check_numbers(self)
@@ -186,6 +187,15 @@ class ApproachParams:
     lateral_gain: float = 4.0
     standoff: float = 0.35
     """Localised: when the direct approach is not allowed, first go to a point this far behind the ball."""
+    sidestep_distance: float = 0.6
+    """No progress towards a ball nearer than this (m) that lies off the robot's centre line (against a
+    wall the robot's side touches): go round to approach it at ``sidestep_angle`` more nearly facing the
+    wall, without needing a pose."""
+    sidestep_angle: float = math.radians(45.0)
+    wall_tolerance: float = 0.005
+    """Localised: a capture or standoff spot is reachable when the robot's disc there keeps this far (m) from
+    the walls; a ball against a wall is taken from a direction that allows it (in a corner: the one that
+    keeps the robot farthest from the walls, about the diagonal)."""
     far_ball_distance: float = 2.8
     """Scoring tasks: a ball at least this far (m) from the mapped target goal (near the own defense area,
     where the goal gives the worst pose) is approached from the goal side, and from the outside of the
@@ -229,6 +239,14 @@ class CarryParams:
     follow_time: float = 1.2
     raw_stop_distance: float = 1.8
     """Not localised: dribble towards the seen goal until this close to it (m), then wait for the pose."""
+    drag_clear: float = 0.25
+    """A ball taken this near a wall (m; or behind a goal line) is first dragged out: the robot backs off
+    straight with it ..."""
+    drag_speed: float = 0.5
+    """... at this speed (m/s) ..."""
+    drag_time: float = 2.0
+    """... until the ball is ``drag_clear`` + 0.1 m from the walls and in front of the goal lines, for at
+    most this long (s)."""
 
     def __post_init__(self) -> None:
         _check_numbers(self)

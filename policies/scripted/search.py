@@ -2,7 +2,9 @@
 
 Localised, exploration visits a grid over the field, nearest unvisited point first, never near a defense
 area or a field line. Not localised, it follows a star of out-and-back legs of growing length around the
-start point (the field's position is unknown, so every leg is a risk; going back to the start point is not)."""
+start point (the field's position is unknown, so every leg is a risk; going back to the start point is not).
+A waypoint the robot makes no headway to for ``blocked_time`` (a wall in the way) is given up, so that it
+never pushes along a wall."""
 
 from __future__ import annotations
 
@@ -40,6 +42,8 @@ class Search:
         self._scanned: list[np.ndarray] = []  # attack-frame points where a search turn was made
         self._waypoint: tuple[str, np.ndarray, bool] | None = None  # (frame, point, turn there)
         self._search_dir = 1.0
+        self._blocked = 0.0  # s without headway towards the current waypoint
+        self._commanded = 0.0  # the speed asked for in the last explore step (m/s)
 
     def search(self, slots: dict[str, SlotView], with_ball: bool, turned: float) -> RobotCommand:
         """Turn in place (``turned``: rad turned in this state so far); after a full turn, explore."""
@@ -90,6 +94,8 @@ class Search:
         for x in xs:
             for y in ys:
                 q = np.array([x, y])
+                if not f.in_field(q, -s.line_margin):  # (a half field has no negative half)
+                    continue
                 if any(point_rect_distance(q, r) == 0.0 for r in rects):
                     continue
                 if any(np.hypot(*(q - sc)) < 0.6 * s.grid_spacing for sc in self._scanned):
@@ -121,7 +127,13 @@ class Search:
                 self._waypoint = ("start", np.array([x, y]), turn)
             target = self._est.odom.to_local(self._waypoint[1])
         dist = float(np.hypot(*target))
-        if dist < 0.15:
+        m = self._est.motion
+        if dist >= 0.15 and math.hypot(m.vx, m.vy) < 0.05 and self._commanded > 0.3:
+            self._blocked += self._est.dt
+        else:
+            self._blocked = 0.0
+        if dist < 0.15 or self._blocked > p.search.blocked_time:  # there, or a wall in the way
+            self._blocked = 0.0
             turn = self._waypoint[2]
             self._waypoint = None
             if turn:
@@ -129,4 +141,6 @@ class Search:
                 return RobotCommand(dribbler=with_ball)
             return self.explore(slots, with_ball)
         speed = p.motion.hold_speed if with_ball else p.search.explore_speed
-        return self._motion.drive(target, speed, face=math.atan2(target[1], target[0]), with_ball=with_ball)
+        cmd = self._motion.drive(target, speed, face=math.atan2(target[1], target[0]), with_ball=with_ball)
+        self._commanded = math.hypot(cmd.vx, cmd.vy)
+        return cmd

@@ -1,5 +1,6 @@
-"""Velocity barriers: the scripted policy's robot never drives faster towards a field line or (scoring tasks)
-a defense area than its clearance allows, by the localised pose.
+"""Velocity barriers: the scripted policy's robot never drives faster towards a defense area (scoring tasks)
+than its clearance allows, by the localised pose. The field lines have none: the rules let the robot and the
+ball go anywhere within the walls (RULES.md), and the walls stop both.
 
 ``Shield.limit`` is the barrier itself; ``Shield.safe`` applies it to the policy's own command and relaxes
 the margins of a robot the barriers keep from moving; ``Shield.shield_action`` limits another action (a
@@ -18,7 +19,8 @@ from perception.action import RobotCommand, action_to_command, command_to_action
 
 
 class Shield:
-    """The barriers around the robot at the ``estimator``'s pose; ``scoring``: the defense areas count too.
+    """The barriers around the robot at the ``estimator``'s pose: in the scoring tasks the defense areas (none
+in GrabBall).
 
     Its state is whether the margins are relaxed (``relaxed``: after the robot was held still or made no
     progress for a while, the uncertainty margin is dropped and the barrier margin shrinks to
@@ -40,17 +42,14 @@ class Shield:
 
     def barriers(self, here: np.ndarray) -> list[tuple[np.ndarray, float]]:
         """(outward normal, clearance m) of each boundary the robot centre at attack-frame ``here`` must not
-        cross: the field lines (+ robot radius - ``line_margin_hard``) and, in the scoring tasks, both
-        defense areas grown by the robot radius; all moved in by the pose uncertainty."""
+        cross: in the scoring tasks both defense areas grown by the robot radius and by the pose
+        uncertainty; none in GrabBall."""
         p, f, s = self.params, self.params.field, self.params.shield
         r = p.robot.radius
         extra = min(self._est.pose_sigma, s.max_uncertainty_margin)  # a less certain pose keeps farther off
         if self.relaxed:
             extra = 0.0  # was blocked for a while (a ball in a tight corner): accept the risk
-        lim_x = f.half_length + r - s.line_margin_hard - extra
-        lim_y = f.half_width + r - s.line_margin_hard - extra
-        barriers = [(np.array([-1.0, 0.0]), lim_x - here[0]), (np.array([1.0, 0.0]), here[0] + lim_x),
-                    (np.array([0.0, -1.0]), lim_y - here[1]), (np.array([0.0, 1.0]), here[1] + lim_y)]
+        barriers: list[tuple[np.ndarray, float]] = []
         if self.scoring:
             for rect in defense_rects(f, r + extra):
                 x_lo, x_hi, y_lo, y_hi = rect
@@ -135,9 +134,9 @@ class Shield:
         return cmd
 
     def shield_action(self, action: np.ndarray, own_action: np.ndarray) -> np.ndarray:
-        """``action`` limited so that it drives the robot no faster towards a field line or (scoring tasks) a
-        defense area than ``limit`` allows or than ``own_action`` does, whichever is more. By the localised
-        pose, else by the pose estimate however uncertain (its std widens the margins). Changes no state.
+        """``action`` limited so that it drives the robot no faster towards a defense area (scoring tasks)
+        than ``limit`` allows or than ``own_action`` does, whichever is more. By the localised pose, else by
+        the pose estimate however uncertain (its std widens the margins). Changes no state.
         Actions in the layout of ``perception.action``; returns a new array."""
         out = np.array(action, dtype=np.float32, copy=True)
         limits = self.params.limits
