@@ -1,0 +1,107 @@
+"""The scripted ball policies at the walls (the rules let robot and ball go anywhere within them): a ball
+against a wall is approached from a side the robot can reach, taken out of a corner along the diagonal,
+dragged out backwards before the carry turns about it, and an exploration waypoint behind a wall is given up.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from perception.field import DIVISION_B, ROBOT
+from perception.observation import Proprioception, SlotView, encode
+from perception.percept import Percept
+from policies.scripted import ScriptedParams, State, make_scripted_policy
+from policies.scripted.geometry import Pose2D, wall_clearance
+
+F = DIVISION_B
+RB = 0.0215
+WALL_X = F.half_length + F.boundary_width  # inner faces of the boundary wall
+WALL_Y = F.half_width + F.boundary_width
+
+
+def _obs(pose: Pose2D, ball_attack=None, sensor=False, time_left=60.0, vx=0.0):
+    """The target goal's points (and the ball) seen from ``pose``, exact."""
+    g = F.goal_width / 2
+    pts = {"goal_centre": (F.half_length, 0.0), "goal_post_left": (F.half_length, g),
+           "goal_post_right": (F.half_length, -g)}
+    if ball_attack is not None:
+        pts["ball"] = ball_attack
+    percepts = {k: Percept(*pose.to_local(v), cov=np.eye(2) * 1e-6) for k, v in pts.items()}
+    return encode(percepts, Proprioception(vx=vx, ball_sensor=sensor, time_left=time_left))
+
+
+def _localised(task: str, pose: Pose2D, ball_attack=None):
+    policy = make_scripted_policy(task, ScriptedParams(field=F))
+    for i in range(10):
+        policy(_obs(pose, ball_attack, time_left=60.0 - i / 30))
+    assert policy.snapshot.pose is not None
+    return policy
+
+
+def _capture_direction(policy, pose: Pose2D, ball_attack) -> np.ndarray:
+    """The attack-frame direction the approach plan takes the ball from (the direct one if no plan)."""
+    local = pose.to_local(ball_attack)
+    slot = SlotView(True, True, float(local[0]), float(local[1]), 0.0, 0.01)
+    choice = policy._approach._approach_direction({"ball": slot})
+    if choice is None:
+        d = np.asarray(ball_attack) - (pose.x, pose.y)
+        return d / np.hypot(*d)
+    u_local = choice[0]
+    c, s = math.cos(pose.theta), math.sin(pose.theta)
+    return np.array([c * u_local[0] - s * u_local[1], s * u_local[0] + c * u_local[1]])
+
+
+@pytest.mark.parametrize("task", ["grab_ball", "empty_goal"])
+def test_a_ball_against_a_side_wall_is_taken_from_the_field_side(task):
+    pose = Pose2D(3.0, WALL_Y - 0.5, 0.0)  # beside the wall, looking along it
+    ball = (3.8, WALL_Y - RB)
+    policy = _localised(task, pose, ball)
+    offset = policy.params.ball_offset
+    direct = np.asarray(ball) - (pose.x, pose.y)
+    direct /= np.hypot(*direct)
+    assert wall_clearance(F, np.asarray(ball) - direct * offset, ROBOT.radius) < 0  # the direct way is blocked
+    u = _capture_direction(policy, pose, ball)
+    assert wall_clearance(F, np.asarray(ball) - u * offset, ROBOT.radius) >= 0.005
+    assert u[1] > 0.6  # more nearly facing the wall
+
+
+def test_a_ball_in_a_corner_is_taken_along_the_diagonal():
+    pose = Pose2D(3.0, 1.5, 0.5)
+    ball = (WALL_X - RB, WALL_Y - RB)
+    policy = _localised("grab_ball", pose, ball)
+    u = _capture_direction(policy, pose, ball)
+    assert abs(math.atan2(u[1], u[0]) - math.radians(45.0)) <= math.radians(15.0)
+    spot = np.asarray(ball) - u * policy.params.ball_offset
+    assert wall_clearance(F, spot, ROBOT.radius) > -0.01  # the flat front lets it nearly fit
+
+
+def test_a_ball_taken_at_a_wall_is_dragged_out_backwards_before_the_carry_turns():
+    # Localised facing the side wall with the ball on the dribbler against it.
+    offset = ScriptedParams(field=F).ball_offset
+    pose = Pose2D(3.5, WALL_Y - RB - offset, math.pi / 2)
+    policy = _localised("empty_goal", pose)
+    policy._go(State.CARRY, "test")
+    action = policy(_obs(pose, sensor=True, time_left=59.0))
+    assert action[0] < -0.1 and action[3] > 0 and abs(action[2]) < 1e-6  # straight back, dribbler on
+    # Well inside the field the carry goes for the goal at once.
+    inside = Pose2D(2.0, 0.5, math.pi / 2)
+    policy = _localised("empty_goal", inside)
+    policy._go(State.CARRY, "test")
+    action = policy(_obs(inside, sensor=True, time_left=59.0))
+    assert not (action[0] < -0.1 and abs(action[2]) < 1e-6)
+
+
+def test_an_exploration_waypoint_behind_a_wall_is_given_up():
+    policy = make_scripted_policy("grab_ball", ScriptedParams(field=F))
+    policy(encode({}, Proprioception(time_left=60.0)))
+    policy._go(State.EXPLORE, "test")
+    states = []
+    for i in range(1, 40):  # the odometry says the robot does not move, whatever it is told
+        policy(encode({}, Proprioception(time_left=60.0 - i / 30)))
+        states.append(policy.state)
+    blocked = policy.params.search.blocked_time
+    assert all(s is State.EXPLORE for s in states[: int(blocked * 30) - 1])
+    assert State.SEARCH in states
