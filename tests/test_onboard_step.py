@@ -17,7 +17,7 @@ from hardware.watchdog import Watchdog
 from perception.action import CommandLimits
 from perception.localization import GroundLocalizer
 from perception.memory import OdometryDelta
-from perception.observation import OBS_SIZE, Proprioception
+from perception.observation import OBS_SIZE, Proprioception, index
 from perception.onboard_step import OnboardStep
 from perception.percept import Percept
 from perception.pipeline import PerceptionPipeline, PipelineOutput
@@ -54,7 +54,8 @@ def test_first_frame_after_reset_has_no_odometry_and_zero_dt():
     assert pipe.calls == [(OdometryDelta(), 0.0), (moved, 1 / 30), (OdometryDelta(), 0.0), (moved, 0.05)]
     assert (step.odometry, step.dt) == (moved, 0.05)
     assert np.allclose(pipe.hints[-1], [2.0, 0.5])
-    assert obs.dtype == np.float32 and obs.shape == (OBS_SIZE,) and obs[-1] == pytest.approx(42.0)
+    assert obs.dtype == np.float32 and obs.shape == (OBS_SIZE,) \
+        and obs[index("proprio", "time_left")] == pytest.approx(42.0)
     assert out.percepts_by_slot["ball"].x == 0.8
 
 

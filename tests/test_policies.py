@@ -84,17 +84,22 @@ def test_params_validation():
         ScriptedParams(field="division_b")
 
 
-def test_the_line_barrier_limits_only_the_velocity_towards_the_line():
-    """Localised 0.3 m inside the line's barrier (field line + robot radius - line_margin_hard), facing
-    it: the speed towards it is at most barrier_gain x (clearance - barrier_margin); along it, untouched."""
+def test_the_defense_area_barrier_limits_only_the_velocity_towards_it_and_the_lines_have_none():
+    """Localised 0.3 m before the target defense area's barrier (the area grown by the robot radius), facing
+    it: the speed towards it is at most barrier_gain x (clearance - barrier_margin); along it, untouched. The
+    field lines have no barrier (the rules let the robot go anywhere within the walls)."""
     p = ScriptedParams(field=FIELD)
     s = p.shield
-    x = FIELD.half_length + p.robot.radius - s.line_margin_hard - 0.3
+    x = FIELD.half_length - FIELD.defense_depth - p.robot.radius - 0.3
     estimate = SimpleNamespace(pose=Pose2D(x, 0.0, 0.0), pose_estimate=None, pose_sigma=0.0)
-    shield = Shield(p, False, estimate)
+    at_line = SimpleNamespace(pose=Pose2D(FIELD.half_length - 0.05, FIELD.half_width - 0.05, 0.0),
+                              pose_estimate=None, pose_sigma=0.0)
+    for scoring in (False, True):
+        assert Shield(p, scoring, at_line).limit(RobotCommand(vx=2.0, vy=2.0))[1] is False
+    shield = Shield(p, True, estimate)
     cmd, changed = shield.limit(RobotCommand(vx=2.0, vy=1.0))
     assert changed and cmd.vx == pytest.approx(s.barrier_gain * (0.3 - s.barrier_margin)) and cmd.vy == pytest.approx(1.0)
-    assert shield.limit(RobotCommand(vx=-2.0))[1] is False  # away from the line
+    assert shield.limit(RobotCommand(vx=-2.0))[1] is False  # away from the area
     estimate.pose_sigma = 0.1  # an uncertain pose keeps farther off
     assert shield.limit(RobotCommand(vx=2.0))[0].vx == pytest.approx(s.barrier_gain * (0.2 - s.barrier_margin))
     shield.relax()  # stuck: margins relaxed, the uncertainty ignored

@@ -30,6 +30,7 @@ from hardware.runner import (
     read_log,
 )
 from hardware.watchdog import Watchdog
+from perception import observation as layout
 from perception.action import CommandLimits
 from perception.camera import DEFAULT_CAMERA, save_camera
 from perception.field import BALL
@@ -177,7 +178,8 @@ def test_waiting_holds_robot_until_start_then_policy_drives():
     assert all(s.halt for s in sent[:first_motion])  # nothing but stop commands before START
     assert motion[0].message.vx == pytest.approx(0.4 * LIMITS.max_speed) and motion[0].message.dribbler_on
     assert sent[-1].halt  # the trial's end stops the robot
-    assert calls[0][-1] == pytest.approx(60.0) and calls[-1][-1] == pytest.approx(60.0 - 6 / 30, abs=1e-4)
+    t = layout.index("proprio", "time_left")
+    assert calls[0][t] == pytest.approx(60.0) and calls[-1][t] == pytest.approx(60.0 - 6 / 30, abs=1e-4)
     assert pipe.resets and np.allclose(pipe.resets[-1], [3.0, 0.5])
 
 
@@ -243,8 +245,6 @@ def test_move_to_point_feeds_the_target_and_ends_10_s_after_stopping():
         wd.close()
     # Standing still before the first motion does not count; from frame 20 on, 10 s = 100 frames.
     assert res.outcome == "still" and res.frames == 121
-    from perception import observation as layout
-
     assert all(list(o[layout.index("task", "target_given"):]) == [1.0, 2.0, -1.25] for o in seen)
     with pytest.raises(ValueError, match="needs a target"):
         make_runner(ListSource(1), link, QueueSignal("START"), task="move_to_point")
