@@ -50,7 +50,8 @@ def test_summary_statistics():
 
 
 def test_move_to_point_distance_statistics_and_rank():
-    trials = [TrialResult("move_to_point", i, d <= 0.1, 20.0, 0, "success" if d <= 0.1 else "off_target", 600, d)
+    trials = [TrialResult("move_to_point", i, d <= 0.1, 20.0, 0, "success" if d <= 0.1 else "off_target", 600,
+                          distance_m=d)
               for i, d in enumerate([0.02, 0.05, 0.08, 0.3, 1.0])]
     s = summarise(trials)
     assert s["median_distance_m"] == pytest.approx(0.08) and s["p90_distance_m"] == pytest.approx(0.72)

@@ -94,8 +94,6 @@ class Search:
         for x in xs:
             for y in ys:
                 q = np.array([x, y])
-                if not f.in_field(q, -s.line_margin):  # (a half field has no negative half)
-                    continue
                 if any(point_rect_distance(q, r) == 0.0 for r in rects):
                     continue
                 if any(np.hypot(*(q - sc)) < 0.6 * s.grid_spacing for sc in self._scanned):
