@@ -62,6 +62,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--noise-model", default=None, help="noise-model JSON file instead of the shipped one")
     parser.add_argument("--out", default="runs/benchmark_table")
     parser.add_argument("--no-learned", action="store_true", help="only the scripted policies")
+    parser.add_argument("--policies", nargs="+", default=["scripted", "MLP", "residual"],
+                        choices=["scripted", "MLP", "residual"], help="which policies to run (default: all)")
     args = parser.parse_args(argv)
 
     out = Path(args.out)
@@ -72,9 +74,11 @@ def main(argv: list[str] | None = None) -> int:
     t_start = time.time()
     for field, edition in args.setups:
         tasks = expand_tasks("all", edition)
-        runs = [("scripted", "scripted", tasks)]  # (label, policy spec, tasks)
+        runs = [("scripted", "scripted", tasks)] if "scripted" in args.policies else []  # (label, spec, tasks)
         if (field, edition) in learned_setups:
             for label, folder in (("learned MLP", Path(args.models)), ("learned residual", Path(args.residual_models))):
+                if label.split()[-1] not in args.policies:
+                    continue
                 have = tuple(t for t in tasks if (folder / f"{t}.onnx").is_file())
                 if have:
                     runs.append((label, str(folder), have))
