@@ -35,7 +35,6 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 KINDS = ("ball", "goal", "robot")
-KIND_SLOTS = {"ball": ("ball",), "goal": ("goal_centre", "goal_post_left", "goal_post_right"), "robot": ("robot",)}
 
 
 # --- scenes -----------------------------------------------------------------------------------------------

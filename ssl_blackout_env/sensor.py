@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from perception.camera import CameraModel
-from perception.field import BALL, ROBOT, BallSpec, FieldGeometry, RobotSpec
+from perception.field import BALL, ROBOT, BallSpec, RobotSpec
 from perception.observation import SLOTS
 from perception.percept import Percept
 

@@ -130,7 +130,7 @@ def test_reward_terms_sum_to_reward_and_info_keys(env_id):
     env = gym.make(env_id)
     task = env.unwrapped.task
     seen_nonzero = set()
-    for obs, reward, terminated, truncated, info in rollout(env, seed=2, n=600)[1:]:
+    for obs, reward, _terminated, _truncated, info in rollout(env, seed=2, n=600)[1:]:
         for key in ("points", "success", "failure", "elapsed", "ball_on_dribbler", "touched", "touched_with_dribbler", "kicked"):
             assert key in info
         terms = {k: v for k, v in info.items() if k.startswith("reward_")}
@@ -292,7 +292,7 @@ def test_docstring_documents_every_observation_element():
     for section in ("Description", "Action Space", "Observation Space", "Rewards", "Starting State", "Episode End",
                     "Arguments", "Version History"):
         assert f"## {section}" in doc
-    for idx, name, unit, lo, hi in layout.describe():
+    for idx, _name, unit, _lo, hi in layout.describe():
         row = next((line for line in doc.splitlines() if line.strip().startswith(f"| {idx:>5} |")), None)
         assert row is not None, f"index {idx} missing"
         assert unit in row and f"{hi:g}" in row

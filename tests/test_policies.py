@@ -49,7 +49,7 @@ def _goal_slots(pose: Pose2D, field=FIELD) -> dict[str, tuple[float, float]]:
 
 def _run(policy, observations):
     action = None
-    for i, obs in enumerate(observations):
+    for obs in observations:
         action = policy(obs)
     return action
 

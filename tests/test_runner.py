@@ -5,7 +5,6 @@ UDP link and TCP camera stream."""
 from __future__ import annotations
 
 import io
-import json
 import socket
 import subprocess
 import sys

@@ -42,7 +42,7 @@ def test_rolling_ball_tracked_and_velocity_estimated():
     v_sigma = np.sqrt(np.diag(tr._ball.P)[2:])
     assert np.all(v_sigma < 0.2) and np.all(np.abs(tr.ball_velocity - v) < 3 * v_sigma)
     # Dropout: the prediction keeps rolling the ball along.
-    for k in range(60, 75):
+    for _ in range(60, 75):
         out = tr.step(FrameMeasurements(), OdometryDelta(), DT)
     truth = p0 + v * 74 * DT
     assert not out["ball"].visible
@@ -122,7 +122,7 @@ def test_outlier_rejected_then_reacquired():
     out = tr.step(FrameMeasurements(balls=(meas([2.5, 1.0]), meas([1.005, 0.0]))), OdometryDelta(), DT)
     assert out["ball"].visible and out["ball"].x == pytest.approx(1.0, abs=0.01)
     # The ball really moved (kicked): after 3 rejected frames the track restarts there.
-    for k in range(3):
+    for _ in range(3):
         out = tr.step(FrameMeasurements(balls=(meas([2.5, 1.0]),)), OdometryDelta(), DT)
     assert out["ball"].visible and np.allclose(out["ball"].xy, [2.5, 1.0])
 

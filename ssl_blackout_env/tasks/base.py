@@ -243,7 +243,6 @@ class Task:
 
     def step(self, world, dt: float) -> TaskStep:
         """Score the control step that the world just made."""
-        f = self.field
         points_before = self.points
         if world.touched_step:
             if not self.touched:
