@@ -7,14 +7,17 @@ from __future__ import annotations
 
 import math
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
-from perception.field import DIVISION_B, ROBOT
+import ssl_blackout_env  # noqa: F401  (registers the env ids)
+from perception.field import CHALLENGE_2021, DIVISION_B, ROBOT
 from perception.observation import Proprioception, SlotView, encode
 from perception.percept import Percept
 from policies.scripted import ScriptedParams, State, make_scripted_policy
 from policies.scripted.geometry import Pose2D, wall_clearance
+from ssl_blackout_env.tasks import StartState
 
 F = DIVISION_B
 RB = 0.0215
@@ -105,3 +108,29 @@ def test_an_exploration_waypoint_behind_a_wall_is_given_up():
     blocked = policy.params.search.blocked_time
     assert all(s is State.EXPLORE for s in states[: int(blocked * 30) - 1])
     assert State.SEARCH in states
+
+
+def _hand_placed(task: str, name: str):
+    """Hand-placed starts on the 2021 half field (its rules: the trial goes on past the lines): the ball
+    touching the side wall, in the goal-side corner, or in a corner behind the halfway line."""
+    corners = CHALLENGE_2021.boundary()
+    (x0, y0), (x1, y1) = corners.min(axis=0), corners.max(axis=0)
+    ball = {"side_wall": (1.5, y1 - RB - 0.001), "corner": (x1 - RB - 0.001, y1 - RB - 0.001),
+            "corner_back": (x0 + RB + 0.001, y0 + RB + 0.001)}[name]
+    ids = {"grab_ball": "SSLBlackout/GrabBall-v0", "empty_goal": "SSLBlackout/ScoreEmptyGoal-v0"}
+    env = gym.make(ids[task], field="challenge_2021")
+    policy = make_scripted_policy(task, ScriptedParams(field=CHALLENGE_2021))
+    obs, _ = env.reset(seed=0, options={"start": StartState(robot=(1.0, 0.0, 0.0), ball=ball)})
+    policy.reset()
+    for _ in range(1800):
+        obs, _, terminated, truncated, info = env.step(policy(obs))
+        if terminated or truncated:
+            break
+    return info
+
+
+@pytest.mark.parametrize("task, name", [("grab_ball", "side_wall"), ("grab_ball", "corner"),
+                                        ("empty_goal", "corner"), ("empty_goal", "corner_back")])
+def test_hand_placed_balls_at_the_walls_are_recovered(task, name):
+    info = _hand_placed(task, name)
+    assert info["success"] and info["points"] == info["max_points"] and info["elapsed"] < 20.0
