@@ -201,7 +201,7 @@ class SimPeer:
         from perception.camera import field_to_robot
 
         scene = self.env.scene()
-        return field_to_robot(scene.field.goal_center(scene.target_side), scene.ego)[:2]
+        return field_to_robot(scene.field.goal_centre(scene.target_side), scene.ego)[:2]
 
     def target(self) -> tuple[float, float] | None:
         """The trial's target in the attack frame (what the robot config's ``target`` says), or None."""

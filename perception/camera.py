@@ -147,7 +147,7 @@ class CameraModel:
         return self._r_rc.copy()
 
     @property
-    def center_robot(self) -> np.ndarray:
+    def centre_robot(self) -> np.ndarray:
         """Camera centre in the robot frame."""
         return self._t.copy()
 

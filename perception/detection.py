@@ -40,9 +40,9 @@ class Detection:
         return self.box[3] - self.box[1]
 
     @property
-    def center(self) -> np.ndarray:
+    def centre(self) -> np.ndarray:
         return np.array([(self.box[0] + self.box[2]) / 2, (self.box[1] + self.box[3]) / 2])
 
     @property
-    def bottom_center(self) -> np.ndarray:
+    def bottom_centre(self) -> np.ndarray:
         return np.array([(self.box[0] + self.box[2]) / 2, self.box[3]])

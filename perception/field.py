@@ -100,7 +100,7 @@ class FieldGeometry:
     wall_height: float = 0.16
     wall_thickness: float = 0.02
     line_width: float = 0.01
-    center_circle_radius: float = 0.5
+    centre_circle_radius: float = 0.5
     goals: int = 2
 
     def __post_init__(self) -> None:
@@ -118,7 +118,7 @@ class FieldGeometry:
             wall_height=self.wall_height,
             wall_thickness=self.wall_thickness,
             line_width=self.line_width,
-            center_circle_radius=self.center_circle_radius,
+            centre_circle_radius=self.centre_circle_radius,
         )
         if self.goal_width >= self.width:
             raise ValueError("FieldGeometry.goal_width must be smaller than the field width")
@@ -152,12 +152,12 @@ class FieldGeometry:
         """The field lines' largest x: the positive goal line."""
         return self.half_length
 
-    def center_arc(self) -> tuple[float, float]:
+    def centre_arc(self) -> tuple[float, float]:
         """Start and end angle (rad, CCW from +x) of the centre circle's drawn arc: the whole circle, or on a
         half field the half inside it."""
         return (0.0, 2 * math.pi) if self.goals == 2 else (-math.pi / 2, math.pi / 2)
 
-    def goal_center(self, side: int) -> np.ndarray:
+    def goal_centre(self, side: int) -> np.ndarray:
         """Centre of the goal line of the goal at ``x = side * length / 2`` (``side`` is +1 or -1)."""
         self._check_side(side)
         return np.array([side * self.half_length, 0.0])
@@ -213,7 +213,7 @@ class FieldGeometry:
             points["halfway_left"] = (0.0, self.half_width)
             points["halfway_right"] = (0.0, -self.half_width)
         for side, tag in ((1, "pos"), (-1, "neg"))[: self.goals]:
-            points[f"goal_{tag}_centre"] = tuple(self.goal_center(side))
+            points[f"goal_{tag}_centre"] = tuple(self.goal_centre(side))
             left, right = self.goal_posts(side)
             points[f"goal_{tag}_post_left"] = tuple(left)
             points[f"goal_{tag}_post_right"] = tuple(right)
@@ -229,7 +229,7 @@ class FieldGeometry:
     def field_lines(self) -> list[tuple[np.ndarray, np.ndarray]]:
         """Straight field-line centre segments as (start, end) pairs of (x, y) points.
 
-        The centre circle is given separately by ``center_circle_radius`` and ``center_arc``.
+        The centre circle is given separately by ``centre_circle_radius`` and ``centre_arc``.
         """
         hl, hw, x0 = self.half_length, self.half_width, self.x_min
         segs = [
@@ -295,13 +295,13 @@ class FieldGeometry:
 DIVISION_B = FieldGeometry()
 DIVISION_A = FieldGeometry(
     name="division_a", length=12.0, width=9.0, goal_width=1.8, defense_width=3.6, defense_depth=1.8,
-    center_circle_radius=0.5,
+    centre_circle_radius=0.5,
 )
 # The 2021 hardware-challenge field: a half field 3 m from the goal line to the halfway line and 4 m wide,
 # one 0.7 m goal, a 2 m x 0.8 m defense area, the centre circle's half arc (0.5 m) on the halfway line.
 CHALLENGE_2021 = FieldGeometry(
     name="challenge_2021", length=6.0, width=4.0, goal_width=0.7, defense_width=2.0, defense_depth=0.8,
-    center_circle_radius=0.5, goals=1,
+    centre_circle_radius=0.5, goals=1,
 )
 
 FIELDS: dict[str, FieldGeometry] = {f.name: f for f in (DIVISION_B, DIVISION_A, CHALLENGE_2021)}
@@ -311,7 +311,7 @@ CHALLENGE_FIELD = CHALLENGE_2021.name
 
 
 FIELD_SIZES: tuple[str, ...] = ("length", "width", "goal_width", "goal_depth", "defense_width", "defense_depth",
-                                "boundary_width", "center_circle_radius", "wall_height", "wall_thickness", "line_width")
+                                "boundary_width", "centre_circle_radius", "wall_height", "wall_thickness", "line_width")
 """The sizes (m) a lab field's TOML table may set; ``name`` picks the named field it starts from, ``goals``
 the number of goals (1: a half field)."""
 FIELD_KEYS: tuple[str, ...] = ("name", "goals") + FIELD_SIZES

@@ -140,13 +140,13 @@ class GroundLocalizer:
         for method in ("geometric", "regression"):
             est = self._estimate(cls, method, box)
             if est is not None:
-                return float(np.hypot(*(est[4] - self.camera.center_robot[:2])))
+                return float(np.hypot(*(est[4] - self.camera.centre_robot[:2])))
         return None
 
     def floor_from_camera(self, pixels: np.ndarray) -> np.ndarray:
         """Floor pixels (n, 2) -> floor positions (n, 2, m) relative to the point below the camera (the
         ``floor`` argument of ``fit_ground_regression``)."""
-        return self.camera.pixel_to_plane(np.asarray(pixels, dtype=float), 0.0)[..., :2] - self.camera.center_robot[:2]
+        return self.camera.pixel_to_plane(np.asarray(pixels, dtype=float), 0.0)[..., :2] - self.camera.centre_robot[:2]
 
     # --- the two maps: box -> pixel (+ its Jacobian in the box) and pixel -> robot-frame xy -------------
     def _pixel(self, cls: ObjectClass, method: str, box: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
@@ -163,7 +163,7 @@ class GroundLocalizer:
         p = self.camera.pixel_to_plane(pixels, z)[..., :2]
         if method == "geometric" and cls == ObjectClass.ROBOT:
             # The bottom edge shows the body's nearest point; the centre lies one radius further away.
-            d = p - self.camera.center_robot[:2]
+            d = p - self.camera.centre_robot[:2]
             p = p + self.robot.radius * d / np.linalg.norm(d, axis=-1, keepdims=True)
         return p
 
@@ -285,7 +285,7 @@ def cylinder_box(
 def sphere_box(camera: CameraModel, centre_robot: np.ndarray, radius: float, n: int = 256) -> tuple[float, float, float, float]:
     """The image box (xmin, ymin, xmax, ymax, px) of a sphere at ``centre_robot`` (robot frame, m): the
     extent of its silhouette, the circle where rays from the camera centre touch the sphere."""
-    c = camera.center_robot
+    c = camera.centre_robot
     s = np.asarray(centre_robot, dtype=float)
     d = c - s
     dist = float(np.linalg.norm(d))

@@ -323,7 +323,7 @@ class PerceptionPipeline:
             if not np.all(np.isfinite(floor)):
                 return det
             r = self.config.robot.radius
-            ray = floor - self.camera.center_robot[:2]
+            ray = floor - self.camera.centre_robot[:2]
             centre = floor + r * ray / max(float(np.hypot(*ray)), 1e-9)
             width = float(self.camera.K[0, 0]) * self.config.robot.diameter / max(
                 self._depth(centre, self.config.robot.height / 2), 1e-6)
@@ -367,7 +367,7 @@ class PerceptionPipeline:
 
     def _along_ray(self, xy: np.ndarray, cov: np.ndarray, sigma: float) -> np.ndarray:
         """``cov`` plus variance ``sigma^2`` along the camera's line of sight to the floor point ``xy``."""
-        ray = np.asarray(xy, dtype=float) - self.camera.center_robot[:2]
+        ray = np.asarray(xy, dtype=float) - self.camera.centre_robot[:2]
         n = float(np.hypot(*ray))
         if n < 1e-9 or sigma == 0.0:
             return cov
@@ -379,9 +379,9 @@ class PerceptionPipeline:
         s = self.config.pitch_sigma
         if s == 0.0:
             return cov
-        ray = np.asarray(xy, dtype=float) - self.camera.center_robot[:2]
+        ray = np.asarray(xy, dtype=float) - self.camera.centre_robot[:2]
         d = float(np.hypot(*ray))
-        h = max(float(self.camera.center_robot[2]) - plane_z, 1e-3)
+        h = max(float(self.camera.centre_robot[2]) - plane_z, 1e-3)
         if d < 1e-9:
             return cov
         u = ray / d
@@ -412,7 +412,7 @@ class PerceptionPipeline:
         out on its corner's viewing ray: at the distance where the outer corners are the goal's outer width
         apart. Returns None when no such point exists (the box is wider than the goal can look)."""
         c = self.config
-        cam = self.camera.center_robot[:2]
+        cam = self.camera.centre_robot[:2]
         near, far = (outer_l, outer_r) if near_left else (outer_r, outer_l)
         width = c.field.goal_width + 2 * c.field.wall_thickness
         q = near.xy - cam

@@ -51,7 +51,7 @@ def sample_scene(rng: np.random.Generator, field):
     side = int(rng.choice([-1, 1]))
     hl, hw = field.half_length, field.half_width
     if rng.random() < 0.5:
-        g = field.goal_center(side)
+        g = field.goal_centre(side)
         d, phi = rng.uniform(0.4, 4.0), rng.uniform(-1.3, 1.3)
         pos = g + d * np.array([-side * math.cos(phi), math.sin(phi)])
         pos = np.clip(pos, [-hl + 0.1, -hw + 0.1], [hl - 0.1, hw - 0.1])
@@ -121,7 +121,7 @@ def collect(args) -> dict:
     for si in range(args.scenes):
         scene = sample_scene(rng, field)
         vel = (rng.uniform(-0.3, 0.8), rng.uniform(-0.3, 0.3), rng.uniform(-2.0, 2.0))
-        hint = field_to_robot(field.goal_center(scene.target_side), scene.ego)[:2] + rng.normal(0, 0.5, 2)
+        hint = field_to_robot(field.goal_centre(scene.target_side), scene.ego)[:2] + rng.normal(0, 0.5, 2)
         pipe.reset(goal_hint=hint)
         prev_pose = None
         for fi in range(args.frames):
@@ -134,7 +134,7 @@ def collect(args) -> dict:
             out = pipe.process_detections(dets, odom, 0.0 if prev_pose is None else dt)
             n_frames += 1
             posts = field.goal_posts(scene.target_side)
-            goal_pts = tuple(tuple(float(v) for v in p) for p in (field.goal_center(scene.target_side), posts[0], posts[1]))
+            goal_pts = tuple(tuple(float(v) for v in p) for p in (field.goal_centre(scene.target_side), posts[0], posts[1]))
             measured = ideal.measure(tuple(float(v) for v in scene.ego), tuple(float(v) for v in scene.ball[:2]),
                                      goal_pts, tuple(tuple(float(v) for v in r) for r in scene.robots), normals)
             truth = {

@@ -51,7 +51,7 @@ EGO = np.array([-1.0, 0.0, 0.0])  # field pose of the robot (Division B), facing
 
 def _ground_origin(camera: CameraModel) -> np.ndarray:
     """Field (x, y) of the camera-ground origin for the robot at EGO (facing +x)."""
-    return EGO[:2] + camera.center_robot[:2]
+    return EGO[:2] + camera.centre_robot[:2]
 
 
 def render_ground_truth(camera: CameraModel, save_frames: Path | None = None) -> list[tuple[float, ...]]:
@@ -100,7 +100,7 @@ def detector_boxes(camera: CameraModel, model: str, gt_boxes: list) -> list[tupl
 
 
 def make_samples(camera: CameraModel, boxes: list, box_noise: float, mark_noise: float, rng: np.random.Generator) -> list[Sample]:
-    off = camera.center_robot[:2]
+    off = camera.centre_robot[:2]
     samples = []
     for (f, l), box in zip(PAPER_POINTS, boxes):
         mark = camera.project(np.array([off[0] + f, off[1] + l, 0.0])) + rng.normal(0.0, mark_noise, 2)

@@ -176,7 +176,7 @@ class SSLBlackoutEnv(gym.Env):
         side = start.target_side
         # The observation gives a target in the attack frame (x towards the target goal).
         self.target_obs = None if start.target is None else (side * start.target[0], side * start.target[1])
-        goal = self.field.goal_center(side)
+        goal = self.field.goal_centre(side)
         left, right = self.field.goal_posts(side)
         self._goal_points = (
             (float(goal[0]), float(goal[1])),

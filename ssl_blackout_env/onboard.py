@@ -389,9 +389,9 @@ def _static_geometry(fg: FieldGeometry, cfg_key: tuple) -> _Static:
         return np.array([[[x1, y, 0.0], [x0, y, 0.0], [x0, -y, 0.0], [x1, -y, 0.0]]])
 
     lines = [_quad_strip(a, b, fg.line_width) for a, b in fg.field_lines()]
-    arc0, arc1 = fg.center_arc()
+    arc0, arc1 = fg.centre_arc()
     ang = np.linspace(arc0, arc1, circle_segments + 1)
-    r_in, r_out = fg.center_circle_radius - fg.line_width / 2, fg.center_circle_radius + fg.line_width / 2
+    r_in, r_out = fg.centre_circle_radius - fg.line_width / 2, fg.centre_circle_radius + fg.line_width / 2
     ring = []
     for a0, a1 in zip(ang[:-1], ang[1:]):
         c0, s0, c1, s1 = math.cos(a0), math.sin(a0), math.cos(a1), math.sin(a1)
@@ -792,7 +792,7 @@ class OnboardRenderer:
         gts: list[dict] = []
         solids: list[_Solid] = []
         for side in fg.goal_sides:
-            gc = fg.goal_center(side)
+            gc = fg.goal_centre(side)
             gts.append({"cls": ObjectClass.GOAL, "ground": gc, "parts": []})
             gi = len(gts) - 1
             for gside, verts, keys in static.goal_boxes:

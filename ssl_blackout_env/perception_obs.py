@@ -198,7 +198,7 @@ class PerceptionObservation:
             scene = self.env.scene()
             from perception.camera import field_to_robot
 
-            hint = field_to_robot(scene.field.goal_center(scene.target_side), scene.ego)[:2]
+            hint = field_to_robot(scene.field.goal_centre(scene.target_side), scene.ego)[:2]
             if self.hint_sigma > 0:
                 hint = hint + self.env.np_random.normal(0.0, self.hint_sigma, 2)
         self.onboard.reset(goal_hint=hint)

@@ -69,8 +69,8 @@ class TopDownRenderer:
         for p, q in f.field_lines():
             cv2.line(img, tuple(self.to_px(p)), tuple(self.to_px(q)), WHITE, lw, cv2.LINE_AA, _SHIFT)
         c = self.to_px(np.zeros(2))
-        r = round(f.center_circle_radius * self.px_per_m * _S)
-        a0, a1 = (math.degrees(a) for a in f.center_arc())
+        r = round(f.centre_circle_radius * self.px_per_m * _S)
+        a0, a1 = (math.degrees(a) for a in f.centre_arc())
         # image y points down: the arc's angles flip sign
         cv2.ellipse(img, tuple(c), (r, r), 0.0, -a1, -a0, WHITE, lw, cv2.LINE_AA, _SHIFT)
         ww = max(1, round(f.wall_thickness * self.px_per_m))

@@ -269,11 +269,11 @@ class FieldOfView:
         axis = camera.rotation_robot_from_camera[:, 2]  # optical axis in the robot frame
         normals.append((axis, 1e-6))
         self._normals = normals
-        self._c = camera.center_robot
+        self._c = camera.centre_robot
         self._planes: dict[float, tuple[tuple[float, float, float], ...]] = {}
 
     @property
-    def center(self) -> tuple[float, float, float]:
+    def centre(self) -> tuple[float, float, float]:
         return float(self._c[0]), float(self._c[1]), float(self._c[2])
 
     def half_planes(self, z: float) -> tuple[tuple[float, float, float], ...]:
@@ -431,7 +431,7 @@ class IdealSensor:
         of sight from the camera to (x, y, z): the ray passes through the robot's cylinder."""
         if not occ:
             return False
-        cx, cy, cz = self.fov.center
+        cx, cy, cz = self.fov.centre
         r = self.robot_spec.radius
         hr = self.robot_spec.height
         dx, dy = x - cx, y - cy

@@ -98,7 +98,7 @@ def test_bad_camera_file_is_one_line_naming_file_and_key(tmp_path, case):
 
 
 def _ball_samples(camera, path: Path) -> None:
-    off = camera.center_robot[:2]
+    off = camera.centre_robot[:2]
     rows = ["label,xmin,ymin,xmax,ymax,ground_u,ground_v,x,y"]
     for f in (0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 2.0):
         for lat in (-0.25, 0.0, 0.25):

@@ -40,7 +40,7 @@ def _points_in_front(cam: CameraModel, rng: np.random.Generator, n: int = 400) -
     px = np.c_[rng.uniform(0, cam.width - 1, n), rng.uniform(0, cam.height - 1, n)]
     rays = cam.pixel_rays(px)
     depth = rng.uniform(0.3, 5.0, n)
-    return cam.center_robot + rays * depth[:, None]
+    return cam.centre_robot + rays * depth[:, None]
 
 
 @pytest.mark.parametrize("cam", _cameras(), ids=["paper", "dist5", "dist8"])
@@ -77,7 +77,7 @@ def test_project_field_matches_cv2_with_robot_pose():
 
 def test_points_behind_the_camera_project_to_nan():
     cam = DEFAULT_CAMERA
-    behind = cam.center_robot + np.array([-1.0, 0.0, 0.0])
+    behind = cam.centre_robot + np.array([-1.0, 0.0, 0.0])
     assert np.all(np.isnan(cam.project(behind)))
     assert not cam.in_view(behind)
 

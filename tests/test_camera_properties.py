@@ -57,7 +57,7 @@ def _inside_fold(cam: CameraModel, point: np.ndarray) -> bool:
 def test_pixel_ray_pixel_round_trip(cam, fu, fv, depth):
     px = np.array([fu * (cam.width - 1), fv * (cam.height - 1)])
     ray = cam.pixel_rays(px)  # robot frame, camera-frame z component = 1
-    point = cam.center_robot + depth * ray
+    point = cam.centre_robot + depth * ray
     assume(bool(cam.in_view(point)) and _inside_fold(cam, point))
     np.testing.assert_allclose(cam.project(point), px, atol=1e-6)
 
@@ -65,10 +65,10 @@ def test_pixel_ray_pixel_round_trip(cam, fu, fv, depth):
 @settings(max_examples=200, deadline=None, derandomize=True)  # fixed examples: CI never flakes
 @given(cam=cameras(), fx=st.floats(0.05, 6.0), fy=st.floats(-3.0, 3.0), z=st.sampled_from([0.0, 0.0215]))
 def test_floor_point_pixel_floor_round_trip(cam, fx, fy, z):
-    point = np.array([cam.center_robot[0] + fx, fy, z])
+    point = np.array([cam.centre_robot[0] + fx, fy, z])
     assume(bool(cam.in_view(point)) and cam.robot_to_camera(point)[2] > 0.02 and _inside_fold(cam, point))
     back = cam.pixel_to_plane(cam.project(point), z)
-    np.testing.assert_allclose(back, point, atol=1e-6 * (1 + np.linalg.norm(point - cam.center_robot)))
+    np.testing.assert_allclose(back, point, atol=1e-6 * (1 + np.linalg.norm(point - cam.centre_robot)))
 
 
 @settings(max_examples=200, deadline=None, derandomize=True)  # fixed examples: CI never flakes
@@ -92,4 +92,4 @@ def test_pixel_beyond_the_lens_range_has_no_ray():
     )
     assert np.all(np.isnan(cam.pixel_rays(np.array([79.75, 7.46875]))[:2]))
     inner = np.array([120.0, 60.0])
-    np.testing.assert_allclose(cam.project(cam.center_robot + 2.0 * cam.pixel_rays(inner)), inner, atol=1e-6)
+    np.testing.assert_allclose(cam.project(cam.centre_robot + 2.0 * cam.pixel_rays(inner)), inner, atol=1e-6)

@@ -8,7 +8,7 @@ from perception.percept import ObjectClass
 def test_detection_geometry():
     d = Detection(1, 0.9, (10, 20, 30, 60))
     assert d.cls is ObjectClass.BALL and d.width == 20 and d.height == 40
-    assert np.allclose(d.bottom_center, [20, 60]) and np.allclose(d.center, [20, 40])
+    assert np.allclose(d.bottom_centre, [20, 60]) and np.allclose(d.centre, [20, 40])
 
 
 @pytest.mark.parametrize("box", [(0, 0, 1), (5, 0, 1, 1), (0, float("nan"), 1, 1)])

@@ -184,7 +184,7 @@ def test_shipped_model_on_real_validation_frame(shipped):
     for s in frames:
         ball = s.boxes[s.classes == 1][0]
         dets = [d for d in shipped.detect(cv2.imread(str(s.image_path))) if d.cls == ObjectClass.BALL]
-        hits += any(np.linalg.norm(d.center - (ball[:2] + ball[2:]) / 2) < 6 for d in dets)
+        hits += any(np.linalg.norm(d.centre - (ball[:2] + ball[2:]) / 2) < 6 for d in dets)
     assert hits >= 0.8 * len(frames)
 
 

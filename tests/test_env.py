@@ -319,9 +319,9 @@ def test_top_down_view_draws_the_simulated_geometry(field):
     assert pixel(0.0, -0.5).min() > 200  # the centre circle (the half arc) on the halfway line
     if f.goals == 2:
         np.testing.assert_array_equal(pixel(-back_x, 0.2), GOAL_COLOR)  # the goal that is not the target
-        assert pixel(-f.center_circle_radius, 0.3).min() < 200 and pixel(-f.center_circle_radius, 0.0).min() > 200
+        assert pixel(-f.centre_circle_radius, 0.3).min() < 200 and pixel(-f.centre_circle_radius, 0.0).min() > 200
     else:  # a half field: no second goal, no arc behind the halfway line
-        assert pixel(-f.center_circle_radius, 0.0).min() < 200 and pixel(f.center_circle_radius, 0.0).min() > 200
+        assert pixel(-f.centre_circle_radius, 0.0).min() < 200 and pixel(f.centre_circle_radius, 0.0).min() > 200
     assert r.width == pytest.approx((f.x_max - f.x_min + 2 * f.boundary_width) * r.px_per_m, abs=1)
 
 

@@ -25,7 +25,7 @@ def test_rule_dimensions():
     # the 2021 half field: 3 m goal line to halfway line, 4 m wide, one 0.7 m goal, 2 x 0.8 m defense area
     c = CHALLENGE_2021
     assert (c.goals, c.x_min, c.x_max, c.width, c.goal_width) == (1, 0.0, 3.0, 4.0, 0.7)
-    assert (c.defense_width, c.defense_depth, c.center_circle_radius) == (2.0, 0.8, 0.5)
+    assert (c.defense_width, c.defense_depth, c.centre_circle_radius) == (2.0, 0.8, 0.5)
     assert (c.width - c.defense_width) / 2 == 1.0  # 1 m beside the defense area
     for f in (DIVISION_A, DIVISION_B, CHALLENGE_2021):
         assert (f.goal_depth, f.wall_height, f.wall_thickness, f.line_width, f.boundary_width) == (0.18, 0.16, 0.02, 0.01, 0.3)
@@ -47,7 +47,7 @@ def test_goal_posts_left_right_as_seen_facing_the_goal():
     assert left[1] > 0 > right[1]  # facing +x, left is +y
     left, right = f.goal_posts(-1)
     assert left[1] < 0 < right[1]  # facing -x, left is -y
-    assert np.allclose(f.goal_center(-1), [-4.5, 0])
+    assert np.allclose(f.goal_centre(-1), [-4.5, 0])
 
 
 def test_regions():
@@ -72,7 +72,7 @@ def test_landmarks_are_on_the_floor_and_named():
 
 def test_custom_field_and_validation():
     lab = FieldGeometry(name="lab", length=5.0, width=4.0, goal_width=0.8, defense_width=1.6, defense_depth=0.6)
-    assert lab.goal_center(1)[0] == 2.5
+    assert lab.goal_centre(1)[0] == 2.5
     assert get_field(lab) is lab and get_field("division_a") is DIVISION_A
     with pytest.raises(ValueError, match="unknown field"):
         get_field("division_c")
@@ -83,19 +83,19 @@ def test_custom_field_and_validation():
     with pytest.raises(ValueError, match="dribbler_chord"):
         RobotSpec(dribbler_chord=0.2)
     with pytest.raises(ValueError, match="side"):
-        DIVISION_B.goal_center(0)
+        DIVISION_B.goal_centre(0)
 
 
 def test_half_field_has_one_goal_and_its_walls():
     f = CHALLENGE_2021
     assert f.goal_sides == (1,)
-    assert np.allclose(f.goal_center(1), [3.0, 0.0])
+    assert np.allclose(f.goal_centre(1), [3.0, 0.0])
     with pytest.raises(ValueError, match="half field"):
-        f.goal_center(-1)
+        f.goal_centre(-1)
     assert np.allclose(f.boundary(), [[3.3, 2.3], [-0.3, 2.3], [-0.3, -2.3], [3.3, -2.3]])
     assert f.in_field(np.array([0.0, 2.0])) and not f.in_field(np.array([-0.05, 0.0]))
     assert f.inside_walls(np.array([-0.2, 0.0]), 0.09) and not f.inside_walls(np.array([-0.25, 0.0]), 0.09)
-    assert f.center_arc() == (-math.pi / 2, math.pi / 2)
+    assert f.centre_arc() == (-math.pi / 2, math.pi / 2)
     # the lines: the goal line, both side lines, the halfway line, the centre line, the defense area's three
     lines = f.field_lines()
     assert len(lines) == 5 + 3

@@ -28,7 +28,7 @@ PAPER_POINTS = (
 def _samples(camera=DEFAULT_CAMERA, box_noise=0.0, mark_noise=0.0, seed=0) -> list[Sample]:
     """Balls on the paper's landmarks; x, y in the camera-ground frame."""
     rng = np.random.default_rng(seed)
-    off = camera.center_robot[:2]
+    off = camera.centre_robot[:2]
     out = []
     for f, l in PAPER_POINTS:
         p = np.array([off[0] + f, off[1] + l])
@@ -190,7 +190,7 @@ def _banded_samples(biased_band: str, bias_px: float) -> list[Sample]:
     map for all rows) learns it in the band that dominates its fit but then misfits the other."""
     camera = DEFAULT_CAMERA
     rng = np.random.default_rng(0)
-    off = camera.center_robot[:2]
+    off = camera.centre_robot[:2]
     points = [(f, l) for f in (0.45, 0.6, 0.75, 0.9) for l in (-0.2, 0.0, 0.2)]
     points += [(f, l) for f in (1.1, 1.3, 1.5, 1.7, 1.9, 2.1, 2.3) for l in (-0.4, 0.0, 0.4)]
     out = []

@@ -28,7 +28,7 @@ import numpy as np
 
 from perception.observation import OBS_SIZE, decode
 from policies.scripted.estimator import Estimator
-from policies.scripted.geometry import Pose2D, clip, wrap
+from policies.scripted.geometry import Pose2D, clip
 from policies.scripted.params import ScriptedParams
 from perception.action import RobotCommand, command_to_action
 
