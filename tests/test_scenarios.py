@@ -38,6 +38,13 @@ def test_the_shipped_file_has_three_scenarios_per_stage():
         assert sum(s.task == task for s in sf.scenarios) >= 3
 
 
+def test_the_shipped_division_b_file_has_three_scenarios_per_2022_stage():
+    sf = load_scenarios(ROOT / "scenarios" / "division_b_2022.json")
+    assert sf.field.name == "division_b" and sf.rules == "2022"
+    for task in ("grab_ball", "empty_goal", "move_to_point"):
+        assert sum(s.task == task for s in sf.scenarios) == 3
+
+
 def test_reset_from_a_scenario_places_exactly_that_start():
     env = gym.make("SSLBlackout/ScoreDefendedGoal-v0", field="challenge_2021")
     env.reset(seed=0, options={"scenario": D1})
