@@ -57,7 +57,7 @@ from typing import Any
 import numpy as np
 
 from perception.action import RobotCommand, command_to_action
-from perception.observation import OBS_SIZE, Proprioception, SlotView, decode
+from perception.observation import Proprioception, SlotView, decode
 from policies.scripted.approach import Approach
 from policies.scripted.carry import Aim, Carry
 from policies.scripted.estimator import NO_BALL, Estimator
@@ -198,10 +198,7 @@ class ScriptedPolicy:
         return self.act(observation)
 
     def act(self, observation: np.ndarray) -> np.ndarray:
-        obs = np.asarray(observation)
-        if obs.shape != (OBS_SIZE,):
-            raise ValueError(f"observation must have shape ({OBS_SIZE},), got {obs.shape}")
-        slots, proprio = decode(obs)
+        slots, proprio = decode(observation)  # raises ValueError for a wrong shape or non-finite values
         est = self._est
         est.update(slots, proprio, take_remembered_ball=self._state in (State.SEARCH, State.EXPLORE))
         if est.switched:

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from perception.observation import OBS_SIZE, decode
+from perception.observation import decode
 from policies.scripted.estimator import Estimator
 from policies.scripted.geometry import Pose2D, clip
 from policies.scripted.params import ScriptedParams
@@ -92,10 +92,7 @@ class MoveToPointPolicy:
         return self.act(observation)
 
     def act(self, observation: np.ndarray) -> np.ndarray:
-        obs = np.asarray(observation)
-        if obs.shape != (OBS_SIZE,):
-            raise ValueError(f"observation must have shape ({OBS_SIZE},), got {obs.shape}")
-        slots, proprio = decode(obs)
+        slots, proprio = decode(observation)  # raises ValueError for a wrong shape or non-finite values
         est = self._est
         est.update(slots, proprio, take_remembered_ball=False)
         self._turned += abs(est.motion.omega) * est.dt
