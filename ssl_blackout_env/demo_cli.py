@@ -1,8 +1,10 @@
-"""``ssl-blackout demo``: one episode of each task with a built-in controller, a top-down video or PNG strip.
+"""``ssl-blackout demo``: one episode of each task with a built-in controller, a video or PNG strip.
 
 The controller (``TrueStateController``) reads the simulator's TRUE state: it exists to show and test the
 environment, not to solve the challenge (the real policies, which see only observations, live in
-``policies/``).
+``policies/``). The observation mode (``obs_mode``) still runs every step, so its self-localiser's belief
+is what the pictures show: ``view`` ``topdown`` (the env's top-down render), ``onboard`` or ``both`` (see
+``ssl_blackout_env.demo_views``).
 """
 
 from __future__ import annotations
@@ -124,18 +126,23 @@ def _point_segment_distance(p, a, b) -> float:
 
 
 def run_episode(env_id: str, seed: int, controller: str = "scripted", record: bool = True, max_steps: int | None = None,
-                rules: str | None = None, field: str | None = None):
-    """One episode (``rules`` and ``field``: None for the env's defaults); returns (frames, summary dict)."""
+                rules: str | None = None, field: str | None = None, view: str = "topdown", obs_mode: str = "state",
+                obs_options: dict | None = None):
+    """One episode (``rules`` and ``field``: None for the env's defaults; ``view``: see
+    ``ssl_blackout_env.demo_views.VIEWS``); returns (frames, summary dict)."""
     import gymnasium as gym
 
     import ssl_blackout_env  # noqa: F401  (registers the ids)
+    from ssl_blackout_env.demo_views import DemoViews
 
-    kwargs = {k: v for k, v in (("rules", rules), ("field", field)) if v is not None}
-    env = gym.make(env_id, render_mode="rgb_array" if record else None, **kwargs)
+    kwargs = {k: v for k, v in (("rules", rules), ("field", field), ("obs_options", obs_options)) if v is not None}
+    env = gym.make(env_id, render_mode="rgb_array" if record else None, obs_mode=obs_mode, **kwargs)
     try:
+        views = DemoViews(env, view) if record and view != "topdown" else None
+        render = views.frame if views is not None else env.render
         obs, info = env.reset(seed=seed)
         ctrl = TrueStateController()
-        frames = [env.render()] if record else []
+        frames = [render()] if record else []
         total = 0.0
         steps = 0
         terminated = truncated = False
@@ -148,7 +155,7 @@ def run_episode(env_id: str, seed: int, controller: str = "scripted", record: bo
             total += float(reward)
             steps += 1
             if record:
-                frames.append(env.render())
+                frames.append(render())
             if max_steps is not None and steps >= max_steps:
                 break
         summary = {
@@ -169,15 +176,33 @@ def run_episode(env_id: str, seed: int, controller: str = "scripted", record: bo
         env.close()
 
 
+OBS_MODES = ("state", "perception")
+
+
 def demo(task: str = "all", out: str = "demo", seed: int = 0, controller: str = "scripted", fmt: str = "gif",
-         max_steps: int | None = None, rules: str | None = None, field: str | None = None) -> list[dict]:
+         max_steps: int | None = None, rules: str | None = None, field: str | None = None, view: str = "topdown",
+         obs_mode: str = "state", detector: str | None = None) -> list[dict]:
     """Run the demo episodes, write ``<out>/<task>.<fmt>`` (gif, mp4 or png strip); returns the summaries.
-    ``task="all"`` with ``rules``: the tasks that edition has a stage of."""
+    ``task="all"`` with ``rules``: the tasks that edition has a stage of. ``obs_mode`` ``perception``:
+    ``detector`` is the ONNX model's path or ``ground_truth`` (None: the shipped model)."""
     from pathlib import Path
 
     from ssl_blackout_env import ENV_IDS
+    from ssl_blackout_env.demo_views import VIEWS
     from ssl_blackout_env.rules import STAGES, check_edition
     from ssl_blackout_env.video import png_strip, write_video
+
+    if view not in VIEWS:
+        raise ValueError(f"view must be one of {VIEWS}, got {view!r}")
+    if obs_mode not in OBS_MODES:
+        raise ValueError(f"obs_mode must be one of {OBS_MODES}, got {obs_mode!r}")
+    if detector is not None and obs_mode != "perception":
+        raise ValueError("--detector is for --obs-mode perception")
+    obs_options = None
+    if obs_mode == "perception":
+        if detector not in (None, "ground_truth") and not Path(detector).is_file():
+            raise ValueError(f"detector model not found: {detector}")
+        obs_options = {} if detector is None else {"model": detector}
 
     ids = {t: eid for eid, t in ENV_IDS.items()}
     if rules is not None:
@@ -201,7 +226,8 @@ def demo(task: str = "all", out: str = "demo", seed: int = 0, controller: str = 
     out_dir = Path(out)
     summaries = []
     for env_id in chosen:
-        frames, summary = run_episode(env_id, seed, controller, max_steps=max_steps, rules=rules, field=field)
+        frames, summary = run_episode(env_id, seed, controller, max_steps=max_steps, rules=rules, field=field,
+                                      view=view, obs_mode=obs_mode, obs_options=obs_options)
         name = ENV_IDS[env_id]
         if fmt == "png":
             path = png_strip(frames, out_dir / f"{name}.png")
@@ -215,7 +241,8 @@ def demo(task: str = "all", out: str = "demo", seed: int = 0, controller: str = 
 
 
 def _handler(args: argparse.Namespace) -> int:
-    summaries = demo(args.task, args.out, args.seed, args.controller, args.format, args.max_steps, args.rules, args.field)
+    summaries = demo(args.task, args.out, args.seed, args.controller, args.format, args.max_steps, args.rules, args.field,
+                     args.view, args.obs_mode, args.detector)
     print(f"{'env id':34s} {'outcome':32s} {'points':>6s} {'time s':>7s} {'return':>8s}  file")
     for s in summaries:
         if s["success"]:
@@ -235,7 +262,8 @@ def register(groups) -> None:
         "demo",
         help="run one episode of each task with a built-in controller and write a top-down video",
         description="Run one episode per task (a controller that reads the true state, or random actions), "
-        "write a top-down video (gif/mp4) or a PNG strip per task and print the outcome.",
+        "write a video (gif/mp4) or a PNG strip per task and print the outcome. --view both: the top-down view "
+        "with the self-localiser's belief beside the onboard camera frame with what perception found in it.",
     )
     p.add_argument("--task", default="all", help="all (default), grab_ball, score_empty_goal, score_defended_goal, move_to_point or an env id")
     p.add_argument("--out", default="demo", help="output folder (default: demo)")
@@ -247,6 +275,14 @@ def register(groups) -> None:
                    help="field name or a lab field's .toml (default: the env's, division_b)")
     p.add_argument("--rules", default=None, choices=("2020", "2021", "2022"),
                    help="rules edition (default: the field's, see docs/env.md)")
+    p.add_argument("--view", choices=("topdown", "onboard", "both"), default="topdown",
+                   help="topdown (default): the field from above; onboard: the camera frame with the detections and "
+                   "line points; both: the top-down view with the belief (ellipse, particles, line points) beside it")
+    p.add_argument("--obs-mode", choices=OBS_MODES, default="state",
+                   help="the observation mode that runs (and localises) each step: state (default; its onboard "
+                   "frame is rendered for the picture only) or perception (the detector on rendered frames)")
+    p.add_argument("--detector", default=None,
+                   help="--obs-mode perception: the ONNX detector (default: the shipped model) or ground_truth")
     p.set_defaults(func=_handler)
 
 

@@ -81,4 +81,18 @@ def png_strip(frames: Sequence[np.ndarray], path: str | Path, count: int = 6, sc
     return path
 
 
-__all__ = ["write_video", "png_strip"]
+def side_by_side(left: np.ndarray, right: np.ndarray, gap: int = 4) -> np.ndarray:
+    """``left`` and ``right`` (RGB uint8) next to each other at ``left``'s height (``right`` resized, its
+    aspect kept), a white ``gap`` pixels wide between them."""
+    import cv2
+
+    left, right = _check_frames([left])[0], _check_frames([right])[0]
+    h = left.shape[0]
+    if right.shape[0] != h:
+        w = max(1, round(right.shape[1] * h / right.shape[0]))
+        right = cv2.resize(right, (w, h), interpolation=cv2.INTER_AREA)
+    parts = [left, np.full((h, gap, 3), 255, dtype=np.uint8), right] if gap > 0 else [left, right]
+    return np.concatenate(parts, axis=1)
+
+
+__all__ = ["write_video", "png_strip", "side_by_side"]
