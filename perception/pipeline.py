@@ -15,7 +15,9 @@ One object, ``PerceptionPipeline``, runs the same code in the simulator's percep
    apart; which post is nearer the box cannot tell, so both hypotheses go to the tracker, which keeps the
    one that agrees with its estimate (``GoalMeasurement.alternative``). A corner on the image border is
    not a post (the goal is cut off there) and stays unmeasured;
-4. **track** (``perception.tracker.Tracker``) with the robot's odometry since the previous frame.
+4. **track** (``perception.tracker.Tracker``) with the robot's odometry since the previous frame;
+5. **landmarks** for the self-localiser: the frame's white field-line points (``perception.field_lines``; the
+   detections' boxes are masked out) and every goal measurement of the frame, the target goal or not.
 
 Robot frame: x forward, y left, z up, metres, origin on the floor below the robot centre. numpy, OpenCV and
 onnxruntime only (no simulator imports): the robot runner imports this module.
@@ -34,6 +36,8 @@ import numpy as np
 from perception.camera import CameraModel, load_camera
 from perception.detection import Detection
 from perception.field import BALL, ROBOT, BallSpec, FieldGeometry, RobotSpec
+from perception.field_lines import FieldLineConfig, FieldLineDetector
+from perception.landmarks import FrameLandmarks, LinePoints
 from perception.memory import OdometryDelta
 from perception.percept import ObjectClass, Percept
 from perception.tracker import FrameMeasurements, GoalMeasurement, Tracker, TrackerConfig
@@ -138,7 +142,9 @@ class PipelineOutput:
     ``percepts_by_slot``: the tracker's estimate per observation slot (for ``perception.observation.encode``);
     ``detections``: everything the detector returned; ``raw_percepts``: the accepted, localised detections of
     this frame (before tracking); ``rejected``: (detection, reason) for the filtered ones; ``timings``:
-    milliseconds per stage (``detect``, ``localize``, ``track``, ``total``).
+    milliseconds per stage (``detect``, ``localize``, ``track``, ``lines``, ``total``); ``landmarks``: the
+    frame's field-line points (none without a frame or a line detector) and all its goal measurements (each
+    with its ``alternative`` reading), for the self-localiser.
     """
 
     percepts_by_slot: dict[str, Percept]
@@ -146,6 +152,7 @@ class PipelineOutput:
     raw_percepts: tuple[LocatedObject, ...]
     rejected: tuple[tuple[Detection, str], ...] = ()
     timings: dict[str, float] = field(default_factory=dict)
+    landmarks: FrameLandmarks = field(default_factory=FrameLandmarks.empty)
 
 
 class PerceptionPipeline:
@@ -154,7 +161,10 @@ class PerceptionPipeline:
     ``camera``: the calibrated, mounted camera whose frames are processed (its resolution is the frames');
     ``detector``: anything with ``detect(frame_bgr) -> list[Detection]`` (None: only ``process_detections``);
     ``localizer``: anything with ``locate(Detection) -> Percept | None`` (a ``GroundLocalizer``);
-    ``tracker``: a ``Tracker`` (default: a new one for the config's field); ``config``: a ``PipelineConfig``.
+    ``tracker``: a ``Tracker`` (default: a new one for the config's field); ``config``: a ``PipelineConfig``;
+    ``lines``: the field-line percept run on every frame ``process`` gets: True (default) a
+    ``FieldLineDetector`` for the camera with its default config, a ``FieldLineDetector``, or False for none
+    (``line_detector`` is then None and the landmarks hold no line points).
     """
 
     def __init__(
@@ -165,9 +175,20 @@ class PerceptionPipeline:
         tracker: Tracker | None = None,
         *,
         config: PipelineConfig,
+        lines: FieldLineDetector | bool = True,
     ) -> None:
         if not isinstance(camera, CameraModel):
             raise ValueError(f"camera must be a CameraModel, got {type(camera).__name__}")
+        if isinstance(lines, FieldLineDetector):
+            if (lines.camera.width, lines.camera.height) != (camera.width, camera.height):
+                raise ValueError("lines: the FieldLineDetector's camera resolution differs from the pipeline's camera")
+            self.line_detector: FieldLineDetector | None = lines
+        elif lines is True:
+            self.line_detector = FieldLineDetector(camera)
+        elif lines is False:
+            self.line_detector = None
+        else:
+            raise ValueError(f"lines must be True, False or a FieldLineDetector, got {lines!r}")
         self.camera = camera
         self.detector = detector
         self.localizer = localizer
@@ -190,9 +211,11 @@ class PerceptionPipeline:
         tracker_config: TrackerConfig | None = None,
         threads: int | None = None,
         providers: Sequence | None = None,
+        line_config: FieldLineConfig | None = None,
     ) -> "PerceptionPipeline":
         """Build the robot's pipeline from a camera YAML (with mounting pose), an ONNX detector and optionally
-        a ground-regression file (``calibrate ground-regression``)."""
+        a ground-regression file (``calibrate ground-regression``), with a field-line percept for the camera
+        (``line_config``: its settings, default ``FieldLineConfig()``)."""
         from perception.detector import Detector
         from perception.ground_regression import load_regression
         from perception.localization import GroundLocalizer
@@ -207,7 +230,7 @@ class PerceptionPipeline:
         detector = Detector(model_path=model_path, providers=providers, threads=threads)
         localizer = GroundLocalizer(camera, regression=reg)
         return cls(camera, detector, localizer, Tracker(tracker_config or tracker_config_for_field(config.field)),
-                   config=config)
+                   config=config, lines=FieldLineDetector(camera, line_config))
 
     def reset(self, goal_hint: np.ndarray | None = None) -> None:
         """Start a new episode: forget all tracks (see ``Tracker.reset`` for ``goal_hint``)."""
@@ -228,15 +251,23 @@ class PerceptionPipeline:
             )
         t0 = time.perf_counter()
         detections = list(self.detector.detect(frame))
-        t_detect = (time.perf_counter() - t0) * 1e3
-        out = self.process_detections(detections, odometry, dt)
+        t1 = time.perf_counter()
+        lines = None
+        if self.line_detector is not None:
+            lines = self.line_detector.detect(
+                frame, exclude=[d for d in detections if isinstance(d, Detection) and d.score >= self.config.min_score])
+        t2 = time.perf_counter()
+        out = self.process_detections(detections, odometry, dt, lines=lines)
         timings = dict(out.timings)
-        timings["detect"] = t_detect
-        timings["total"] = timings["total"] + t_detect
-        return PipelineOutput(out.percepts_by_slot, out.detections, out.raw_percepts, out.rejected, timings)
+        timings["detect"] = (t1 - t0) * 1e3
+        timings["lines"] = (t2 - t1) * 1e3
+        timings["total"] = timings["total"] + timings["detect"] + timings["lines"]
+        return replace(out, timings=timings)
 
-    def process_detections(self, detections: Sequence[Detection], odometry: OdometryDelta, dt: float) -> PipelineOutput:
-        """Everything after the detector: filter, localise and track the given detections."""
+    def process_detections(self, detections: Sequence[Detection], odometry: OdometryDelta, dt: float,
+                           lines: LinePoints | None = None) -> PipelineOutput:
+        """Everything after the detector: filter, localise and track the given detections. ``lines``: the
+        frame's field-line points for the output's landmarks (none if not given)."""
         t0 = time.perf_counter()
         located, rejected = self.measure(detections)
         t1 = time.perf_counter()
@@ -247,8 +278,10 @@ class PerceptionPipeline:
         )
         slots = self.tracker.step(m, odometry, dt)
         t2 = time.perf_counter()
-        timings = {"detect": 0.0, "localize": (t1 - t0) * 1e3, "track": (t2 - t1) * 1e3, "total": (t2 - t0) * 1e3}
-        return PipelineOutput(slots, tuple(detections), tuple(located), tuple(rejected), timings)
+        timings = {"detect": 0.0, "localize": (t1 - t0) * 1e3, "track": (t2 - t1) * 1e3, "lines": 0.0,
+                   "total": (t2 - t0) * 1e3}
+        landmarks = FrameLandmarks(lines if lines is not None else LinePoints.empty(), m.goals)
+        return PipelineOutput(slots, tuple(detections), tuple(located), tuple(rejected), timings, landmarks)
 
     # --- measurement: filter + localise (no state) ---------------------------------------------------------
     def measure(self, detections: Sequence[Detection]) -> tuple[list[LocatedObject], list[tuple[Detection, str]]]:

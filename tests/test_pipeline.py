@@ -137,7 +137,7 @@ def test_process_detections_tracks_ball_with_odometry():
     ball_f = np.array([1.5, 0.2])
     out = p.process_detections([det(ObjectClass.BALL, box_of(sphere(field_to_robot(ball_f, pose))))], OdometryDelta(), DT)
     assert out.percepts_by_slot["ball"].visible
-    assert set(out.timings) == {"detect", "localize", "track", "total"}
+    assert set(out.timings) == {"detect", "localize", "track", "lines", "total"}
     # Turn away (ball leaves the view); the tracker keeps it where odometry says.
     for _ in range(20):
         new = pose + np.array([0.0, 0.0, 0.1])
@@ -254,3 +254,69 @@ def test_from_files_refuses_bad_inputs(tmp_path):
     save_camera(CAM, tmp_path / "cam.yaml")
     with pytest.raises(FileNotFoundError, match="detector model"):
         PerceptionPipeline.from_files(tmp_path / "cam.yaml", tmp_path / "none.onnx", config=PipelineConfig(field=DIVISION_B))
+
+
+class _BoxDetector:
+    """Stands in for the network: returns the given detections."""
+
+    def __init__(self, detections):
+        self.detections = list(detections)
+
+    def detect(self, frame_bgr):
+        return list(self.detections)
+
+
+def test_landmarks_hold_every_goal_measurement_with_its_alternative():
+    """The tracker takes only the target goal's reading; the landmarks keep every goal seen, with the
+    alternative reading of an oblique one, whether the tracker used it or not."""
+    pose = np.array([3.5, -1.5, 0.9])
+    p = PerceptionPipeline(CAM, None, GroundLocalizer(CAM), config=PipelineConfig(field=DIVISION_B))
+    goal = det(ObjectClass.GOAL, box_of(goal_points_robot(pose)))
+    located, _ = p.measure([goal])
+    out = p.process_detections([goal], OdometryDelta(), DT)
+    assert "goal_centre" not in out.percepts_by_slot  # ambiguous without a hint: the tracker waits
+    (g,) = out.landmarks.goals
+    assert g.alternative is not None
+    assert np.allclose(g.post_left.xy, located[0].goal.post_left.xy)
+    assert np.allclose(g.alternative.post_left.xy, located[0].goal.alternative.post_left.xy)
+    assert len(out.landmarks.lines) == 0  # no frame, no line points
+    # A hint at the other end of the field: the goal seen is not the target, the landmarks still have it.
+    p.reset(goal_hint=np.array([-8.0, 0.0]))
+    out = p.process_detections([goal], OdometryDelta(), DT)
+    assert "goal_centre" not in out.percepts_by_slot and len(out.landmarks.goals) == 1
+
+
+def test_process_adds_line_points_and_leaves_the_percepts_unchanged():
+    scene, frame, boxes = _rendered()
+    dets = [b.to_detection() for b in boxes]
+    with_lines = PerceptionPipeline(CAM, _BoxDetector(dets), GroundLocalizer(CAM), config=PipelineConfig(field=DIVISION_B))
+    without = PerceptionPipeline(CAM, _BoxDetector(dets), GroundLocalizer(CAM), config=PipelineConfig(field=DIVISION_B),
+                                 lines=False)
+    a = with_lines.process(frame, OdometryDelta(), DT)
+    b = without.process(frame, OdometryDelta(), DT)
+    assert set(a.percepts_by_slot) == set(b.percepts_by_slot)
+    for slot, pa in a.percepts_by_slot.items():
+        assert np.array_equal(pa.xy, b.percepts_by_slot[slot].xy) and np.array_equal(pa.cov, b.percepts_by_slot[slot].cov)
+    assert len(b.landmarks.lines) == 0 and without.line_detector is None
+    lines = a.landmarks.lines
+    assert len(lines) >= 10 and a.timings["lines"] > 0
+    # the points lie on the field's lines, none inside a detection's box
+    from perception.camera import robot_to_field
+    from perception.field_lines import nearest_on_lines
+
+    err = nearest_on_lines(DIVISION_B, robot_to_field(lines.xy, scene.ego)[:, :2])[1]
+    assert np.all(err <= 3 * lines.sigma + 0.01)
+    uv = with_lines.line_detector.last_pixels
+    for d in dets:
+        x0, y0, x1, y1 = d.box
+        assert not np.any((uv[:, 0] >= x0) & (uv[:, 0] <= x1) & (uv[:, 1] >= y0) & (uv[:, 1] <= y1))
+
+
+def test_lines_option_is_checked():
+    with pytest.raises(ValueError, match="lines must be"):
+        PerceptionPipeline(CAM, None, GroundLocalizer(CAM), config=PipelineConfig(field=DIVISION_B), lines="yes")
+    from perception.field_lines import FieldLineDetector
+
+    small = FieldLineDetector(CAM.scaled(320, 240))
+    with pytest.raises(ValueError, match="resolution"):
+        PerceptionPipeline(CAM, None, GroundLocalizer(CAM), config=PipelineConfig(field=DIVISION_B), lines=small)

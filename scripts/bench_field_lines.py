@@ -1,0 +1,71 @@
+#!/usr/bin/env python
+"""Benchmark the field-line percept (perception.field_lines.FieldLineDetector) on one core.
+
+Renders ``--frames`` 640x480 frames at random poses (ssl_blackout_env.synthetic_frames.random_scene, domain
+randomisation on with the perception mode's pose jitter), runs the detector ``--repeats`` times over them with
+OpenCV and the BLAS pools at one thread, and prints the milliseconds per frame (median, p90) and the points
+per frame. Target (issue 19): <= 5 ms per frame.
+
+    OMP_NUM_THREADS=1 python scripts/bench_field_lines.py --frames 100 --repeats 3
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+
+def main(argv: list[str] | None = None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    ap.add_argument("--frames", type=int, default=100)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--field", default="division_b")
+    args = ap.parse_args(argv)
+    if args.frames < 1 or args.repeats < 1:
+        ap.error("--frames and --repeats must be >= 1")
+
+    import cv2
+
+    from perception.camera import DEFAULT_CAMERA
+    from perception.field import get_field
+    from perception.field_lines import FieldLineDetector
+    from ssl_blackout_env.onboard import DomainRandomization, OnboardRenderer, RenderConfig
+    from ssl_blackout_env.perception_obs import scaled_pose_jitter
+    from ssl_blackout_env.synthetic_frames import random_scene
+
+    cv2.setNumThreads(1)
+    field = get_field(args.field)
+    rng = np.random.default_rng(args.seed)
+    renderer = OnboardRenderer(DEFAULT_CAMERA, RenderConfig(randomization=scaled_pose_jitter(DomainRandomization(), 0.5)))
+    frames = [renderer.render(random_scene(rng, field), rng)[0] for _ in range(args.frames)]
+    t0 = time.perf_counter()
+    detector = FieldLineDetector(DEFAULT_CAMERA)
+    setup_ms = (time.perf_counter() - t0) * 1e3
+    detector.detect(frames[0])  # warm-up
+    times, counts = [], []
+    for _ in range(args.repeats):
+        for frame in frames:
+            t = time.perf_counter()
+            pts = detector.detect(frame)
+            times.append((time.perf_counter() - t) * 1e3)
+            counts.append(len(pts))
+    t = np.array(times)
+    out = {"frames": args.frames, "repeats": args.repeats, "median_ms": float(np.median(t)),
+           "p90_ms": float(np.percentile(t, 90)), "max_ms": float(t.max()), "points_per_frame": float(np.mean(counts)),
+           "setup_ms": setup_ms}
+    print(f"field lines on {args.frames} rendered 640x480 frames x {args.repeats}, one thread: "
+          f"median {out['median_ms']:.2f} ms, p90 {out['p90_ms']:.2f} ms, max {out['max_ms']:.2f} ms per frame; "
+          f"{out['points_per_frame']:.1f} points per frame; detector setup {setup_ms:.0f} ms")
+    return out
+
+
+if __name__ == "__main__":
+    main()
