@@ -1,0 +1,877 @@
+"""Self-localisation: odometry + field-line points + goal posts -> the robot's pose belief. numpy only.
+
+Frame: the *attack frame* (``perception.pose_belief``): the field frame turned so that x points at the target
+goal, which is then the goal on side +1 of ``FieldGeometry``; on a half field that is the field's own frame.
+
+Method (argued with measurements in docs/self_localisation.md):
+
+1. **Monte-Carlo localisation** (a particle filter). Each step the particles move by the odometry with
+   sampled noise (a share of the travel and turn, heading drift per metre, and a random walk per second
+   for pushes and slip), then are weighted by
+   - the **line points** against a *likelihood field*: a grid (``grid_cell``, cached per field) of the
+     distance from each floor point to the nearest field line (``FieldGeometry.field_lines`` and the centre
+     circle's arc). Per point ``p = (1 - eps) exp(-d^2 / 2 s^2) + eps`` (``eps`` = ``line_outlier``: a
+     false point costs a bounded amount), ``s`` from the point's covariance and ``line_sigma_floor``; the
+     sum of log ``p`` is scaled down to ``line_effective_points`` independent points (the points of one
+     line are not independent: they share the frame's calibration and motion errors);
+   - the **goal posts** as landmarks: each measured goal against every goal of the field and each of its
+     readings (``GoalMeasurement.alternative``), the best association per particle, with the same kind of
+     outlier floor (``goal_outlier``);
+   - the **walls**: a particle outside the boundary wall's inner face keeps ``outside_weight`` of its
+     weight.
+   Low-variance (systematic) resampling when the effective sample size drops below ``resample_ess`` of
+   the particle count. **Augmented MCL** (Thrun et al., Probabilistic Robotics 8.3.5): a short and a long
+   average of the per-observation likelihood; when the short one falls below the long one (a kidnapped
+   robot, a wrong lock) a share of the resampled particles is drawn afresh -- half uniformly inside the
+   walls, half from the poses that the frame's two-post goals give directly (every goal of the field, every
+   reading). While the particles are spread (``known`` false) the filter runs ``n_particles_global``
+   particles on at most ``max_line_points_global`` points, otherwise ``n_particles`` on
+   ``max_line_points``.
+2. **Hypotheses** by clustering: the heaviest cell of a coarse (x, y, heading) grid seeds a cluster, the
+   particles within ``cluster_radius`` and ``cluster_heading`` of its mean join it; repeated up to
+   ``max_hypotheses``. Each has the weighted mean, covariance and its share of the weight.
+3. **Refinement** (``refine``): an iterated extended Kalman filter on one pose, attached to the hypothesis
+   it agrees with: predicted by the odometry, updated by Gauss-Newton steps of the line points against the
+   exact field lines (point-to-line distances, each point's covariance, a robust weight) and the goal posts.
+   It replaces that hypothesis's mean and covariance, giving centimetre precision that the particles' spread
+   cannot. It restarts from the best hypothesis when no hypothesis agrees with it.
+
+``known``: the best hypothesis holds at least ``known_weight`` of the particles' weight and its position and
+heading standard deviations are below ``known_position_sigma`` and ``known_heading_sigma``. On a field that
+looks the same from both halves (Division B) lines and goals cannot tell the halves apart: the two mirrored
+hypotheses keep about half each until the prior (``PosePrior.from_goal_hint``, the start's half) decides.
+
+Deterministic given ``reset``'s seed (its own ``np.random.Generator``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from functools import lru_cache
+
+import numpy as np
+
+from perception.field import FieldGeometry, get_field
+from perception.landmarks import FrameLandmarks
+from perception.memory import OdometryDelta
+from perception.pose_belief import PoseBelief, PoseHypothesis, UNKNOWN_POSE
+from perception.tracker import GoalMeasurement
+
+_TWO_PI = 2.0 * math.pi
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    return (a + math.pi) % _TWO_PI - math.pi
+
+
+def _mirror(p: np.ndarray) -> np.ndarray:
+    """Poses (N, 3) turned by 180 degrees about the centre mark: a two-goal field looks the same from there."""
+    return np.stack([-p[:, 0], -p[:, 1], _wrap(p[:, 2] + math.pi)], axis=1)
+
+
+def _sigmoid(x: np.ndarray) -> np.ndarray:
+    return 0.5 * (1.0 + np.tanh(0.5 * x))
+
+
+def _logit(p: float) -> float:
+    p = min(max(p, 1e-9), 1.0 - 1e-9)
+    return math.log(p / (1.0 - p))
+
+
+@dataclass(frozen=True)
+class LocaliserConfig:
+    """Settings of ``SelfLocaliser`` (SI units: m, rad, s). Every field is validated."""
+
+    n_particles: int = 300
+    """Particles while tracking (the belief is ``known``)."""
+    n_particles_global: int = 1500
+    """Particles while the pose is not known (global localisation, after a kidnapping)."""
+    max_line_points: int = 40
+    """At most this many of a frame's line points are used by the particles while tracking (evenly picked)."""
+    max_line_points_global: int = 20
+    """... and while the pose is not known."""
+    odom_trans_noise: float = 0.05
+    """Odometry translation error std per metre travelled, each axis."""
+    odom_rot_noise: float = 0.05
+    """Odometry heading error std per radian turned."""
+    odom_rot_per_metre: float = 0.03
+    """Odometry heading error std (rad) per metre travelled (wheel slip turns the robot)."""
+    random_walk_xy: float = 0.03
+    """Position random walk (m / sqrt(s)): pushes, collisions, slip the odometry does not see."""
+    random_walk_theta: float = 0.03
+    """Heading random walk (rad / sqrt(s))."""
+    line_sigma_floor: float = 0.04
+    """Floor on a line point's std (m) in the particle weights (grid cell, map and model errors)."""
+    line_sigma_global: float = 0.12
+    """... while the pose is not known: a smoother likelihood, so that the few particles near the true pose
+    (seldom within a degree of its heading) are not outweighed by a lucky one elsewhere."""
+    line_outlier: float = 0.1
+    """Mixture weight of a false line point (``eps``)."""
+    line_effective_points: float = 12.0
+    """The line log-likelihood is scaled to count at most this many independent points."""
+    goal_sigma_floor: float = 0.05
+    """Floor on a goal post's std (m)."""
+    goal_outlier: float = 0.05
+    """Mixture weight of a false goal measurement."""
+    outside_weight: float = 1e-3
+    """Weight factor of a particle outside the boundary wall's inner face."""
+    grid_cell: float = 0.02
+    """Cell size (m) of the likelihood-field grid."""
+    resample_ess: float = 0.5
+    """Resample when the effective sample size falls below this share of the particle count."""
+    alpha_slow: float = 0.002
+    """Augmented MCL: rate of the long average of the observation likelihood."""
+    alpha_fast: float = 0.2
+    """Augmented MCL: rate of the short average."""
+    inject_max: float = 0.2
+    """At most this share of the particles is drawn afresh in one resampling."""
+    inject_ratio: float = 0.85
+    """Particles are drawn afresh only while the short average is below this share of the long one (the
+    share ``1 - short / (inject_ratio * long)``, at most ``inject_max``): what the camera sees changes the
+    likelihood by some 25 % from frame to frame even on the right pose."""
+    cluster_radius: float = 0.5
+    """Particles within this distance (m) of a hypothesis's mean belong to it ..."""
+    cluster_heading: float = 0.6
+    """... if also within this heading difference (rad)."""
+    max_hypotheses: int = 4
+    min_hypothesis_weight: float = 0.02
+    """Clusters holding less of the weight are not reported."""
+    known_weight: float = 0.7
+    known_position_sigma: float = 0.25
+    known_heading_sigma: float = 0.25
+    pull_clusters: int = 3
+    """While the pose is not known, the heaviest this many clusters are moved onto their best fit to the
+    frame each step (0: never)."""
+    refine: bool = True
+    """Refine the hypothesis the pose tracker agrees with (see the module docstring)."""
+    refine_iterations: int = 3
+    refine_sigma_floor: float = 0.01
+    """Floor on a line point's std (m) in the refinement."""
+    refine_gate: float = 0.4
+    """The pose tracker agrees with a hypothesis whose mean is this close (m; heading: ``cluster_heading``)."""
+    refine_huber: float = 2.0
+    """Residuals beyond this many standard deviations are down-weighted (Huber)."""
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.type == "bool" or f.name == "refine":
+                if not isinstance(v, bool):
+                    raise ValueError(f"LocaliserConfig.{f.name} must be a bool, got {v!r}")
+                continue
+            if f.name in ("n_particles", "n_particles_global", "max_line_points", "max_line_points_global",
+                          "max_hypotheses", "refine_iterations", "pull_clusters"):
+                if isinstance(v, bool) or not isinstance(v, int) or v < (0 if f.name == "pull_clusters" else 1):
+                    raise ValueError(f"LocaliserConfig.{f.name} must be an integer >= {0 if f.name == 'pull_clusters' else 1}, got {v!r}")
+                continue
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise ValueError(f"LocaliserConfig.{f.name} must be a finite number >= 0, got {v!r}")
+        for name in ("line_outlier", "goal_outlier", "outside_weight", "resample_ess", "alpha_slow",
+                     "alpha_fast", "inject_max", "inject_ratio", "min_hypothesis_weight", "known_weight"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"LocaliserConfig.{name} must be in [0, 1], got {getattr(self, name)!r}")
+        for name in ("line_sigma_floor", "line_sigma_global", "goal_sigma_floor", "grid_cell", "cluster_radius", "cluster_heading",
+                     "line_effective_points", "refine_sigma_floor", "refine_huber"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"LocaliserConfig.{name} must be > 0, got {getattr(self, name)!r}")
+        if not 0 < self.line_outlier < 1 or not 0 < self.goal_outlier < 1:
+            raise ValueError("LocaliserConfig.line_outlier and goal_outlier must be strictly between 0 and 1")
+        if self.alpha_slow >= self.alpha_fast:
+            raise ValueError("LocaliserConfig.alpha_slow must be smaller than alpha_fast")
+
+
+_PRIOR_KINDS = ("unknown", "goal_hint", "around")
+
+
+@dataclass(frozen=True)
+class PosePrior:
+    """What is known about the pose at ``reset``. Build one with ``unknown``, ``from_goal_hint`` or ``around``."""
+
+    kind: str = "unknown"
+    x: float = 0.0
+    y: float = 0.0
+    sigma_xy: float = 0.0
+    theta: float | None = None
+    sigma_theta: float = math.pi
+
+    def __post_init__(self) -> None:
+        if self.kind not in _PRIOR_KINDS:
+            raise ValueError(f"PosePrior.kind must be one of {', '.join(_PRIOR_KINDS)}, got {self.kind!r}")
+        for name in ("x", "y", "sigma_xy", "sigma_theta"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ValueError(f"PosePrior.{name} must be a finite number, got {v!r}")
+        if self.theta is not None and (isinstance(self.theta, bool) or not isinstance(self.theta, (int, float))
+                                       or not math.isfinite(self.theta)):
+            raise ValueError(f"PosePrior.theta must be a finite number or None, got {self.theta!r}")
+        if self.sigma_xy < 0 or self.sigma_theta < 0:
+            raise ValueError(f"PosePrior sigmas must be >= 0, got sigma_xy={self.sigma_xy}, "
+                             f"sigma_theta={self.sigma_theta}")
+        if self.kind == "goal_hint" and math.hypot(self.x, self.y) == 0.0:
+            raise ValueError("PosePrior.from_goal_hint: the goal cannot be at the robot's centre")
+
+    @staticmethod
+    def unknown() -> "PosePrior":
+        """Anywhere inside the walls, any heading."""
+        return PosePrior("unknown")
+
+    @staticmethod
+    def from_goal_hint(goal_xy_robot: "tuple[float, float] | np.ndarray", sigma: float) -> "PosePrior":
+        """The target goal's centre is about at ``goal_xy_robot`` (robot frame, m), each axis +- ``sigma``:
+        the poses inside the walls from which the target goal would be seen there."""
+        g = np.asarray(goal_xy_robot, dtype=float).reshape(-1)
+        if g.shape != (2,):
+            raise ValueError(f"PosePrior.from_goal_hint: goal_xy_robot must be 2 numbers, got shape {g.shape}")
+        return PosePrior("goal_hint", float(g[0]), float(g[1]), float(sigma))
+
+    @staticmethod
+    def around(x: float, y: float, sigma_xy: float, theta: float | None = None,
+               sigma_theta: float = math.pi) -> "PosePrior":
+        """Position (attack frame, m) +- ``sigma_xy`` each axis; heading ``theta`` +- ``sigma_theta``, or any
+        heading when ``theta`` is None."""
+        return PosePrior("around", float(x), float(y), float(sigma_xy),
+                         None if theta is None else float(theta), float(sigma_theta))
+
+
+# ---------------------------------------------------------------------------------------------------------
+# The field model: line primitives, nearest points, the likelihood-field grid.
+
+
+@dataclass(frozen=True)
+class _FieldModel:
+    seg_a: np.ndarray  # (S, 2)
+    seg_d: np.ndarray  # (S, 2) end - start
+    seg_n: np.ndarray  # (S, 2) unit normals
+    radius: float
+    arc: tuple[float, float]
+    posts: np.ndarray  # (G, 2, 2) per goal side: left post, right post
+    lo: np.ndarray  # (2,) grid origin
+    shape: tuple[int, int]  # (nx, ny)
+    cell: float
+    dist: np.ndarray  # (nx * ny,) float32 distance to the nearest line
+    wall_lo: np.ndarray
+    wall_hi: np.ndarray
+
+
+def _nearest_on_lines(model: "_FieldModel | tuple", q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For points q (M, 2): distance (M,), nearest model point (M, 2) and residual direction (M, 2) (the line's
+    normal where the nearest point is inside a segment or on the arc, else the unit vector to the point)."""
+    seg_a, seg_d, seg_n, radius, arc = model
+    rel = q[:, None, :] - seg_a[None]  # (M, S, 2)
+    dd = np.einsum("sk,sk->s", seg_d, seg_d)
+    t = np.einsum("msk,sk->ms", rel, seg_d) / dd
+    inside = (t > 0.0) & (t < 1.0)
+    t = np.clip(t, 0.0, 1.0)
+    near = seg_a[None] + t[..., None] * seg_d[None]
+    e = q[:, None, :] - near
+    d = np.hypot(e[..., 0], e[..., 1])
+    # The centre circle (its arc on a half field).
+    ang = np.arctan2(q[:, 1], q[:, 0])
+    a0, a1 = arc
+    if a1 - a0 < _TWO_PI - 1e-9:
+        on_arc = (ang >= a0) & (ang <= a1)
+        ends = np.array([[math.cos(a0), math.sin(a0)], [math.cos(a1), math.sin(a1)]]) * radius
+        de = np.hypot(q[:, None, 0] - ends[None, :, 0], q[:, None, 1] - ends[None, :, 1])
+        end_pt = ends[np.argmin(de, axis=1)]
+    else:
+        on_arc = np.ones(len(q), dtype=bool)
+        end_pt = np.zeros((len(q), 2))
+    rq = np.hypot(q[:, 0], q[:, 1])
+    unit = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    circ_pt = np.where(on_arc[:, None], unit * radius, end_pt)
+    ce = q - circ_pt
+    cd = np.hypot(ce[:, 0], ce[:, 1])
+    best = np.argmin(d, axis=1)
+    idx = np.arange(len(q))
+    dist = d[idx, best]
+    pt = near[idx, best]
+    normal = np.where(inside[idx, best][:, None], seg_n[best], e[idx, best] / np.maximum(dist, 1e-12)[:, None])
+    use_c = cd < dist
+    dist = np.where(use_c, cd, dist)
+    pt = np.where(use_c[:, None], circ_pt, pt)
+    c_normal = np.where(on_arc[:, None], unit, ce / np.maximum(cd, 1e-12)[:, None])
+    c_normal = np.where((rq > 1e-9)[:, None], c_normal, np.array([1.0, 0.0]))
+    normal = np.where(use_c[:, None], c_normal, normal)
+    return dist, pt, normal
+
+
+@lru_cache(maxsize=8)
+def _field_model(field: FieldGeometry, cell: float) -> _FieldModel:
+    segs = field.field_lines()
+    seg_a = np.array([a for a, _ in segs])
+    seg_d = np.array([b - a for a, b in segs])
+    seg_n = np.stack([-seg_d[:, 1], seg_d[:, 0]], axis=1) / np.hypot(seg_d[:, 0], seg_d[:, 1])[:, None]
+    prim = (seg_a, seg_d, seg_n, float(field.centre_circle_radius), field.centre_arc())
+    bound = field.boundary()
+    wall_lo, wall_hi = bound.min(axis=0), bound.max(axis=0)
+    margin = 1.5
+    lo = wall_lo - margin
+    nx = int(math.ceil((wall_hi[0] - wall_lo[0] + 2 * margin) / cell))
+    ny = int(math.ceil((wall_hi[1] - wall_lo[1] + 2 * margin) / cell))
+    gx = lo[0] + (np.arange(nx) + 0.5) * cell
+    gy = lo[1] + (np.arange(ny) + 0.5) * cell
+    pts = np.stack(np.meshgrid(gx, gy, indexing="ij"), axis=-1).reshape(-1, 2)
+    dist = np.empty(len(pts), dtype=np.float32)
+    for i in range(0, len(pts), 20000):
+        dist[i:i + 20000] = _nearest_on_lines(prim, pts[i:i + 20000])[0]
+    posts = np.stack([field.goal_posts(s) for s in field.goal_sides])
+    return _FieldModel(seg_a, seg_d, seg_n, prim[3], prim[4], posts, lo, (nx, ny), float(cell), dist,
+                       wall_lo, wall_hi)
+
+
+# ---------------------------------------------------------------------------------------------------------
+
+
+def _check_landmarks(landmarks: FrameLandmarks) -> None:
+    if not isinstance(landmarks, FrameLandmarks):
+        raise ValueError(f"SelfLocaliser.step: landmarks must be a FrameLandmarks, got {type(landmarks).__name__}")
+    for g in landmarks.goals:
+        if not isinstance(g, GoalMeasurement):
+            raise ValueError(f"SelfLocaliser.step: landmarks.goals must hold GoalMeasurement, got {type(g).__name__}")
+
+
+def _odometry_values(odometry: OdometryDelta) -> tuple[float, float, float]:
+    try:
+        values = (float(odometry.dx), float(odometry.dy), float(odometry.dtheta))
+    except (AttributeError, TypeError, ValueError):
+        raise ValueError(f"SelfLocaliser.step: odometry must be an OdometryDelta, got {odometry!r}") from None
+    if not all(math.isfinite(v) for v in values):
+        raise ValueError(f"SelfLocaliser.step: odometry must be finite, got {values}")
+    return values
+
+
+def _goal_readings(g: GoalMeasurement) -> list[tuple[list[int], np.ndarray, np.ndarray]]:
+    """Each reading of a goal measurement: which posts (0 left, 1 right), their xy (k, 2) and covs (k, 2, 2)."""
+    out = []
+    for r in (g, g.alternative):
+        if r is None:
+            continue
+        which, xy, cov = [], [], []
+        for k, p in enumerate((r.post_left, r.post_right)):
+            if p is not None:
+                which.append(k)
+                xy.append(p.xy)
+                cov.append(p.cov)
+        out.append((which, np.array(xy), np.array(cov)))
+    return out
+
+
+class SelfLocaliser:
+    """The robot's pose in the attack frame from odometry, line points and goals (see the module docstring).
+
+    ``reset(prior, seed)`` starts it, ``step(landmarks, odometry, dt)`` advances it by one frame; both return
+    the ``PoseBelief`` (also ``.belief``). ``.particles`` gives (poses (N, 3), weights (N,)) for drawing.
+    """
+
+    def __init__(self, field: "FieldGeometry | str", config: LocaliserConfig | None = None) -> None:
+        self.field = get_field(field)
+        if config is not None and not isinstance(config, LocaliserConfig):
+            raise ValueError(f"SelfLocaliser: config must be a LocaliserConfig, got {type(config).__name__}")
+        self.config = config or LocaliserConfig()
+        self._model = _field_model(self.field, self.config.grid_cell)
+        self._prim = (self._model.seg_a, self._model.seg_d, self._model.seg_n, self._model.radius, self._model.arc)
+        self._rng: np.random.Generator | None = None
+        self._p: np.ndarray | None = None
+        self._w: np.ndarray | None = None
+        self._belief = UNKNOWN_POSE
+        self._w_slow = 0.0
+        self._w_fast = 0.0
+        self._track: tuple[np.ndarray, np.ndarray] | None = None  # refined pose, its covariance
+        # A two-goal field is point-symmetric: lines, goals and walls look the same from a pose and from its
+        # mirror image, so only the prior tells them apart. Each particle carries the log-odds of its pose
+        # against its mirror image (from the prior; NaN for a particle drawn afresh, until clustered).
+        self._symmetric = self.field.goals == 2
+        self._lam: np.ndarray | None = None
+        self._concentrated = False  # the heaviest cluster (with its mirror image) is tight and holds most weight
+
+    # ---- public API ------------------------------------------------------------------------------------
+
+    @property
+    def belief(self) -> PoseBelief:
+        return self._belief
+
+    @property
+    def particles(self) -> tuple[np.ndarray, np.ndarray] | None:
+        if self._p is None:
+            return None
+        return self._p.copy(), self._w.copy()
+
+    def reset(self, prior: PosePrior | None = None, seed: int | None = None) -> PoseBelief:
+        prior = PosePrior.unknown() if prior is None else prior
+        if not isinstance(prior, PosePrior):
+            raise ValueError(f"SelfLocaliser.reset: prior must be a PosePrior, got {type(prior).__name__}")
+        self._rng = np.random.default_rng(seed)
+        n = self.config.n_particles if prior.kind == "around" else self.config.n_particles_global
+        self._p = self._sample_prior(prior, n)
+        self._w = np.full(n, 1.0 / n)
+        self._lam = np.clip(self._prior_log_density(prior, self._p)
+                            - self._prior_log_density(prior, _mirror(self._p)), -30.0, 30.0)
+        self._w_slow = self._w_fast = 0.0
+        self._track = None
+        self._concentrated = False
+        self._belief = self._make_belief(None)
+        return self._belief
+
+    def step(self, landmarks: FrameLandmarks, odometry: OdometryDelta, dt: float) -> PoseBelief:
+        _check_landmarks(landmarks)
+        odo = _odometry_values(odometry)
+        if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not math.isfinite(dt) or dt < 0:
+            raise ValueError(f"SelfLocaliser.step: dt must be a finite number >= 0 (s), got {dt!r}")
+        if self._p is None:
+            raise RuntimeError("SelfLocaliser.step called before reset")
+        c = self.config
+        self._move(odo, float(dt))
+        tracking = self._concentrated
+        max_pts = c.max_line_points if tracking else c.max_line_points_global
+        lines = landmarks.lines
+        if len(lines) > max_pts:
+            pick = np.linspace(0, len(lines) - 1, max_pts).round().astype(int)
+            pts, cov = lines.xy[pick], lines.cov[pick]
+        else:
+            pts, cov = lines.xy, lines.cov
+        readings = [_goal_readings(g) for g in landmarks.goals]
+        floor = c.line_sigma_floor if tracking else c.line_sigma_global
+        loglik, per_obs, n_obs = self._log_likelihood(self._p, pts, cov, readings, floor)
+        lw = np.log(np.maximum(self._w, 1e-300)) + loglik
+        lw -= lw.max()
+        w = np.exp(lw)
+        w /= w.sum()
+        inject = 0.0
+        if n_obs >= 5 or (readings and n_obs >= 1):
+            quality = float(np.dot(self._w, per_obs))
+            if self._w_slow == 0.0:
+                self._w_slow = self._w_fast = quality
+            else:
+                self._w_slow += c.alpha_slow * (quality - self._w_slow)
+                self._w_fast += c.alpha_fast * (quality - self._w_fast)
+            ratio = self._w_fast / max(self._w_slow, 1e-12)
+            inject = min(c.inject_max, max(0.0, 1.0 - ratio / c.inject_ratio))
+        self._w = w
+        target = c.n_particles if tracking and inject == 0.0 else c.n_particles_global
+        ess = 1.0 / float(np.dot(w, w))
+        if ess < c.resample_ess * len(w) or inject > 0.01 or target != len(w):
+            self._resample(target, inject, readings)
+        self._belief = self._make_belief((pts, cov, readings, odo, float(dt)))
+        return self._belief
+
+    # ---- motion ----------------------------------------------------------------------------------------
+
+    def _move(self, odo: tuple[float, float, float], dt: float) -> None:
+        c = self.config
+        dx, dy, dth = odo
+        travel = math.hypot(dx, dy)
+        s_xy = math.sqrt((c.odom_trans_noise * travel) ** 2 + c.random_walk_xy ** 2 * dt)
+        s_th = math.sqrt((c.odom_rot_noise * abs(dth)) ** 2 + (c.odom_rot_per_metre * travel) ** 2
+                         + c.random_walk_theta ** 2 * dt)
+        n = len(self._p)
+        noise = self._rng.standard_normal((n, 3))
+        ddx = dx + s_xy * noise[:, 0]
+        ddy = dy + s_xy * noise[:, 1]
+        th = self._p[:, 2]
+        cs, sn = np.cos(th), np.sin(th)
+        self._p[:, 0] += cs * ddx - sn * ddy
+        self._p[:, 1] += sn * ddx + cs * ddy
+        self._p[:, 2] = _wrap(th + dth + s_th * noise[:, 2])
+        if self._track is not None:
+            mu, cov = self._track
+            cs0, sn0 = math.cos(mu[2]), math.sin(mu[2])
+            F = np.array([[1.0, 0.0, -sn0 * dx - cs0 * dy], [0.0, 1.0, cs0 * dx - sn0 * dy], [0.0, 0.0, 1.0]])
+            mu = np.array([mu[0] + cs0 * dx - sn0 * dy, mu[1] + sn0 * dx + cs0 * dy, _wrap(mu[2] + dth)])
+            Q = np.diag([s_xy ** 2, s_xy ** 2, s_th ** 2])
+            self._track = (mu, F @ cov @ F.T + Q)
+
+    # ---- measurement model -----------------------------------------------------------------------------
+
+    def _log_likelihood(self, p: np.ndarray, pts: np.ndarray, cov: np.ndarray, readings: list,
+                        floor: float) -> tuple[np.ndarray, np.ndarray, int]:
+        """Log-likelihood (N,) of the frame for particles p (N, 3), the mean per-observation likelihood (N,)
+        (for augmented MCL) and the number of observations."""
+        c = self.config
+        m = self._model
+        n = len(p)
+        cs, sn = np.cos(p[:, 2]), np.sin(p[:, 2])
+        total = np.zeros(n)
+        log_sum = np.zeros(n)
+        n_obs = 0
+        if len(pts):
+            a, b, d = cov[:, 0, 0], cov[:, 0, 1], cov[:, 1, 1]
+            lam = 0.5 * (a + d) + np.sqrt(0.25 * (a - d) ** 2 + b * b)
+            inv2s2 = 0.5 / (lam + floor ** 2)
+            qx = p[:, 0:1] + cs[:, None] * pts[None, :, 0] - sn[:, None] * pts[None, :, 1]
+            qy = p[:, 1:2] + sn[:, None] * pts[None, :, 0] + cs[:, None] * pts[None, :, 1]
+            nx, ny = m.shape
+            ix = np.clip(((qx - m.lo[0]) / m.cell).astype(np.int32), 0, nx - 1)
+            iy = np.clip(((qy - m.lo[1]) / m.cell).astype(np.int32), 0, ny - 1)
+            dist = m.dist[ix * ny + iy]
+            lik = (1.0 - c.line_outlier) * np.exp(-(dist * dist) * inv2s2[None, :]) + c.line_outlier
+            ll = np.log(lik).sum(axis=1)
+            log_sum += ll
+            total += ll * min(1.0, c.line_effective_points / len(pts))
+            n_obs += len(pts)
+        for reading_list in readings:
+            best = np.full(n, -np.inf)
+            for which, xy, pcov in reading_list:
+                for posts in m.posts:
+                    ll = np.zeros(n)
+                    for j, k in enumerate(which):
+                        ex = posts[k, 0] - p[:, 0]
+                        ey = posts[k, 1] - p[:, 1]
+                        rx = cs * ex + sn * ey - xy[j, 0]
+                        ry = -sn * ex + cs * ey - xy[j, 1]
+                        S = pcov[j] + np.eye(2) * c.goal_sigma_floor ** 2
+                        inv = np.linalg.inv(S)
+                        ll -= 0.5 * (inv[0, 0] * rx * rx + 2 * inv[0, 1] * rx * ry + inv[1, 1] * ry * ry)
+                    best = np.maximum(best, ll)
+            gl = np.log((1.0 - c.goal_outlier) * np.exp(best) + c.goal_outlier)
+            total += gl
+            log_sum += gl
+            n_obs += 1
+        out_x = (p[:, 0] < m.wall_lo[0]) | (p[:, 0] > m.wall_hi[0])
+        out_y = (p[:, 1] < m.wall_lo[1]) | (p[:, 1] > m.wall_hi[1])
+        total += np.where(out_x | out_y, math.log(max(c.outside_weight, 1e-300)), 0.0)
+        per_obs = np.exp(log_sum / n_obs) if n_obs else np.ones(n)
+        return total, per_obs, n_obs
+
+    # ---- sampling --------------------------------------------------------------------------------------
+
+    def _uniform(self, n: int) -> np.ndarray:
+        m = self._model
+        u = self._rng.random((n, 3))
+        out = np.empty((n, 3))
+        out[:, 0] = m.wall_lo[0] + u[:, 0] * (m.wall_hi[0] - m.wall_lo[0])
+        out[:, 1] = m.wall_lo[1] + u[:, 1] * (m.wall_hi[1] - m.wall_lo[1])
+        out[:, 2] = (u[:, 2] * 2.0 - 1.0) * math.pi
+        return out
+
+    def _inside(self, xy: np.ndarray) -> np.ndarray:
+        m = self._model
+        return np.all((xy >= m.wall_lo) & (xy <= m.wall_hi), axis=-1)
+
+    def _sample_prior(self, prior: PosePrior, n: int) -> np.ndarray:
+        rng = self._rng
+        if prior.kind == "unknown":
+            return self._uniform(n)
+        out = np.empty((0, 3))
+        for _ in range(50):
+            k = 2 * n
+            if prior.kind == "around":
+                cand = np.empty((k, 3))
+                cand[:, 0] = prior.x + prior.sigma_xy * rng.standard_normal(k)
+                cand[:, 1] = prior.y + prior.sigma_xy * rng.standard_normal(k)
+                if prior.theta is None:
+                    cand[:, 2] = rng.uniform(-math.pi, math.pi, k)
+                else:
+                    cand[:, 2] = _wrap(prior.theta + prior.sigma_theta * rng.standard_normal(k))
+            else:
+                g = np.array([prior.x, prior.y]) + prior.sigma_xy * rng.standard_normal((k, 2))
+                r = np.hypot(g[:, 0], g[:, 1])
+                bearing = np.arctan2(g[:, 1], g[:, 0])
+                phi = rng.uniform(-math.pi, math.pi, k)  # direction from the goal to the robot
+                goal = self.field.goal_centre(1)
+                cand = np.empty((k, 3))
+                cand[:, 0] = goal[0] + r * np.cos(phi)
+                cand[:, 1] = goal[1] + r * np.sin(phi)
+                cand[:, 2] = _wrap(phi + math.pi - bearing)
+            out = np.concatenate([out, cand[self._inside(cand[:, :2])]])
+            if len(out) >= n:
+                return out[:n]
+        if not len(out):
+            raise ValueError(f"SelfLocaliser.reset: the prior {prior} leaves no pose inside the walls of "
+                             f"field {self.field.name!r}")
+        return out[rng.integers(0, len(out), n)]
+
+    def _prior_log_density(self, prior: PosePrior, p: np.ndarray) -> np.ndarray:
+        """Log of the prior's density (up to a constant) at poses p (N, 3)."""
+        if prior.kind == "unknown":
+            return np.zeros(len(p))
+        s2 = max(prior.sigma_xy, 1e-3) ** 2
+        if prior.kind == "around":
+            out = -0.5 * ((p[:, 0] - prior.x) ** 2 + (p[:, 1] - prior.y) ** 2) / s2
+            if prior.theta is not None:
+                out -= 0.5 * _wrap(p[:, 2] - prior.theta) ** 2 / max(prior.sigma_theta, 1e-3) ** 2
+            return out
+        goal = self.field.goal_centre(1)
+        cs, sn = np.cos(p[:, 2]), np.sin(p[:, 2])
+        ex, ey = goal[0] - p[:, 0], goal[1] - p[:, 1]
+        gx, gy = cs * ex + sn * ey, -sn * ex + cs * ey
+        return -0.5 * ((gx - prior.x) ** 2 + (gy - prior.y) ** 2) / s2
+
+    def _goal_poses(self, readings: list, n: int) -> np.ndarray:
+        """``n`` poses drawn around those that the frame's two-post goal readings give (every field goal)."""
+        cands = []
+        for reading_list in readings:
+            for which, xy, _ in reading_list:
+                if len(which) != 2:
+                    continue
+                ml, mr = xy[0], xy[1]
+                dm = mr - ml
+                rng_m = float(np.hypot(*(0.5 * (ml + mr))))
+                for posts in self._model.posts:
+                    df = posts[1] - posts[0]
+                    th = math.atan2(df[1], df[0]) - math.atan2(dm[1], dm[0])
+                    cs, sn = math.cos(th), math.sin(th)
+                    mid = 0.5 * (ml + mr)
+                    pos = 0.5 * (posts[0] + posts[1]) - np.array([cs * mid[0] - sn * mid[1], sn * mid[0] + cs * mid[1]])
+                    cands.append((pos[0], pos[1], th, 0.05 + 0.05 * rng_m, 0.05 + 0.05 / max(rng_m, 0.5)))
+        if not cands or n == 0:
+            return np.zeros((0, 3))
+        cands = np.array(cands)
+        pick = cands[self._rng.integers(0, len(cands), n)]
+        noise = self._rng.standard_normal((n, 3))
+        out = pick[:, :3].copy()
+        out[:, :2] += noise[:, :2] * pick[:, 3:4]
+        out[:, 2] = _wrap(out[:, 2] + noise[:, 2] * pick[:, 4])
+        return out
+
+    def _resample(self, target: int, inject: float, readings: list) -> None:
+        n_new = int(round(inject * target))
+        n_keep = target - n_new
+        w = self._w
+        cum = np.cumsum(w)
+        cum[-1] = 1.0
+        u = (self._rng.random() + np.arange(n_keep)) / max(n_keep, 1)
+        pick = np.searchsorted(cum, u)
+        kept, lam = self._p[pick], self._lam[pick]
+        if n_new:
+            from_goals = self._goal_poses(readings, n_new // 2)
+            fresh = np.concatenate([from_goals, self._uniform(n_new - len(from_goals))])
+            kept = np.concatenate([kept, fresh])
+            lam = np.concatenate([lam, np.full(n_new, np.nan)])
+        self._p = kept
+        self._lam = lam
+        self._w = np.full(target, 1.0 / target)
+
+    # ---- hypotheses ------------------------------------------------------------------------------------
+
+    def _clusters(self) -> list[list]:
+        """[weight share, mean (3,), covariance (3, 3), share of the weight on ``mean`` rather than on its
+        mirror image] per cluster, heaviest first. On a point-symmetric field a particle near a cluster's
+        mirror image belongs to it (mirrored), with its log-odds negated."""
+        c = self.config
+        p, w, lam = self._p, self._w, self._lam
+        cell = c.cluster_radius
+        nb_th = max(1, int(round(_TWO_PI / c.cluster_heading)))
+        bx = np.floor(p[:, 0] / cell).astype(np.int64)
+        by = np.floor(p[:, 1] / cell).astype(np.int64)
+        bt = np.floor((p[:, 2] + math.pi) / _TWO_PI * nb_th).astype(np.int64) % nb_th
+        bx -= bx.min()
+        by -= by.min()
+        span_y = int(by.max()) + 1
+        key = (bx * span_y + by) * nb_th + bt
+        mirror = _mirror(p) if self._symmetric else None
+        free = np.ones(len(p), dtype=bool)
+        out = []
+        self._members_of = []
+        for _ in range(c.max_hypotheses):
+            if not free.any():
+                break
+            sums = np.bincount(key[free], weights=w[free])
+            seed = free & (key == int(np.argmax(sums)))
+            mean = self._mean(p[seed], w[seed])
+            for _ in range(2):
+                member, flip = self._members(p, mirror, mean, free)
+                if not member.any():
+                    member, flip = seed, np.zeros(len(p), dtype=bool)
+                q = np.where(flip[:, None], mirror, p) if mirror is not None else p
+                mean = self._mean(q[member], w[member])
+            wm = w[member]
+            share = float(wm.sum())
+            if share < c.min_hypothesis_weight:
+                break
+            r = q[member] - mean
+            r[:, 2] = _wrap(r[:, 2])
+            cov = (r * (wm / share)[:, None]).T @ r + np.diag([1e-6, 1e-6, 1e-6])
+            on_mean = 1.0
+            if self._symmetric:
+                lm = np.where(flip, -lam, lam)[member]
+                known_lam = np.isfinite(lm)
+                if known_lam.any():
+                    on_mean = float(np.dot(wm[known_lam], _sigmoid(lm[known_lam])) / wm[known_lam].sum())
+                else:
+                    on_mean = 0.5
+                fill = _logit(on_mean)
+                idx = np.flatnonzero(member)
+                lam[idx[~known_lam]] = np.where(flip[idx[~known_lam]], -fill, fill)
+            out.append([share, mean, cov, on_mean])
+            self._members_of.append((member, flip))
+            free &= ~member
+        if self._symmetric:
+            lam[~np.isfinite(lam)] = 0.0
+        return out
+
+    def _members(self, p: np.ndarray, mirror: np.ndarray | None, mean: np.ndarray,
+                 free: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        c = self.config
+
+        def near(q: np.ndarray) -> np.ndarray:
+            return free & (np.hypot(q[:, 0] - mean[0], q[:, 1] - mean[1]) <= c.cluster_radius) & (
+                np.abs(_wrap(q[:, 2] - mean[2])) <= c.cluster_heading)
+
+        direct = near(p)
+        if mirror is None:
+            return direct, np.zeros(len(p), dtype=bool)
+        flip = near(mirror) & ~direct
+        return direct | flip, flip
+
+    @staticmethod
+    def _mean(p: np.ndarray, w: np.ndarray) -> np.ndarray:
+        s = w.sum()
+        return np.array([np.dot(w, p[:, 0]) / s, np.dot(w, p[:, 1]) / s,
+                         math.atan2(np.dot(w, np.sin(p[:, 2])), np.dot(w, np.cos(p[:, 2])))])
+
+    def _make_belief(self, frame) -> PoseBelief:
+        c = self.config
+        clusters = self._clusters()
+        if not clusters:
+            self._track = None
+            return UNKNOWN_POSE
+        if frame is not None and not self._concentrated and c.pull_clusters:
+            self._pull(clusters, frame)
+        if c.refine and frame is not None:
+            self._refine(clusters, frame)
+        elif frame is None:
+            self._track = None
+        share, _, cov0, _ = clusters[0]
+        self._concentrated = bool(share >= c.known_weight and cov0[0, 0] + cov0[1, 1] <= c.known_position_sigma ** 2
+                                  and cov0[2, 2] <= c.known_heading_sigma ** 2)
+        hyps = []
+        for share, mean, cov, on_mean in clusters:
+            hyps.append((share * on_mean, mean, cov))
+            if self._symmetric:
+                flip = np.diag([-1.0, -1.0, 1.0])
+                hyps.append((share * (1.0 - on_mean), _mirror(mean[None])[0], flip @ cov @ flip))
+        hyps = [h for h in hyps if h[0] >= c.min_hypothesis_weight]
+        if not hyps:
+            return UNKNOWN_POSE
+        hyps.sort(key=lambda t: -t[0])
+        hyps = hyps[: c.max_hypotheses]
+        total = sum(h[0] for h in hyps)
+        out = tuple(PoseHypothesis(float(m[0]), float(m[1]), float(m[2]), cov, s / total) for s, m, cov in hyps)
+        b = out[0]
+        known = (hyps[0][0] >= c.known_weight and b.position_sigma <= c.known_position_sigma
+                 and b.heading_sigma <= c.known_heading_sigma)
+        return PoseBelief(out, known)
+
+    def _pull(self, clusters: list, frame) -> None:
+        """Move each of the heaviest ``pull_clusters`` clusters rigidly onto the pose that fits the frame best
+        near its mean (Gauss-Newton), so that clusters compete at their best fits rather than by the luck of
+        where their few particles fell."""
+        c = self.config
+        pts, cov, readings, _, _ = frame
+        if not len(pts) and not readings:
+            return
+        grow = np.diag([0.1 ** 2, 0.1 ** 2, 0.05 ** 2])
+        for k in range(min(c.pull_clusters, len(clusters))):
+            share, mean, ccov, on_mean = clusters[k]
+            member, flip = self._members_of[k]
+            best, _ = self._update(mean, ccov + grow, pts, cov, readings)
+            d = _wrap(best[2] - mean[2])
+            if abs(d) > 0.3 or math.hypot(best[0] - mean[0], best[1] - mean[1]) > 0.5:
+                continue
+            cs, sn = math.cos(d), math.sin(d)
+            idx = np.flatnonzero(member)
+            q = self._p[idx].copy()
+            f = flip[idx]
+            q[f] = _mirror(q[f])
+            rx, ry = q[:, 0] - mean[0], q[:, 1] - mean[1]
+            q[:, 0] = best[0] + cs * rx - sn * ry
+            q[:, 1] = best[1] + sn * rx + cs * ry
+            q[:, 2] = _wrap(q[:, 2] + d)
+            clusters[k][1] = self._mean(q, self._w[idx])
+            q[f] = _mirror(q[f])
+            self._p[idx] = q
+
+    # ---- refinement (an iterated EKF on the pose) ------------------------------------------------------
+
+    def _refine(self, clusters: list, frame) -> None:
+        """Attach the pose tracker to the cluster it agrees with (or to the best one), update it, and put its
+        pose and covariance in that cluster (mirroring the cluster to the tracker's side if need be)."""
+        c = self.config
+        pts, cov, readings, _, _ = frame
+
+        def agrees(mean: np.ndarray, mu: np.ndarray) -> bool:
+            return (math.hypot(mean[0] - mu[0], mean[1] - mu[1]) <= c.refine_gate
+                    and abs(_wrap(mean[2] - mu[2])) <= c.cluster_heading)
+
+        match = None
+        if self._track is not None:
+            mu = self._track[0]
+            for i, cl in enumerate(clusters):
+                if agrees(cl[1], mu):
+                    match = i
+                    break
+                if self._symmetric and agrees(_mirror(cl[1][None])[0], mu):
+                    flip = np.diag([-1.0, -1.0, 1.0])
+                    cl[1], cl[2], cl[3] = _mirror(cl[1][None])[0], flip @ cl[2] @ flip, 1.0 - cl[3]
+                    match = i
+                    break
+        if match is None:
+            share, mean, ccov, on_mean = clusters[0]
+            if share < 0.3 or math.sqrt(ccov[0, 0] + ccov[1, 1]) > 2 * c.known_position_sigma:
+                self._track = None
+                return
+            if self._symmetric and on_mean < 0.5:
+                flip = np.diag([-1.0, -1.0, 1.0])
+                clusters[0] = [share, _mirror(mean[None])[0], flip @ ccov @ flip, 1.0 - on_mean]
+            self._track = (clusters[0][1].copy(), clusters[0][2].copy())
+            match = 0
+        mu, P = self._update(self._track[0], self._track[1], pts, cov, readings)
+        self._track = (mu, P)
+        clusters[match][1], clusters[match][2] = mu, P
+
+    def _update(self, mu0: np.ndarray, P0: np.ndarray, pts: np.ndarray, cov: np.ndarray,
+                readings: list) -> tuple[np.ndarray, np.ndarray]:
+        c = self.config
+        info0 = np.linalg.inv(P0)
+        mu = mu0.copy()
+        H = info0
+        scale = min(1.0, c.line_effective_points / len(pts)) if len(pts) else 1.0
+        for _ in range(c.refine_iterations):
+            cs, sn = math.cos(mu[2]), math.sin(mu[2])
+            H = info0.copy()
+            g = info0 @ np.array([mu[0] - mu0[0], mu[1] - mu0[1], _wrap(mu[2] - mu0[2])])
+            if len(pts):
+                R = np.array([[cs, -sn], [sn, cs]])
+                q = pts @ R.T + mu[:2]
+                _, near, nrm = _nearest_on_lines(self._prim, q)
+                r = np.einsum("mk,mk->m", nrm, q - near)
+                nr = nrm @ R  # normals in the robot frame
+                var = np.einsum("mi,mij,mj->m", nr, cov, nr) + c.refine_sigma_floor ** 2
+                dq_dth = np.stack([-sn * pts[:, 0] - cs * pts[:, 1], cs * pts[:, 0] - sn * pts[:, 1]], axis=1)
+                J = np.stack([nrm[:, 0], nrm[:, 1], np.einsum("mk,mk->m", nrm, dq_dth)], axis=1)
+                z = np.abs(r) / np.sqrt(var)
+                rw = np.where(z <= c.refine_huber, 1.0, c.refine_huber / np.maximum(z, 1e-12))
+                rw = np.where(z > 4 * c.refine_huber, 0.0, rw)
+                wgt = rw / var * scale
+                H = H + (J * wgt[:, None]).T @ J
+                g = g + J.T @ (wgt * r)
+            for reading_list in readings:
+                best = None
+                for which, xy, pcov in reading_list:
+                    for posts in self._model.posts:
+                        R = np.array([[cs, -sn], [sn, cs]])
+                        res = xy @ R.T + mu[:2] - posts[which]
+                        Sinv = [np.linalg.inv(R @ (pcov[j] + np.eye(2) * c.goal_sigma_floor ** 2) @ R.T)
+                                for j in range(len(which))]
+                        chi = sum(float(res[j] @ Sinv[j] @ res[j]) for j in range(len(which)))
+                        if best is None or chi < best[0]:
+                            best = (chi, which, xy, res, Sinv, R)
+                chi, which, xy, res, Sinv, R = best
+                if chi > 9.0 * len(which):
+                    continue
+                for j in range(len(which)):
+                    dth = np.array([-sn * xy[j, 0] - cs * xy[j, 1], cs * xy[j, 0] - sn * xy[j, 1]])
+                    J = np.array([[1.0, 0.0, dth[0]], [0.0, 1.0, dth[1]]])
+                    H = H + J.T @ Sinv[j] @ J
+                    g = g + J.T @ Sinv[j] @ res[j]
+            step = np.linalg.solve(H, g)
+            mu = mu - step
+            mu[2] = _wrap(mu[2])
+            if abs(step[0]) + abs(step[1]) < 1e-4 and abs(step[2]) < 1e-4:
+                break
+        P = np.linalg.inv(H)
+        return mu, 0.5 * (P + P.T)
+
+
+__all__ = ["LocaliserConfig", "PosePrior", "SelfLocaliser"]
