@@ -1,14 +1,15 @@
 """The observation vector shared by the simulator (all observation modes) and the robot. numpy only.
 
 Layout version ``LAYOUT_VERSION`` (float32, ``OBS_SIZE`` elements): for each slot in ``SLOTS`` the fields
-``SLOT_FIELDS``, then ``PROPRIO_FIELDS``, then ``TASK_FIELDS``. ``index(slot, field)`` gives a position
-(``slot`` ``"proprio"`` or ``"task"`` for the last two groups); ``describe()`` the full table that the
-environment's docstring reproduces.
+``SLOT_FIELDS``, then ``PROPRIO_FIELDS``, then ``TASK_FIELDS``, then ``POSE_FIELDS``. ``index(slot, field)``
+gives a position (``slot`` ``"proprio"``, ``"task"`` or ``"pose"`` for the last three groups); ``describe()``
+the full table that the environment's docstring reproduces.
 
 Versions (``LAYOUT_SIZES``): each one appends to the one before, so an older layout is a prefix of the
 current vector. 1: the slots and the proprioception (35 floats; the shipped learned policies were trained
-on it). 2: adds ``TASK_FIELDS``, the MoveToPoint target (38 floats). ``layout_prefix(obs, version)`` gives
-a model trained on an older version the part it knows.
+on it). 2: adds ``TASK_FIELDS``, the MoveToPoint target (38 floats). 3: adds ``POSE_FIELDS``, the robot's
+own pose from the self-localiser (45 floats). ``layout_prefix(obs, version)`` gives a model trained on an
+older version the part it knows.
 
 Slots: ``ball``; the target goal's ``goal_centre``, ``goal_post_left`` and ``goal_post_right`` (left and
 right as seen facing the goal from the field); ``robot`` (the nearest other robot, e.g. the defender).
@@ -29,7 +30,15 @@ Task (what the robot was told before the trial):
   target_x, target_y the target in the attack frame (m): the field frame turned so that x points at the
                      target goal (the goal of the ``goal_*`` slots), origin at the centre mark. The robot
                      is told field coordinates, not where the target lies relative to itself: getting
-                     there needs a pose estimate (``policies.goal_map``).
+                     there needs a pose estimate (the ``pose`` group).
+Pose (the self-localiser's belief, ``perception.pose_belief.PoseBelief``: its most probable hypothesis):
+  x, y               the robot's position in the attack frame (m), clipped to +-MAX_RANGE
+  cos_heading, sin_heading  of its heading in the attack frame (from the x axis, counter-clockwise)
+  position_sigma     position std (m, sqrt of the trace of the 2x2 covariance), clipped to MAX_SIGMA
+  heading_sigma      heading std (rad), clipped to pi
+  known              1 if the localiser says the pose can be acted on, else 0
+  No hypothesis reads 0, 0, 1, 0, MAX_SIGMA, pi, 0; hypotheses but not known: the best one's values,
+  known 0. ``decode_pose(obs)`` reads the group back (``PoseView``).
 """
 
 from __future__ import annotations
@@ -41,11 +50,13 @@ from typing import Mapping
 import numpy as np
 
 from perception.percept import Percept
+from perception.pose_belief import PoseBelief
 
 SLOTS: tuple[str, ...] = ("ball", "goal_centre", "goal_post_left", "goal_post_right", "robot")
 SLOT_FIELDS: tuple[str, ...] = ("visible", "known", "x", "y", "age", "sigma")
 PROPRIO_FIELDS: tuple[str, ...] = ("odom_vx", "odom_vy", "odom_omega", "ball_sensor", "time_left")
 TASK_FIELDS: tuple[str, ...] = ("target_given", "target_x", "target_y")
+POSE_FIELDS: tuple[str, ...] = ("x", "y", "cos_heading", "sin_heading", "position_sigma", "heading_sigma", "known")
 
 MAX_RANGE = 15.0
 MAX_AGE = 60.0
@@ -55,9 +66,10 @@ MAX_OMEGA = 30.0
 MAX_TIME = 600.0
 
 _TASK_BASE = len(SLOTS) * len(SLOT_FIELDS) + len(PROPRIO_FIELDS)
-OBS_SIZE = _TASK_BASE + len(TASK_FIELDS)
-LAYOUT_VERSION = 2
-LAYOUT_SIZES: dict[int, int] = {1: _TASK_BASE, 2: OBS_SIZE}
+_POSE_BASE = _TASK_BASE + len(TASK_FIELDS)
+OBS_SIZE = _POSE_BASE + len(POSE_FIELDS)
+LAYOUT_VERSION = 3
+LAYOUT_SIZES: dict[int, int] = {1: _TASK_BASE, 2: _POSE_BASE, 3: OBS_SIZE}
 """Length of each layout version's vector (each version a prefix of the next)."""
 
 _SLOT_RANGES = {
@@ -80,6 +92,17 @@ _TASK_RANGES = {
     "target_x": (-MAX_RANGE, MAX_RANGE, "m"),
     "target_y": (-MAX_RANGE, MAX_RANGE, "m"),
 }
+_POSE_RANGES = {
+    "x": (-MAX_RANGE, MAX_RANGE, "m"),
+    "y": (-MAX_RANGE, MAX_RANGE, "m"),
+    "cos_heading": (-1.0, 1.0, ""),
+    "sin_heading": (-1.0, 1.0, ""),
+    "position_sigma": (0.0, MAX_SIGMA, "m"),
+    "heading_sigma": (0.0, math.pi, "rad"),
+    "known": (0.0, 1.0, "flag"),
+}
+UNKNOWN_POSE_VALUES: tuple[float, ...] = (0.0, 0.0, 1.0, 0.0, MAX_SIGMA, math.pi, 0.0)
+"""The pose group of a belief without a hypothesis (``POSE_FIELDS`` order)."""
 
 
 class LayoutError(ValueError):
@@ -118,7 +141,11 @@ def layout_prefix(obs: np.ndarray, version: int) -> np.ndarray:
 
 def index(slot: str, name: str) -> int:
     """Position of ``slot``'s field ``name`` (of a proprioceptive field when ``slot == "proprio"``, of a task
-    field when ``slot == "task"``)."""
+    field when ``slot == "task"``, of a pose field when ``slot == "pose"``)."""
+    if slot == "pose":
+        if name not in POSE_FIELDS:
+            raise KeyError(f"unknown pose field {name!r}; choose from {POSE_FIELDS}")
+        return _POSE_BASE + POSE_FIELDS.index(name)
     if slot == "task":
         if name not in TASK_FIELDS:
             raise KeyError(f"unknown task field {name!r}; choose from {TASK_FIELDS}")
@@ -153,6 +180,9 @@ def describe() -> list[tuple[int, str, str, float, float]]:
     for name in TASK_FIELDS:
         lo, hi, unit = _TASK_RANGES[name]
         rows.append((index("task", name), name, unit, lo, hi))
+    for name in POSE_FIELDS:
+        lo, hi, unit = _POSE_RANGES[name]
+        rows.append((index("pose", name), f"pose.{name}", unit, lo, hi))
     return rows
 
 
@@ -169,13 +199,34 @@ class Proprioception:
     target: tuple[float, float] | None = None
 
 
-def encode(percepts: Mapping[str, Percept | None], proprio: Proprioception) -> np.ndarray:
-    """Build the observation vector from one percept (or None) per slot and the proprioception.
+def pose_values(belief: PoseBelief | None) -> tuple[float, ...]:
+    """The pose group (``POSE_FIELDS`` order, clipped) of ``belief``; None or no hypothesis:
+    ``UNKNOWN_POSE_VALUES``."""
+    best = None if belief is None else belief.best
+    if best is None:
+        return UNKNOWN_POSE_VALUES
+    return (
+        min(max(best.x, -MAX_RANGE), MAX_RANGE),
+        min(max(best.y, -MAX_RANGE), MAX_RANGE),
+        math.cos(best.theta),
+        math.sin(best.theta),
+        min(best.position_sigma, MAX_SIGMA),
+        min(best.heading_sigma, math.pi),
+        1.0 if belief.known else 0.0,
+    )
+
+
+def encode(percepts: Mapping[str, Percept | None], proprio: Proprioception,
+           belief: PoseBelief | None = None) -> np.ndarray:
+    """Build the observation vector from one percept (or None) per slot, the proprioception and the
+    self-localiser's pose ``belief`` (None: no localiser, the pose group reads unknown).
 
     Unknown slot names raise ``KeyError``; missing slots count as never seen; a NaN age or covariance or
     a NaN in the proprioception raises ``ValueError`` naming the field (infinities are clipped like any
     other out-of-range value). Returns a fresh array.
     """
+    if belief is not None and not isinstance(belief, PoseBelief):
+        raise ValueError(f"the pose belief must be a PoseBelief or None, got {type(belief).__name__}")
     for name in percepts:
         if name not in SLOTS:
             raise KeyError(f"unknown observation slot {name!r}; choose from {SLOTS}")
@@ -213,6 +264,7 @@ def encode(percepts: Mapping[str, Percept | None], proprio: Proprioception) -> n
         obs[_TASK_BASE] = 1.0
         obs[_TASK_BASE + 1] = min(max(float(tx), -MAX_RANGE), MAX_RANGE)
         obs[_TASK_BASE + 2] = min(max(float(ty), -MAX_RANGE), MAX_RANGE)
+    obs[_POSE_BASE:] = pose_values(belief)
     return obs
 
 
@@ -250,3 +302,28 @@ def decode(obs: np.ndarray) -> tuple[dict[str, SlotView], Proprioception]:
     t = obs[_TASK_BASE:]
     target = (float(t[1]), float(t[2])) if t[0] > 0.5 else None
     return slots, Proprioception(float(p[0]), float(p[1]), float(p[2]), bool(p[3] > 0.5), float(p[4]), target)
+
+
+@dataclass(frozen=True)
+class PoseView:
+    """The pose group read back: position (m) and heading (rad, from cos/sin) in the attack frame, their
+    stds and ``known``."""
+
+    x: float
+    y: float
+    theta: float
+    position_sigma: float
+    heading_sigma: float
+    known: bool
+
+
+def decode_pose(obs: np.ndarray) -> PoseView:
+    """The pose group of a current-layout observation (see the module docstring)."""
+    obs = np.asarray(obs, dtype=np.float64)
+    if obs.shape != (OBS_SIZE,):
+        raise ValueError(f"observation must have shape ({OBS_SIZE},), got {obs.shape}")
+    v = obs[_POSE_BASE:]
+    if not np.all(np.isfinite(v)):
+        raise ValueError("observation's pose group contains non-finite values")
+    return PoseView(float(v[0]), float(v[1]), math.atan2(float(v[3]), float(v[2])), float(v[4]), float(v[5]),
+                    bool(v[6] > 0.5))

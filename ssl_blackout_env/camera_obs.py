@@ -3,17 +3,20 @@
 Each observation is the ego robot's view rendered by :class:`~ssl_blackout_env.onboard.OnboardRenderer`
 from the true scene, with the env's camera (``env.camera``) scaled to ``resolution``. With
 ``include_proprio`` the observation is a ``Dict`` holding the frame and the part of the state observation
-after its slots: the proprioception and the task fields (same order, units and bounds as the last eight
-entries of ``perception.observation``).
+after its slots: the proprioception, the task fields and the pose group (same order, units and bounds as
+the last fifteen entries of ``perception.observation``; the pose comes from the state mode's source,
+``ssl_blackout_env.obs_modes.PoseSource``: the self-localiser on the ideal sensor's landmarks, or the oracle).
 
 =========  ====================================  ==========================================================
 key        space                                 meaning
 =========  ====================================  ==========================================================
 image      ``Box(0, 255, (H, W, 3), uint8)``     onboard frame, RGB by default (``channel_order="bgr"``
                                                  gives OpenCV's order, as a real camera's frames come)
-proprio    ``Box((8,), float32)``                odom_vx, odom_vy (m/s, robot frame), odom_omega (rad/s),
+proprio    ``Box((15,), float32)``               odom_vx, odom_vy (m/s, robot frame), odom_omega (rad/s),
                                                  ball_sensor (0/1), time_left (s), target_given (0/1),
-                                                 target_x, target_y (m, attack frame)
+                                                 target_x, target_y (m, attack frame), pose x, y (m),
+                                                 cos/sin heading, position_sigma (m), heading_sigma (rad),
+                                                 known (0/1) (attack frame)
 =========  ====================================  ==========================================================
 
 Without ``include_proprio`` the observation is the ``image`` Box alone.
@@ -22,7 +25,8 @@ Options (``obs_options`` of the env), validated by :class:`CameraObsConfig`: ``r
 in pixels, default (160, 120); ``randomize`` (domain randomisation drawn from ``env.np_random``, default
 False); ``include_proprio`` (default False); ``supersample`` (render at k times the resolution and
 area-average; default 2, so thin far lines stay visible at 160x120 instead of flickering);
-``channel_order`` (``"rgb"`` or ``"bgr"``); ``render_config`` (a ``RenderConfig`` for the look; its
+``channel_order`` (``"rgb"`` or ``"bgr"``); ``pose`` (``"localiser"``, the default, or ``"truth"``, the
+oracle for ablations; see ``ssl_blackout_env.obs_modes.POSE_SOURCES``); ``render_config`` (a ``RenderConfig`` for the look; its
 ``randomization`` is replaced according to ``randomize``, its ``supersample`` by ``supersample``).
 """
 
@@ -34,9 +38,10 @@ import numpy as np
 from gymnasium import spaces
 
 from perception import observation as layout
+from ssl_blackout_env.obs_modes import POSE_SOURCES, PoseSource
 from ssl_blackout_env.onboard import DomainRandomization, OnboardRenderer, RenderConfig
 
-_N_PROPRIO = len(layout.PROPRIO_FIELDS) + len(layout.TASK_FIELDS)
+_N_PROPRIO = len(layout.PROPRIO_FIELDS) + len(layout.TASK_FIELDS) + len(layout.POSE_FIELDS)
 
 
 @dataclass(frozen=True)
@@ -48,6 +53,7 @@ class CameraObsConfig:
     include_proprio: bool = False
     supersample: int = 2
     channel_order: str = "rgb"
+    pose: str = "localiser"
     render_config: RenderConfig | None = None
 
     def __post_init__(self) -> None:
@@ -66,6 +72,8 @@ class CameraObsConfig:
             raise ValueError(f"camera obs supersample must be an integer in [1, 8], got {self.supersample!r}")
         if self.channel_order not in ("rgb", "bgr"):
             raise ValueError(f"camera obs channel_order must be 'rgb' or 'bgr', got {self.channel_order!r}")
+        if self.pose not in POSE_SOURCES:
+            raise ValueError(f"camera obs pose must be one of {POSE_SOURCES}, got {self.pose!r}")
         if self.render_config is not None and not isinstance(self.render_config, RenderConfig):
             raise ValueError(f"camera obs render_config must be a RenderConfig, got {type(self.render_config).__name__}")
 
@@ -95,22 +103,37 @@ class CameraObservation:
         else:
             self._space = image
         self.last_boxes: list = []
+        self.pose = PoseSource(env, cfg.pose)
+        self._pose_step = -1
+
+    @property
+    def belief(self):
+        return self.pose.belief
+
+    @property
+    def localiser(self):
+        return self.pose.localiser
 
     def space(self) -> spaces.Space:
         return self._space
 
     def reset(self) -> None:
         self.last_boxes = []
+        self.pose.reset()
+        self._pose_step = self.env.unwrapped.step_count
 
     def observe(self):
         env = self.env.unwrapped
+        if env.step_count != self._pose_step:
+            self._pose_step = env.step_count
+            self.pose.update()
         rng = env.np_random if self.config.randomize else None
         frame, self.last_boxes = self.renderer.render(env.scene(), rng)
         if self.config.channel_order == "rgb":
             frame = np.ascontiguousarray(frame[..., ::-1])
         if not self.config.include_proprio:
             return frame
-        proprio = layout.encode({}, env.proprioception())[-_N_PROPRIO:].copy()
+        proprio = layout.encode({}, env.proprioception(), self.pose.belief)[-_N_PROPRIO:].copy()
         return {"image": frame, "proprio": proprio}
 
 

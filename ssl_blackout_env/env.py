@@ -303,6 +303,15 @@ class SSLBlackoutEnv(gym.Env):
             target=None if self.start is None or self.start.target is None else np.array(self.start.target),
         )
 
+    def true_pose_attack(self) -> tuple[float, float, float]:
+        """The robot's true pose (x, y in m, heading in rad in (-pi, pi]) in the attack frame: the field frame
+        turned so that x points at the target goal (target side -1: turned 180 degrees), as the observation's
+        target and pose group are given. For evaluation and the ``pose="truth"`` oracle only."""
+        w = self.world
+        side = self.task.target_side
+        theta = w.robot_theta if side > 0 else w.robot_theta + math.pi
+        return side * w.robot_x, side * w.robot_y, math.atan2(math.sin(theta), math.cos(theta))
+
     def proprioception(self) -> Proprioception:
         """Odometry velocity (robot frame, noisy), break-beam, time left, the target (attack frame) or None."""
         vx, vy, om, sensor, left = self.proprio_floats
@@ -384,10 +393,23 @@ def _observation_table() -> str:
         "target_x": "target x (attack frame: x to the target goal)",
         "target_y": "target y (attack frame)",
     }
+    pose = {
+        "x": "own x (attack frame)",
+        "y": "own y (attack frame)",
+        "cos_heading": "cos of own heading (attack frame)",
+        "sin_heading": "sin of own heading (attack frame)",
+        "position_sigma": "own position std",
+        "heading_sigma": "own heading std",
+        "known": "the localiser trusts the pose (flag)",
+    }
     items = []
     for idx, name, unit, lo, hi in layout.describe():
         slot, _, field = name.partition(".")
-        items.append((idx, f"{slot} {meanings[field]}" if field else proprio.get(name, name), unit, lo, hi))
+        if slot == "pose":
+            text = pose[field]
+        else:
+            text = f"{slot} {meanings[field]}" if field else proprio.get(name, name)
+        items.append((idx, text, unit, lo, hi))
     w = max(len(t) for _, t, *_ in items)
     rows = [f"    | index | {'element':<{w}} | unit  |     low |    high |",
             f"    |-------|-{'-' * w}-|-------|---------|---------|"]
@@ -414,17 +436,22 @@ _DOC = """
     ``max_acceleration`` (3 m/s^2 by default).
 
     ## Observation Space
-    Mode ``"state"`` (default): ``Box((38,), float32)``, observation layout version 2, egocentric, only
+    Mode ``"state"`` (default): ``Box((45,), float32)``, observation layout version 3, egocentric, only
     what the onboard camera could know and what the robot is told (``perception.observation``; the robot
     builds the same vector from real percepts and its config). Each slot is
     visible when its point is inside the camera image, within 3.5 m and not hidden behind a robot; out of
     view it keeps the last estimate carried along by the (noisy) odometry, with its age and uncertainty.
     Slots: the ball, the target goal's centre and posts (left/right as seen facing the goal), the nearest
     other robot. Positions are relative to the robot: x forward, y left. Unknown slots read x = y = 0,
-    age = 60, sigma = 5. The last three elements are the task's: MoveToPoint's target in the attack frame
-    (the field frame turned so that x points at the target goal), 0 without a target; a model trained on
-    layout 1 (the first 35 elements) gets that prefix (``policies.onnx_policy``). Modes ``"camera"`` and
-    ``"perception"`` come from their own modules.
+    age = 60, sigma = 5. Then three task elements: MoveToPoint's target in the attack frame (the field
+    frame turned so that x points at the target goal), 0 without a target. The last seven are the robot's
+    own pose in the attack frame from the self-localiser (``ssl_blackout_env.obs_modes.make_localiser``;
+    none yet in this version, so they read unknown): its most probable hypothesis, the stds, and ``known``;
+    no hypothesis reads x = y = 0, heading 0, sigma 5 m and pi, known 0. Option
+    ``obs_options={"pose": "truth"}`` puts the true pose there instead (known, sigma 1 cm / 0.5 deg): an
+    oracle for ablations, not what the rules allow. A model trained on layout 1 or 2 (the first 35 or 38
+    elements) gets that prefix (``policies.onnx_policy``). Modes ``"camera"`` and ``"perception"`` come from
+    their own modules.
 
 {table}
 

@@ -15,6 +15,7 @@ from gymnasium import spaces
 
 from perception import observation as layout
 from perception.memory import MemoryConfig, OdometryMemory
+from perception.pose_belief import UNKNOWN_POSE, PoseBelief, PoseHypothesis
 
 OBS_MODES: dict[str, str] = {
     "state": "ssl_blackout_env.obs_modes:StateObservation",
@@ -49,6 +50,59 @@ def observation_box() -> spaces.Box:
 _N_FIELDS = len(layout.SLOT_FIELDS)
 _UNKNOWN = [0.0, 0.0, 0.0, 0.0, layout.MAX_AGE, layout.MAX_SIGMA]
 
+POSE_SOURCES: tuple[str, ...] = ("localiser", "truth")
+"""Where the state (and camera) mode's pose group comes from: ``"localiser"`` (the default, what the rules
+allow: the self-localiser on the ideal sensor's landmarks and the noisy odometry) or ``"truth"`` (an oracle
+for ablations: the simulator's true pose, known, with ``TRUTH_SIGMA``; never a benchmark default)."""
+TRUTH_SIGMA: tuple[float, float] = (0.01, math.radians(0.5))
+"""Position (m) and heading (rad) std that the ``"truth"`` oracle reports."""
+
+
+def make_localiser(env):
+    """The self-localiser of the state, camera and perception modes for ``env`` (None: none, the pose group
+    reads unknown -- until ``perception.self_localiser`` is there)."""
+    return None
+
+
+def truth_belief(env) -> PoseBelief:
+    """The oracle belief: ``env.true_pose_attack()``, known, with the stds ``TRUTH_SIGMA``."""
+    x, y, theta = env.true_pose_attack()
+    sp, sh = TRUTH_SIGMA
+    cov = np.diag([sp * sp / 2.0, sp * sp / 2.0, sh * sh])
+    return PoseBelief((PoseHypothesis(x, y, theta, cov),), known=True)
+
+
+class PoseSource:
+    """The pose belief of the state and camera modes, updated once per env step (see ``POSE_SOURCES``).
+
+    ``belief`` is the latest ``PoseBelief``; ``localiser`` the self-localiser (None for the oracle), for
+    drawing."""
+
+    def __init__(self, env, pose: str = "localiser") -> None:
+        if pose not in POSE_SOURCES:
+            raise ValueError(f"pose must be one of {POSE_SOURCES}, got {pose!r}")
+        self.mode = pose
+        self._env = env.unwrapped
+        self.localiser = make_localiser(self._env) if pose == "localiser" else None
+        self.belief: PoseBelief = UNKNOWN_POSE
+        self._values: tuple[float, ...] = layout.UNKNOWN_POSE_VALUES
+
+    def reset(self) -> None:
+        self.update(first=True)
+
+    def update(self, first: bool = False) -> None:
+        """Advance by the env's latest step (``first``: the frame after reset, no odometry)."""
+        if self.mode == "truth":
+            self.belief = truth_belief(self._env)
+        elif self.localiser is None:
+            self.belief = UNKNOWN_POSE
+        self._values = layout.pose_values(self.belief)
+
+    @property
+    def values(self) -> tuple[float, ...]:
+        """The observation's pose group of ``belief`` (``perception.observation.pose_values``)."""
+        return self._values
+
 
 class StateObservation:
     """Ideal sensor -> odometry memory -> observation vector (``perception.observation.encode``).
@@ -58,10 +112,14 @@ class StateObservation:
     does. The default implementation is a float-only copy of ``OdometryMemory.update`` + ``encode`` for
     speed; ``reference=True`` runs those functions themselves (a test checks both agree).
 
-    Options: ``memory`` (a ``MemoryConfig``), ``reference`` (bool).
+    The pose group comes from a ``PoseSource`` (``.belief``, ``.localiser``).
+
+    Options: ``memory`` (a ``MemoryConfig``), ``reference`` (bool), ``pose`` (``POSE_SOURCES``: default
+    ``"localiser"``; ``"truth"`` is an oracle for ablations).
     """
 
-    def __init__(self, env, memory: MemoryConfig | None = None, reference: bool = False) -> None:
+    def __init__(self, env, memory: MemoryConfig | None = None, reference: bool = False,
+                 pose: str = "localiser") -> None:
         if memory is not None and not isinstance(memory, MemoryConfig):
             raise ValueError(f"StateObservation memory must be a MemoryConfig, got {type(memory).__name__}")
         self.env = env
@@ -73,6 +131,15 @@ class StateObservation:
         self._ref = OdometryMemory(self.config)
         self._mem: dict[str, tuple[float, float, float, float, float, float, bool]] = {}
         self._updated_at = -1
+        self.pose = PoseSource(env, pose)
+
+    @property
+    def belief(self) -> PoseBelief:
+        return self.pose.belief
+
+    @property
+    def localiser(self):
+        return self.pose.localiser
 
     def space(self) -> spaces.Box:
         return self._space
@@ -88,6 +155,7 @@ class StateObservation:
         if env.step_count == self._updated_at:
             return
         self._updated_at = env.step_count
+        self.pose.update(first)
         if self.reference:
             from perception.memory import OdometryDelta
 
@@ -130,7 +198,7 @@ class StateObservation:
         self._update()
         env = self._env
         if self.reference:
-            return layout.encode(self._items, env.proprioception())
+            return layout.encode(self._items, env.proprioception(), self.pose.belief)
         values: list[float] = []
         for slot in layout.SLOTS:
             item = self._mem.get(slot)
@@ -145,6 +213,7 @@ class StateObservation:
         values += (vx, vy, om, 1.0 if sensor else 0.0, left)
         target = env.target_obs
         values += (0.0, 0.0, 0.0) if target is None else (1.0, target[0], target[1])
+        values += self.pose.values
         obs = np.array(values, dtype=np.float32)
         # encode's clipping limits are the space's bounds (exact in float32, so clipping after the cast is the same).
         np.maximum(obs, self._low, out=obs)
@@ -152,4 +221,5 @@ class StateObservation:
         return obs
 
 
-__all__ = ["OBS_MODES", "load_obs_mode", "observation_box", "StateObservation"]
+__all__ = ["OBS_MODES", "POSE_SOURCES", "PoseSource", "TRUTH_SIGMA", "load_obs_mode", "observation_box",
+           "StateObservation", "make_localiser", "truth_belief"]

@@ -4,10 +4,10 @@ Each control step the onboard camera's frame is rendered from the true scene (``
 optional domain randomisation drawn from the env's ``np_random``), and the same ``PerceptionPipeline`` that
 runs on the robot turns it into percepts: the ONNX detector, the impossible-detection filters, ground
 localisation and the tracker, fed with the env's *noisy* odometry of the step (``env.last_odometry``). The
-observation is ``perception.observation.encode(tracker output, env.proprioception())`` -- the same 38-float
-layout as the state mode. Pipeline and encoder are ``perception.onboard_step.OnboardStep``, the step the robot
-program runs (``hardware.runner``); it also sets the rule of the first frame after a reset (no odometry,
-``dt = 0``).
+observation is ``perception.observation.encode(tracker output, env.proprioception(), pose belief)`` -- the
+same layout as the state mode. Pipeline, self-localiser and encoder are ``perception.onboard_step.OnboardStep``,
+the step the robot program runs (``hardware.runner``); it also sets the rule of the first frame after a reset
+(no odometry, ``dt = 0``). ``belief`` is the latest pose belief (``OnboardStep.belief``).
 
 Options (``gymnasium.make(..., obs_mode="perception", obs_options={...})`` or however the env passes them):
 
@@ -46,6 +46,7 @@ from perception import observation
 from perception.onboard_step import OnboardStep
 from perception.pipeline import PerceptionPipeline, PipelineConfig, PipelineOutput, tracker_config_for_field
 from perception.tracker import Tracker, TrackerConfig
+from ssl_blackout_env.obs_modes import make_localiser
 
 GROUND_TRUTH = "ground_truth"
 _DETECTORS: dict[tuple[str, int | None], Any] = {}
@@ -158,13 +159,22 @@ class PerceptionObservation:
         cfg = pipeline_config or PipelineConfig(field=env.field, ball=env.ball_spec, robot=env.robot_spec)
         tcfg = tracker_config or tracker_config_for_field(env.field, tracker_config_for(env.noise))
         self.onboard = OnboardStep(
-            PerceptionPipeline(camera, detector, GroundLocalizer(camera, regression=reg), Tracker(tcfg), config=cfg))
+            PerceptionPipeline(camera, detector, GroundLocalizer(camera, regression=reg), Tracker(tcfg), config=cfg),
+            localiser=make_localiser(env))
         self.last_output: PipelineOutput | None = None
         self.last_frame: np.ndarray | None = None
 
     @property
     def pipeline(self) -> PerceptionPipeline:
         return self.onboard.pipeline
+
+    @property
+    def belief(self):
+        return self.onboard.belief
+
+    @property
+    def localiser(self):
+        return self.onboard.localiser
 
     def __getstate__(self) -> dict:
         # An onnxruntime session cannot be pickled; the unpickled copy loads the model again.

@@ -30,12 +30,20 @@ def test_shapes_and_spaces():
     obs, _ = env.reset(seed=3)
     assert isinstance(env.observation_space, gym.spaces.Dict)
     assert obs["image"].shape == (96, 128, 3) and obs["image"].dtype == np.uint8
-    assert obs["proprio"].shape == (8,) and obs["proprio"].dtype == np.float32
+    assert obs["proprio"].shape == (15,) and obs["proprio"].dtype == np.float32
     assert env.observation_space.contains(obs)
     obs2, *_ = env.step(env.action_space.sample())
     assert env.observation_space.contains(obs2)
     assert obs2["image"] is not obs["image"]
     assert obs["proprio"][4] == pytest.approx(env.unwrapped.trial_time)  # time_left at the start
+    # The pose group ends it; the truth oracle fills it with the attack-frame pose.
+    truth = _make(resolution=(32, 24), include_proprio=True, pose="truth")
+    obs, _ = truth.reset(seed=3)
+    x, y, theta = truth.unwrapped.true_pose_attack()
+    np.testing.assert_allclose(obs["proprio"][-7:-3], [x, y, np.cos(theta), np.sin(theta)], atol=1e-6)
+    assert obs["proprio"][-1] == 1.0
+    with pytest.raises(ValueError, match="pose must be one of"):
+        _make(pose="oracle")
     plain = _make()
     img, _ = plain.reset(seed=3)
     assert plain.observation_space.shape == (120, 160, 3) and img.shape == (120, 160, 3)

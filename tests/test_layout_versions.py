@@ -1,5 +1,6 @@
-"""Observation layout versions: models trained on layout 1 (35 floats, the shipped ones) get the prefix of
-the current vector; any other mismatch is refused with one line naming both layouts."""
+"""Observation layout versions: models trained on layout 1 (35 floats, the shipped ones) or 2 (38 floats) get
+the prefix of the current vector (layout 3, 45 floats); any other mismatch is refused with one line naming
+both layouts."""
 
 from __future__ import annotations
 
@@ -53,15 +54,23 @@ def test_a_layout_1_policy_sees_the_first_35_floats(tmp_path, meta, dynamic):
     np.testing.assert_allclose(policy(obs), np.clip(obs[:35] @ w, -1, 1), atol=1e-6)
     batch = np.stack([observation(1), observation(2)])
     np.testing.assert_allclose(policy.act_batch(batch), np.clip(batch[:, :35] @ w, -1, 1), atol=1e-6)
-    w2 = linear_model(tmp_path / "new.onnx", 38, {"obs_layout": 2})
-    np.testing.assert_allclose(OnnxPolicy(tmp_path / "new.onnx")(obs), np.clip(obs @ w2, -1, 1), atol=1e-6)
+    w2 = linear_model(tmp_path / "two.onnx", 38, {"obs_layout": 2})
+    two = OnnxPolicy(tmp_path / "two.onnx")
+    assert two.obs_layout == 2
+    np.testing.assert_allclose(two(obs), np.clip(obs[:38] @ w2, -1, 1), atol=1e-6)
+    assert OnnxPolicy(tmp_path / "old.onnx").obs_layout == 1
+    linear_model(tmp_path / "two_plain.onnx", 38)  # no metadata: the version of its width
+    assert OnnxPolicy(tmp_path / "two_plain.onnx").obs_layout == 2
+    w3 = linear_model(tmp_path / "new.onnx", 45, {"obs_layout": 3})
+    np.testing.assert_allclose(OnnxPolicy(tmp_path / "new.onnx")(obs), np.clip(obs @ w3, -1, 1), atol=1e-6)
 
 
 @pytest.mark.parametrize("n_in, meta, match", [
-    (35, {"obs_layout": 2}, r"layout 2 \(38 floats\) but takes 35 floats; this version's layout is 2 \(38 floats\)"),
-    (38, {"obs_layout": 7}, r"layout 7, which this version does not know; this version's layout is 2"),
-    (36, {}, r"36-float observations, which is no observation layout .*1: 35, 2: 38"),
-    (38, {"obs_size": 35}, r"obs_size 35 but takes 38"),
+    (35, {"obs_layout": 3}, r"layout 3 \(45 floats\) but takes 35 floats; this version's layout is 3 \(45 floats\)"),
+    (45, {"obs_layout": 2}, r"layout 2 \(38 floats\) but takes 45 floats; this version's layout is 3 \(45 floats\)"),
+    (45, {"obs_layout": 7}, r"layout 7, which this version does not know; this version's layout is 3"),
+    (36, {}, r"36-float observations, which is no observation layout .*1: 35, 2: 38, 3: 45"),
+    (45, {"obs_size": 35}, r"obs_size 35 but takes 45"),
 ])
 def test_other_mismatches_are_refused_in_one_line(tmp_path, n_in, meta, match):
     linear_model(tmp_path / "m.onnx", n_in, meta)
@@ -84,8 +93,8 @@ def test_shipped_models_are_layout_1_and_get_the_prefix(path):
         base = twin.scripted(obs)
         features = residual_features(obs, base, twin.scripted.snapshot, twin.field, twin.gated, layout=1)
         current = residual_features(obs, base, twin.scripted.snapshot, twin.field, twin.gated)
-        # Layout 1's features are the current ones without the three task floats after the observation.
-        np.testing.assert_array_equal(features, np.delete(current, range(35, 38)))
+        # Layout 1's features are the current ones without the task and pose floats after the observation.
+        np.testing.assert_array_equal(features, np.delete(current, range(35, 45)))
         delta = np.clip(session.run(None, {session.get_inputs()[0].name: features[None]})[0][0], -1, 1)
         assert delta.shape == ((4,) if twin.gated else (3,))
         np.testing.assert_allclose(action, residual_action(twin.scripted, base, delta, twin.scale), atol=1e-6)

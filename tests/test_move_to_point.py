@@ -111,7 +111,7 @@ def test_other_tasks_have_no_target_and_camera_mode_carries_it():
     cam = gym.make("SSLBlackout/MoveToPoint-v0", obs_mode="camera",
                    obs_options={"include_proprio": True, "resolution": (32, 24)})
     obs, _ = cam.reset(seed=0, options={"start": start(side=-1)})
-    assert list(obs["proprio"][-3:]) == pytest.approx([1.0, -1.0, 0.5])
+    assert list(obs["proprio"][5:8]) == pytest.approx([1.0, -1.0, 0.5])
 
 
 def test_perception_mode_carries_the_target():

@@ -6,6 +6,7 @@ import pytest
 from perception import observation as ob
 from perception.memory import MemoryConfig, OdometryDelta, OdometryMemory
 from perception.percept import Percept
+from perception.pose_belief import UNKNOWN_POSE, PoseBelief, PoseHypothesis
 
 
 def test_layout_indices_are_unique_and_complete():
@@ -16,7 +17,10 @@ def test_layout_indices_are_unique_and_complete():
     assert low.shape == high.shape == (ob.OBS_SIZE,) and np.all(low < high)
     assert ob.index("ball", "visible") == 0
     assert ob.index("proprio", "time_left") == ob.LAYOUT_SIZES[1] - 1
-    assert ob.index("task", "target_y") == ob.OBS_SIZE - 1
+    assert ob.index("task", "target_y") == ob.LAYOUT_SIZES[2] - 1
+    assert ob.index("pose", "x") == ob.LAYOUT_SIZES[2] and ob.index("pose", "known") == ob.OBS_SIZE - 1
+    with pytest.raises(KeyError, match="pose field"):
+        ob.index("pose", "z")
     with pytest.raises(KeyError):
         ob.index("ball", "colour")
     with pytest.raises(KeyError):
@@ -43,29 +47,77 @@ def test_encode_decode_round_trip_and_bounds():
 
 
 def test_layout_versions_are_prefixes_and_the_target_round_trips():
-    # Version 1 (35 floats, what the shipped learned policies know) is the start of version 2.
-    assert ob.LAYOUT_SIZES == {1: 35, 2: 38} and ob.LAYOUT_VERSION == 2 and ob.OBS_SIZE == 38
+    # Version 1 (35 floats, what the shipped learned policies know) is the start of version 2, and 2 of 3.
+    assert ob.LAYOUT_SIZES == {1: 35, 2: 38, 3: 45} and ob.LAYOUT_VERSION == 3 and ob.OBS_SIZE == 45
     percepts = {"ball": Percept(1.2, -0.3, np.eye(2) * 0.01)}
     plain = ob.encode(percepts, ob.Proprioception(0.5, -0.1, 1.0, True, 42.0))
     told = ob.encode(percepts, ob.Proprioception(0.5, -0.1, 1.0, True, 42.0, target=(2.0, -1.25)))
     assert np.array_equal(plain[:35], told[:35])
-    assert list(plain[35:]) == [0.0, 0.0, 0.0] and list(told[35:]) == [1.0, 2.0, -1.25]
+    assert list(plain[35:38]) == [0.0, 0.0, 0.0] and list(told[35:38]) == [1.0, 2.0, -1.25]
+    assert np.array_equal(plain[38:], told[38:])
     assert ob.decode(plain)[1].target is None and ob.decode(told)[1].target == (2.0, -1.25)
     assert np.array_equal(ob.layout_prefix(told, 1), told[:35]) and ob.layout_prefix(told, 2) is not None
     assert ob.layout_prefix(np.stack([told, plain]), 1).shape == (2, 35)
-    assert ob.layout_version_of(35) == 1 and ob.layout_version_of(38) == 2 and ob.layout_version_of(36) is None
+    assert np.array_equal(ob.layout_prefix(told, 2), told[:38]) and ob.layout_prefix(told, 3).shape == (45,)
+    assert ob.layout_version_of(35) == 1 and ob.layout_version_of(38) == 2 and ob.layout_version_of(45) == 3
+    assert ob.layout_version_of(36) is None
     with pytest.raises(ValueError, match="finite"):
         ob.encode({}, ob.Proprioception(target=(float("nan"), 0.0)))
 
 
 def test_check_layout_names_both_layouts():
-    assert ob.check_layout(1, 35) == 1 and ob.check_layout(2) == 2
-    with pytest.raises(ob.LayoutError, match=r"layout 3.*this version's layout is 2 \(38 floats\)"):
-        ob.check_layout(3)
-    with pytest.raises(ob.LayoutError, match=r"layout 1 \(35 floats\) but takes 38 floats.*layout is 2"):
-        ob.check_layout(1, 38)
-    with pytest.raises(ValueError, match="38 elements"):
-        ob.layout_prefix(np.zeros(35), 1)
+    assert ob.check_layout(1, 35) == 1 and ob.check_layout(2, 38) == 2 and ob.check_layout(3) == 3
+    with pytest.raises(ob.LayoutError, match=r"layout 4.*this version's layout is 3 \(45 floats\)"):
+        ob.check_layout(4)
+    with pytest.raises(ob.LayoutError, match=r"layout 2 \(38 floats\) but takes 45 floats.*layout is 3"):
+        ob.check_layout(2, 45)
+    with pytest.raises(ValueError, match="45 elements"):
+        ob.layout_prefix(np.zeros(38), 1)
+
+
+def _belief(x, y, theta, sx=0.1, sy=0.2, sth=0.05, known=True, second=None):
+    hyps = [PoseHypothesis(x, y, theta, np.diag([sx * sx, sy * sy, sth * sth]), 1.0 if second is None else 0.7)]
+    if second is not None:
+        hyps.append(PoseHypothesis(*second, np.eye(3) * 0.01, 0.3))
+    return PoseBelief(tuple(hyps), known=known)
+
+
+def test_layout_3_pose_round_trip():
+    proprio = ob.Proprioception(0.5, -0.1, 1.0, True, 42.0, target=(2.0, -1.25))
+    percepts = {"ball": Percept(1.2, -0.3, np.eye(2) * 0.01)}
+    without = ob.encode(percepts, proprio)
+    obs = ob.encode(percepts, proprio, _belief(-2.5, 1.5, 2.0, second=(2.5, -1.5, 2.0 - math.pi)))
+    # The pose group changes nothing before it, and the best hypothesis is what it carries.
+    assert np.array_equal(obs[:38], without[:38])
+    assert ob.decode(obs)[1] == ob.decode(without)[1]
+    view = ob.decode_pose(obs)
+    assert view.known and math.isclose(view.x, -2.5, rel_tol=1e-6) and math.isclose(view.y, 1.5, rel_tol=1e-6)
+    assert math.isclose(view.theta, 2.0, abs_tol=1e-6)
+    assert math.isclose(view.position_sigma, math.sqrt(0.01 + 0.04), rel_tol=1e-6)
+    assert math.isclose(view.heading_sigma, 0.05, rel_tol=1e-5)
+    assert obs[ob.index("pose", "cos_heading")] == pytest.approx(math.cos(2.0))
+    assert obs[ob.index("pose", "sin_heading")] == pytest.approx(math.sin(2.0))
+    # Hypotheses but not known: the values, known 0.
+    unsure = ob.decode_pose(ob.encode({}, proprio, _belief(1.0, 0.5, -3.0, known=False)))
+    assert not unsure.known and math.isclose(unsure.x, 1.0) and math.isclose(unsure.theta, -3.0, abs_tol=1e-6)
+
+
+def test_layout_3_unknown_and_clipped_pose():
+    expected = [0.0, 0.0, 1.0, 0.0, ob.MAX_SIGMA, np.float32(math.pi), 0.0]
+    for belief in (None, UNKNOWN_POSE):
+        assert list(ob.encode({}, ob.Proprioception(), belief)[38:]) == expected
+    view = ob.decode_pose(ob.encode({}, ob.Proprioception()))
+    assert not view.known and view.position_sigma == ob.MAX_SIGMA and view.theta == 0.0
+    far = ob.encode({}, ob.Proprioception(), _belief(40.0, -40.0, 0.3, sx=30.0, sy=30.0, sth=10.0))
+    low, high = ob.bounds()
+    assert np.all(far >= low) and np.all(far <= high)
+    v = ob.decode_pose(far)
+    assert (v.x, v.y, v.position_sigma) == (ob.MAX_RANGE, -ob.MAX_RANGE, ob.MAX_SIGMA)
+    assert v.heading_sigma == pytest.approx(math.pi)
+    with pytest.raises(ValueError, match="PoseBelief"):
+        ob.encode({}, ob.Proprioception(), (1.0, 2.0, 0.0))
+    with pytest.raises(ValueError, match="shape"):
+        ob.decode_pose(np.zeros(38))
 
 
 def test_encode_and_decode_refuse_bad_input():

@@ -341,7 +341,7 @@ def test_onnx_policy_matches_sb3(tmp_path):
     path = export_onnx(model, tmp_path / "grab_ball.onnx", {"task": "grab_ball"})
     onnx_policy = OnnxPolicy(path)
     assert onnx_policy.metadata["task"] == "grab_ball" and onnx_policy.metadata["obs_size"] == OBS_SIZE
-    assert onnx_policy.metadata["obs_layout"] == 2 and onnx_policy.obs_layout == 2
+    assert onnx_policy.metadata["obs_layout"] == 3 and onnx_policy.obs_layout == 3
     rng = np.random.default_rng(0)
     obs_batch = []
     obs, _ = env.reset(seed=0)
