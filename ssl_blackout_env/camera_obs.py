@@ -5,7 +5,7 @@ from the true scene, with the env's camera (``env.camera``) scaled to ``resoluti
 ``include_proprio`` the observation is a ``Dict`` holding the frame and the part of the state observation
 after its slots: the proprioception, the task fields and the pose group (same order, units and bounds as
 the last fifteen entries of ``perception.observation``; the pose comes from the state mode's source,
-``ssl_blackout_env.obs_modes.PoseSource``: the self-localiser on the ideal sensor's landmarks, or the oracle).
+``ssl_blackout_env.pose_source.PoseSource``: the self-localiser on the ideal sensor's landmarks, or the oracle).
 
 =========  ====================================  ==========================================================
 key        space                                 meaning
@@ -26,7 +26,7 @@ in pixels, default (160, 120); ``randomize`` (domain randomisation drawn from ``
 False); ``include_proprio`` (default False); ``supersample`` (render at k times the resolution and
 area-average; default 2, so thin far lines stay visible at 160x120 instead of flickering);
 ``channel_order`` (``"rgb"`` or ``"bgr"``); ``pose`` (``"localiser"``, the default, or ``"truth"``, the
-oracle for ablations; see ``ssl_blackout_env.obs_modes.POSE_SOURCES``); ``render_config`` (a ``RenderConfig`` for the look; its
+oracle for ablations; see ``ssl_blackout_env.pose_source.POSE_SOURCES``); ``render_config`` (a ``RenderConfig`` for the look; its
 ``randomization`` is replaced according to ``randomize``, its ``supersample`` by ``supersample``).
 """
 
@@ -38,7 +38,7 @@ import numpy as np
 from gymnasium import spaces
 
 from perception import observation as layout
-from ssl_blackout_env.obs_modes import POSE_SOURCES, PoseSource
+from ssl_blackout_env.pose_source import POSE_SOURCES, PoseSource
 from ssl_blackout_env.onboard import DomainRandomization, OnboardRenderer, RenderConfig
 
 _N_PROPRIO = len(layout.PROPRIO_FIELDS) + len(layout.TASK_FIELDS) + len(layout.POSE_FIELDS)

@@ -445,7 +445,7 @@ _DOC = """
     other robot. Positions are relative to the robot: x forward, y left. Unknown slots read x = y = 0,
     age = 60, sigma = 5. Then three task elements: MoveToPoint's target in the attack frame (the field
     frame turned so that x points at the target goal), 0 without a target. The last seven are the robot's
-    own pose in the attack frame from the self-localiser (``ssl_blackout_env.obs_modes.make_localiser``;
+    own pose in the attack frame from the self-localiser (``ssl_blackout_env.pose_source.make_localiser``;
     none yet in this version, so they read unknown): its most probable hypothesis, the stds, and ``known``;
     no hypothesis reads x = y = 0, heading 0, sigma 5 m and pi, known 0. Option
     ``obs_options={"pose": "truth"}`` puts the true pose there instead (known, sigma 1 cm / 0.5 deg): an

@@ -46,7 +46,7 @@ from perception import observation
 from perception.onboard_step import OnboardStep
 from perception.pipeline import PerceptionPipeline, PipelineConfig, PipelineOutput, tracker_config_for_field
 from perception.tracker import Tracker, TrackerConfig
-from ssl_blackout_env.obs_modes import make_localiser
+from ssl_blackout_env.pose_source import make_localiser
 
 GROUND_TRUTH = "ground_truth"
 _DETECTORS: dict[tuple[str, int | None], Any] = {}

@@ -17,7 +17,7 @@ from perception.observation import Proprioception
 from perception.onboard_step import OnboardStep
 from perception.percept import Percept
 from perception.pose_belief import PoseBelief, PoseHypothesis
-from ssl_blackout_env.obs_modes import TRUTH_SIGMA
+from ssl_blackout_env.pose_source import TRUTH_SIGMA
 from ssl_blackout_env.tasks import StartState
 
 POSE = slice(layout.index("pose", "x"), layout.OBS_SIZE)
