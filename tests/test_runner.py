@@ -244,7 +244,8 @@ def test_move_to_point_feeds_the_target_and_ends_10_s_after_stopping():
         wd.close()
     # Standing still before the first motion does not count; from frame 20 on, 10 s = 100 frames.
     assert res.outcome == "still" and res.frames == 121
-    assert all(list(o[layout.index("task", "target_given"):]) == [1.0, 2.0, -1.25] for o in seen)
+    task = slice(layout.index("task", "target_given"), layout.index("task", "target_y") + 1)
+    assert all(list(o[task]) == [1.0, 2.0, -1.25] for o in seen)
     with pytest.raises(ValueError, match="needs a target"):
         make_runner(ListSource(1), link, QueueSignal("START"), task="move_to_point")
 
