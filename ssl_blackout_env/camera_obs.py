@@ -104,15 +104,9 @@ class CameraObservation:
             self._space = image
         self.last_boxes: list = []
         self.pose = PoseSource(env, cfg.pose)
+        self.localiser = self.pose.localiser
+        self.belief = None
         self._pose_step = -1
-
-    @property
-    def belief(self):
-        return self.pose.belief
-
-    @property
-    def localiser(self):
-        return self.pose.localiser
 
     def space(self) -> spaces.Space:
         return self._space
@@ -120,6 +114,7 @@ class CameraObservation:
     def reset(self) -> None:
         self.last_boxes = []
         self.pose.reset()
+        self.belief = self.pose.belief
         self._pose_step = self.env.unwrapped.step_count
 
     def observe(self):
@@ -127,6 +122,7 @@ class CameraObservation:
         if env.step_count != self._pose_step:
             self._pose_step = env.step_count
             self.pose.update()
+            self.belief = self.pose.belief
         rng = env.np_random if self.config.randomize else None
         frame, self.last_boxes = self.renderer.render(env.scene(), rng)
         if self.config.channel_order == "rgb":

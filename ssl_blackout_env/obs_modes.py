@@ -59,7 +59,8 @@ class StateObservation:
     does. The default implementation is a float-only copy of ``OdometryMemory.update`` + ``encode`` for
     speed; ``reference=True`` runs those functions themselves (a test checks both agree).
 
-    The pose group comes from a ``PoseSource`` (``.belief``, ``.localiser``).
+    The pose group comes from a ``PoseSource``; ``belief``, ``localiser`` and ``landmarks`` (the frame's
+    ``FrameLandmarks`` the localiser got) keep the latest, for drawing (None where there is none).
 
     Options: ``memory`` (a ``MemoryConfig``), ``reference`` (bool), ``pose`` (``POSE_SOURCES``: default
     ``"localiser"``; ``"truth"`` is an oracle for ablations).
@@ -79,14 +80,9 @@ class StateObservation:
         self._mem: dict[str, tuple[float, float, float, float, float, float, bool]] = {}
         self._updated_at = -1
         self.pose = PoseSource(env, pose)
-
-    @property
-    def belief(self) -> PoseBelief:
-        return self.pose.belief
-
-    @property
-    def localiser(self):
-        return self.pose.localiser
+        self.localiser = self.pose.localiser
+        self.belief: PoseBelief | None = None
+        self.landmarks = None
 
     def space(self) -> spaces.Box:
         return self._space
@@ -103,6 +99,7 @@ class StateObservation:
             return
         self._updated_at = env.step_count
         self.pose.update(first)
+        self.belief = self.pose.belief
         if self.reference:
             from perception.memory import OdometryDelta
 

@@ -7,7 +7,8 @@ localisation and the tracker, fed with the env's *noisy* odometry of the step (`
 observation is ``perception.observation.encode(tracker output, env.proprioception(), pose belief)`` -- the
 same layout as the state mode. Pipeline, self-localiser and encoder are ``perception.onboard_step.OnboardStep``,
 the step the robot program runs (``hardware.runner``); it also sets the rule of the first frame after a reset
-(no odometry, ``dt = 0``). ``belief`` is the latest pose belief (``OnboardStep.belief``).
+(no odometry, ``dt = 0``). ``belief``, ``localiser`` and ``landmarks`` keep the latest pose belief, the
+self-localiser and the frame's landmarks, for drawing (None without a localiser).
 
 Options (``gymnasium.make(..., obs_mode="perception", obs_options={...})`` or however the env passes them):
 
@@ -161,20 +162,15 @@ class PerceptionObservation:
         self.onboard = OnboardStep(
             PerceptionPipeline(camera, detector, GroundLocalizer(camera, regression=reg), Tracker(tcfg), config=cfg),
             localiser=make_localiser(env))
+        self.localiser = self.onboard.localiser
+        self.belief = None
+        self.landmarks = None
         self.last_output: PipelineOutput | None = None
         self.last_frame: np.ndarray | None = None
 
     @property
     def pipeline(self) -> PerceptionPipeline:
         return self.onboard.pipeline
-
-    @property
-    def belief(self):
-        return self.onboard.belief
-
-    @property
-    def localiser(self):
-        return self.onboard.localiser
 
     def __getstate__(self) -> dict:
         # An onnxruntime session cannot be pickled; the unpickled copy loads the model again.
@@ -213,6 +209,7 @@ class PerceptionObservation:
                 hint = hint + self.env.np_random.normal(0.0, self.hint_sigma, 2)
         self.onboard.reset(goal_hint=hint)
         self.last_output = None
+        self.belief = self.landmarks = None
 
     def observe(self) -> np.ndarray:
         """Render, perceive, encode: one fresh float32 array of ``perception.observation.OBS_SIZE``."""
@@ -224,6 +221,8 @@ class PerceptionObservation:
             self._gt.boxes = list(boxes)
         self.last_frame = frame
         obs, self.last_output = self.onboard.step(frame, env.last_odometry, env.dt, env.proprioception())
+        if self.localiser is not None:
+            self.belief, self.landmarks = self.onboard.belief, self.onboard.landmarks
         return obs
 
 

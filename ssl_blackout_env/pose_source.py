@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from perception import observation as layout
-from perception.pose_belief import UNKNOWN_POSE, PoseBelief, PoseHypothesis
+from perception.pose_belief import PoseBelief, PoseHypothesis
 
 POSE_SOURCES: tuple[str, ...] = ("localiser", "truth")
 """Where the state (and camera) mode's pose group comes from: ``"localiser"`` (the default, what the rules
@@ -40,8 +40,8 @@ def truth_belief(env) -> PoseBelief:
 class PoseSource:
     """The pose belief of the state and camera modes, updated once per env step (see ``POSE_SOURCES``).
 
-    ``belief`` is the latest ``PoseBelief``; ``localiser`` the self-localiser (None for the oracle), for
-    drawing."""
+    ``belief`` is the latest ``PoseBelief`` (None while there is no localiser: the pose group reads unknown);
+    ``localiser`` the self-localiser (None for the oracle), for drawing."""
 
     def __init__(self, env, pose: str = "localiser") -> None:
         if pose not in POSE_SOURCES:
@@ -49,7 +49,7 @@ class PoseSource:
         self.mode = pose
         self._env = env.unwrapped
         self.localiser = make_localiser(self._env) if pose == "localiser" else None
-        self.belief: PoseBelief = UNKNOWN_POSE
+        self.belief: PoseBelief | None = None
         self._values: tuple[float, ...] = layout.UNKNOWN_POSE_VALUES
 
     def reset(self) -> None:
@@ -59,8 +59,6 @@ class PoseSource:
         """Advance by the env's latest step (``first``: the frame after reset, no odometry)."""
         if self.mode == "truth":
             self.belief = truth_belief(self._env)
-        elif self.localiser is None:
-            self.belief = UNKNOWN_POSE
         self._values = layout.pose_values(self.belief)
 
     @property
