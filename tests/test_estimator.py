@@ -1,4 +1,5 @@
-"""The scripted policy's estimator, driven directly: clock, dead reckoning, ball memory, pose from the goal."""
+"""The scripted policy's estimator, driven directly: clock, dead reckoning, ball memory, the pose from the
+observation's belief, and the fast observation reader against ``decode``."""
 
 from __future__ import annotations
 
@@ -8,9 +9,11 @@ import numpy as np
 import pytest
 
 from perception.field import CHALLENGE_2021, ROBOT
-from perception.observation import Proprioception, decode, encode
+from perception.observation import OBS_SIZE, PoseView, Proprioception, decode, decode_pose, encode
 from perception.percept import Percept
+from perception.pose_belief import PoseBelief, PoseHypothesis
 from policies.scripted.estimator import NO_BALL, Estimator
+from policies.scripted.reading import read
 from policies.scripted.geometry import Pose2D
 from policies.scripted.params import EstimatorParams
 
@@ -36,15 +39,8 @@ def _feed(est: Estimator, steps: int, t0: float = 60.0, take_remembered_ball: bo
     slots = None
     for i in range(steps):
         slots, proprio = _slots(t0 - i * DT, **kw)
-        est.update(slots, proprio, take_remembered_ball)
+        est.update(slots, proprio, None, take_remembered_ball)
     return slots, t0 - steps * DT
-
-
-def _goal_seen_from(pose: Pose2D) -> dict[str, tuple[float, float]]:
-    g = F.goal_width / 2
-    pts = {"goal_centre": (F.half_length, 0.0), "goal_post_left": (F.half_length, g),
-           "goal_post_right": (F.half_length, -g)}
-    return {k: tuple(pose.to_local(v)) for k, v in pts.items()}
 
 
 def test_the_clock_follows_time_left_and_ignores_jumps():
@@ -52,7 +48,7 @@ def test_the_clock_follows_time_left_and_ignores_jumps():
     _feed(est, 31)
     assert est.time == pytest.approx(1.0, abs=1e-4) and est.dt == pytest.approx(DT, abs=1e-5)  # float32 clock
     slots, proprio = _slots(80.0)  # a new trial without reset
-    est.update(slots, proprio, False)
+    est.update(slots, proprio, None, False)
     assert est.dt == 0.0 and est.time == pytest.approx(1.0, abs=1e-4)
 
 
@@ -68,7 +64,7 @@ def test_dead_reckoning_follows_an_arc_with_the_trapezoid_mean_of_the_readings()
     est.reset()
     _feed(est, 1)
     slots, proprio = _slots(60.0 - DT, vx=2.0)  # from standing to 2 m/s in one step: 1 m/s on average
-    est.update(slots, proprio, False)
+    est.update(slots, proprio, None, False)
     assert est.motion.vx == pytest.approx(1.0) and est.odom.x == pytest.approx(DT, abs=1e-6)
 
 
@@ -112,27 +108,7 @@ def test_a_remembered_ball_of_the_observation_is_taken_only_when_asked():
     assert slots["ball"] == NO_BALL
 
 
-def test_the_goal_localises_the_robot_and_forget_pose_clears_it():
-    truth = Pose2D(F.half_length - 1.5, 0.3, 0.2)
-    est = _estimator()
-    assert est.pose is None and est.pose_sigma == math.inf and est.mapped_goal() is None
-    _feed(est, 10, **_goal_seen_from(truth))
-    assert est.pose_measurements == 10
-    pose = est.pose
-    assert pose is not None and est.pose_estimate == pose and est.pose_sigma < EstimatorParams().max_pose_sigma
-    assert math.hypot(pose.x - truth.x, pose.y - truth.y) < 1e-3 and abs(pose.theta - truth.theta) < 1e-3
-    np.testing.assert_allclose(est.mapped_goal(), truth.to_local((F.half_length, 0.0)), atol=1e-3)
-    est.forget_pose()
-    assert est.pose is None and est.pose_fit is None and est.mapped_goal() is None
-
-
-def test_far_goal_points_are_not_mapped():
-    est = _estimator(max_localise_distance=1.0)
-    _feed(est, 5, **_goal_seen_from(Pose2D(F.half_length - 1.5, 0.0, 0.0)))
-    assert est.pose_measurements == 0 and est.pose_fit is None
-
-
-def test_the_seen_goal_without_a_map_is_the_mean_of_the_known_posts_until_it_is_too_old():
+def test_the_seen_goal_without_a_pose_is_the_mean_of_the_known_posts_until_it_is_too_old():
     est = _estimator()
     slots, _ = _slots(60.0, goal_post_left=(2.0, 1.0, False, 1.0), goal_post_right=(2.0, -0.5, False, 1.0))
     np.testing.assert_allclose(est.raw_goal(slots), (2.0, 0.25), atol=1e-6)
@@ -140,11 +116,45 @@ def test_the_seen_goal_without_a_map_is_the_mean_of_the_known_posts_until_it_is_
     assert est.raw_goal(slots) is None
 
 
-def test_the_half_field_ends_at_the_halfway_line():
-    """On the half field a pose or a ball behind the halfway line (x < 0) contradicts the field; the same
-    points mirrored into the field do not."""
+def test_the_goal_by_the_pose_estimate_comes_before_the_goal_slots():
     est = _estimator()
-    slots, _ = _slots(60.0, ball=(1.0, 0.0))
-    assert est._field_inconsistency(Pose2D(-0.5, 0.0, 0.0), slots) == 1.0  # the pose; its ball at x = 0.5 is in
-    assert est._field_inconsistency(Pose2D(-1.5, 0.0, 0.0), slots) == 2.0  # the pose and its ball at x = -0.5
-    assert est._field_inconsistency(Pose2D(0.5, 0.0, 0.0), slots) == 0.0
+    slots, proprio = _slots(60.0, goal_centre=(2.0, 1.0))
+    est.update(slots, proprio, PoseView(1.0, 0.0, math.pi / 2, 0.8, 0.3, False), False)
+    assert est.pose is None and est.pose_estimate == Pose2D(1.0, 0.0, math.pi / 2)
+    np.testing.assert_allclose(est.raw_goal(slots), (0.0, -(F.half_length - 1.0)), atol=1e-9)
+
+
+def test_a_ball_outside_the_walls_by_the_pose_is_rejected():
+    est = _estimator()
+    pose = PoseView(F.half_length - 0.5, 0.0, 0.0, 0.05, 0.01, True)  # 0.5 m before the goal line, facing it
+    for i in range(3):
+        slots, proprio = _slots(60.0 - i * DT, ball=(1.2, 0.0))  # beyond the wall behind the goal
+        est.update(slots, proprio, pose, False)
+    assert slots["ball"] == NO_BALL
+    slots, proprio = _slots(60.0 - 3 * DT, ball=(0.4, 0.0))
+    est.update(slots, proprio, pose, False)
+    slots, proprio = _slots(60.0 - 4 * DT, ball=(0.4, 0.0))
+    est.update(slots, proprio, pose, False)
+    assert slots["ball"].visible
+
+
+def test_read_agrees_with_decode_and_decode_pose():
+    rng = np.random.default_rng(3)
+    percepts = {name: Percept(float(rng.uniform(-5, 5)), float(rng.uniform(-5, 5)), cov=np.eye(2) * 0.01,
+                              visible=bool(k % 2), age=float(k)) for k, name in enumerate(("ball", "goal_centre", "robot"))}
+    belief = PoseBelief((PoseHypothesis(1.5, -0.5, 2.0, np.diag([0.01, 0.02, 0.003])),), known=True)
+    for target, b in (((1.0, -2.0), belief), (None, None)):
+        obs = encode(percepts, Proprioception(0.3, -0.2, 1.1, True, 42.0, target), b)
+        slots, proprio, pose = read(obs)
+        ref_slots, ref_proprio = decode(obs)
+        assert proprio == ref_proprio and pose == decode_pose(obs)
+        for name, ref in ref_slots.items():
+            got = slots[name]
+            assert tuple(got) == (ref.visible, ref.known, ref.x, ref.y, ref.age, ref.sigma)
+            assert got.distance == pytest.approx(ref.distance) and got.bearing == pytest.approx(ref.bearing)
+    with pytest.raises(ValueError, match="shape"):
+        read(np.zeros(OBS_SIZE - 1, np.float32))
+    bad = obs.copy()
+    bad[3] = np.nan
+    with pytest.raises(ValueError, match="non-finite"):
+        read(bad)

@@ -1,5 +1,6 @@
-"""The scripted MoveToPoint policy: it localises from the goal, drives to the target it is told (in the
-attack frame, so a target goal at -x flips it), stops there and stays still until the rules end the trial."""
+"""The scripted MoveToPoint policy: it drives by the observation's pose belief to the target it is told (in
+the attack frame, so a target goal at -x flips it), stops there and stays still until the rules end the
+trial; without a pose it looks for the goal and explores."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import pytest
 import ssl_blackout_env  # noqa: F401
 from perception import observation as layout
 from perception.field import FieldGeometry
+from perception.pose_belief import PoseBelief, PoseHypothesis
 from policies.scripted import MoveState, MoveToPointPolicy, ScriptedParams, ScriptedPolicy, make_scripted_policy
 from ssl_blackout_env.tasks import StartState
 from ssl_blackout_env.tasks.move_to_point import PARKED_BALL
@@ -21,7 +23,8 @@ FIELD = FieldGeometry(name="lab", length=6.0, width=4.0, goal_width=0.7, defense
 
 
 def run(start, seed=0, **env_kw):
-    env = gym.make("SSLBlackout/MoveToPoint-v0", field=FIELD, **env_kw)
+    """A trial with the oracle's pose (the driving and stopping are under test, not the localiser)."""
+    env = gym.make("SSLBlackout/MoveToPoint-v0", field=FIELD, obs_options={"pose": "truth"}, **env_kw)
     policy = make_scripted_policy("move_to_point", ScriptedParams(field=FIELD))
     obs, _ = env.reset(seed=seed, options={"start": start})
     policy.reset()
@@ -57,18 +60,17 @@ def test_without_a_target_it_stays_still_and_the_ball_machine_refuses_the_task()
         MoveToPointPolicy(object())
 
 
-def test_a_goal_out_of_sight_is_found_by_exploring():
-    # 4.7 m from the goal, facing away: nothing to see before driving closer.
-    far = FieldGeometry(name="far", length=9.0, width=6.0, goal_width=1.0)
-    env = gym.make("SSLBlackout/MoveToPoint-v0", field=far)
-    policy = make_scripted_policy("move_to_point", ScriptedParams(field=far))
-    obs, _ = env.reset(seed=1, options={"start": StartState(robot=(-0.2, 0.0, math.pi), ball=PARKED_BALL,
-                                                            target=(1.0, 1.0))})
-    policy.reset()
-    seen = set()
-    for _ in range(1800):
-        obs, _, terminated, truncated, info = env.step(policy(obs))
-        seen.add(policy.state)
-        if terminated or truncated:
-            break
-    assert MoveState.EXPLORE in seen and MoveState.DRIVE in seen and info["distance"] < 0.3
+def test_without_a_pose_it_looks_then_explores_and_drives_once_the_pose_is_known():
+    """No hypothesis and no goal in a full turn: a star leg out; a known belief: drive to the target."""
+    p = ScriptedParams(field=FIELD)
+    policy = MoveToPointPolicy(p)
+    dt = 1 / 30
+    omega = p.move.look_omega
+    states = []
+    for i in range(int(math.ceil(p.search.search_turn / (omega * dt))) + 3):
+        policy(layout.encode({}, layout.Proprioception(omega=omega, time_left=60.0 - i * dt, target=(1.0, 1.0))))
+        states.append(policy.state)
+    assert states[0] is MoveState.LOOK and states[-1] is MoveState.EXPLORE
+    belief = PoseBelief((PoseHypothesis(0.0, 0.0, 0.0, np.diag([1e-4, 1e-4, 1e-4])),), known=True)
+    action = policy(layout.encode({}, layout.Proprioception(time_left=50.0, target=(1.0, 1.0)), belief))
+    assert policy.state is MoveState.DRIVE and action[0] > 0 and action[1] > 0  # towards (1, 1)

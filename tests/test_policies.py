@@ -1,5 +1,5 @@
-"""Scripted state machines (hand-made observations and seeded episodes), localisation, the ONNX runner and
-the SB3 -> ONNX export."""
+"""Scripted state machines (hand-made observations and seeded episodes), the pose from the observation's
+belief, the ONNX runner and the SB3 -> ONNX export."""
 
 from __future__ import annotations
 
@@ -15,10 +15,10 @@ from perception.action import RobotCommand
 from perception.field import CHALLENGE_2021, DIVISION_B, FieldGeometry
 from perception.observation import OBS_SIZE, Proprioception, encode
 from perception.percept import Percept
+from perception.pose_belief import PoseBelief, PoseHypothesis
 from policies.benchmark import ENV_IDS
 from policies.scripted import ScriptedParams, State, canonical_task, make_scripted_policy
 from policies.scripted.carry import Carry
-from policies.scripted.estimator import mirrored_reading
 from policies.scripted.geometry import Pose2D, open_gaps
 from policies.scripted.params import ApproachParams, CarryParams, EstimatorParams, MotionParams, ShieldParams
 from policies.scripted.shield import Shield
@@ -28,15 +28,26 @@ LAB_4X3 = FieldGeometry(name="lab_4x3", length=4.0, width=3.0, goal_width=0.7, d
 """A small two-goal field (challenge_2021's sizes before it became the half field): it has an own defense area."""
 
 
-def _obs(time_left: float = 60.0, sensor: bool = False, omega: float = 0.0, **slots: tuple) -> np.ndarray:
-    """An observation with the given slots (name=(x, y) visible now, or (x, y, visible, age))."""
+def _belief(pose: Pose2D | None, sigma: float = 0.01, known: bool = True) -> PoseBelief | None:
+    """The localiser's belief: ``pose`` (attack frame) with a position std ``sigma`` (m)."""
+    if pose is None:
+        return None
+    cov = np.diag([sigma**2 / 2, sigma**2 / 2, (0.5 * sigma) ** 2])
+    return PoseBelief((PoseHypothesis(pose.x, pose.y, pose.theta, cov),), known=known)
+
+
+def _obs(time_left: float = 60.0, sensor: bool = False, omega: float = 0.0, pose: Pose2D | None = None,
+         sigma: float = 0.01, known: bool = True, **slots: tuple) -> np.ndarray:
+    """An observation with the given slots (name=(x, y) visible now, or (x, y, visible, age)) and the pose
+    belief ``pose`` (None: no hypothesis) with the std ``sigma``, ``known`` or not."""
     percepts = {}
     for name, value in slots.items():
         x, y = value[0], value[1]
         visible = value[2] if len(value) > 2 else True
         age = value[3] if len(value) > 3 else 0.0
         percepts[name] = Percept(x, y, cov=np.eye(2) * 1e-6, visible=visible, age=age)
-    return encode(percepts, Proprioception(omega=omega, ball_sensor=sensor, time_left=time_left))
+    return encode(percepts, Proprioception(omega=omega, ball_sensor=sensor, time_left=time_left),
+                  _belief(pose, sigma, known))
 
 
 def _goal_slots(pose: Pose2D, field=FIELD) -> dict[str, tuple[float, float]]:
@@ -178,7 +189,7 @@ def _holding(policy, pose: Pose2D, steps: int = 12, field=FIELD, **extra):
     action = None
     for _ in range(steps):
         t -= 1 / 30
-        action = policy(_obs(time_left=t, sensor=True, ball=(p.ball_offset, 0.0, False, 0.1),
+        action = policy(_obs(time_left=t, sensor=True, ball=(p.ball_offset, 0.0, False, 0.1), pose=pose,
                              **_goal_slots(pose, field), **extra))
     return action
 
@@ -191,7 +202,8 @@ def test_kicks_when_aligned_with_the_goal():
     p = policy.params
     for _ in range(40):
         t -= 1 / 30
-        action = policy(_obs(time_left=t, sensor=True, ball=(p.ball_offset, 0.0, False, 0.1), **_goal_slots(pose)))
+        action = policy(_obs(time_left=t, sensor=True, ball=(p.ball_offset, 0.0, False, 0.1), pose=pose,
+                             **_goal_slots(pose)))
         if action[4] > 0:
             kicked = True
             break
@@ -240,7 +252,7 @@ def _facing_the_defense_area():
     f = FIELD
     pose = Pose2D(f.half_length - f.defense_depth - 0.3, 0.0, 0.0)
     policy = make_scripted_policy("empty_goal", ScriptedParams(field=FIELD))
-    obs = _obs(ball=(0.6, 0.0), **_goal_slots(pose))
+    obs = _obs(ball=(0.6, 0.0), pose=pose, **_goal_slots(pose))
     for _ in range(3):
         own = policy(obs)
     assert policy.info["pose"] is not None
@@ -423,49 +435,39 @@ def test_train_policy_end_to_end(tmp_path):
     assert policy(np.zeros(OBS_SIZE, np.float32)).shape == (5,)
 
 
-def test_mirrored_reading_swaps_the_post_ranges():
-    r = {"goal_post_left": (1.0, 1.0, 0.1), "goal_post_right": (3.0, 0.0, 0.2), "goal_centre": (2.0, 0.5, 0.1)}
-    m = mirrored_reading(r)
-    assert math.hypot(*m["goal_post_left"][:2]) == pytest.approx(3.0)
-    assert math.atan2(m["goal_post_left"][1], m["goal_post_left"][0]) == pytest.approx(math.pi / 4)
-    assert m["goal_post_right"][:2] == pytest.approx((math.sqrt(2.0), 0.0))
-    assert mirrored_reading({"goal_centre": (2.0, 0.0, 0.1)}) == {}
+def test_the_pose_is_the_beliefs_while_known_and_sharp_enough():
+    """The estimator takes the observation's belief: the pose while the localiser calls it known and its std
+    is at most ``max_pose_sigma``; otherwise only the pose estimate (and the goal by it). No hypothesis: no
+    pose, the goal from its slots."""
+    truth = Pose2D(1.0, -1.0, 0.5)
+    policy = make_scripted_policy("empty_goal", ScriptedParams(field=FIELD))
+    est = policy.estimator
+    policy(_obs(pose=truth, sigma=0.1))
+    assert (est.pose.x, est.pose.y, est.pose.theta) == pytest.approx((1.0, -1.0, 0.5), abs=1e-6)
+    assert est.pose_sigma == pytest.approx(0.1, abs=1e-6)
+    np.testing.assert_allclose(est.mapped_goal(), truth.to_local((FIELD.half_length, 0.0)), atol=1e-5)
+    policy(_obs(time_left=60 - 1 / 30, pose=truth, known=False))
+    assert est.pose is None and est.pose_estimate is not None
+    policy(_obs(time_left=60 - 2 / 30, pose=truth, sigma=EstimatorParams().max_pose_sigma + 0.1))
+    assert est.pose is None and est.pose_estimate is not None
+    policy(_obs(time_left=60 - 3 / 30, goal_centre=(2.0, 0.5)))
+    assert est.pose is None and est.pose_estimate is None and est.mapped_goal() is None
+    assert policy.snapshot.pose_sigma is None
 
 
-def test_a_mirrored_goal_reading_is_undone_by_a_ball_it_puts_outside_the_field():
-    """The pipeline guessed the nearer post wrongly (posts' ranges swapped): the pose is mirrored until a ball
-    that can only lie inside the field under the other reading shows which one is true."""
-    field = CHALLENGE_2021
-    truth = Pose2D(1.0, -1.0, 0.55)
-    true_slots = {k: (x, y, 0.05) for k, (x, y) in _goal_slots(truth, field).items()}
-    wrong = {k: v[:2] for k, v in mirrored_reading(true_slots).items()}
-    policy = make_scripted_policy("empty_goal", ScriptedParams(field=field))
-    t = 60.0
-    for _ in range(20):
-        t -= 1 / 30
-        policy(_obs(time_left=t, **wrong))
-    mirrored = policy.estimator.pose
-    assert mirrored is not None and math.hypot(mirrored.x - truth.x, mirrored.y - truth.y) > 0.5
-    ball = None
-    for bx in np.linspace(-1.8, 1.2, 13):
-        for by in np.linspace(-1.4, 1.4, 15):
-            local = truth.to_local((bx, by))
-            seen = mirrored.to_parent(local)
-            if local[0] > 0.3 and (abs(seen[0]) > field.half_length + 0.5 or abs(seen[1]) > field.half_width + 0.5):
-                ball = tuple(local)
-    assert ball is not None
-    for _ in range(30):
-        t -= 1 / 30
-        policy(_obs(time_left=t, ball=ball, **wrong))
-    pose = policy.estimator.pose
-    assert pose is not None and math.hypot(pose.x - truth.x, pose.y - truth.y) < 0.1
-    assert abs(pose.theta - truth.theta) < 0.05
+def test_a_belief_that_jumps_against_the_odometry_drops_the_approach_plan():
+    """Another hypothesis won (the pose moved 2 m in one step while standing): ``switched``."""
+    policy = make_scripted_policy("empty_goal", ScriptedParams(field=FIELD))
+    policy(_obs(pose=Pose2D(1.0, 0.0, 0.0)))
+    policy(_obs(time_left=60 - 1 / 30, pose=Pose2D(1.05, 0.0, 0.0)))
+    assert not policy.estimator.switched
+    policy(_obs(time_left=60 - 2 / 30, pose=Pose2D(-1.0, 0.0, math.pi)))
+    assert policy.estimator.switched
 
 
 def test_a_ball_near_the_own_defense_area_is_taken_from_the_goal_side_after_sharpening_the_pose():
     """Scoring, a ball 0.2 m in front of the own defense area, 3 m from the target goal, the robot beside it:
-    first back to ``localise`` until the pose's std is below ``precise_sigma`` (the goal seen from 3 m
-    places the robot only to a few decimetres), then round to the ball's goal side rather than straight at
+    first back to ``localise`` until the pose's std is below ``precise_sigma``, then round to the ball's goal side rather than straight at
     it (which would put the footprint between the ball and the area)."""
     field = LAB_4X3
     policy = make_scripted_policy("empty_goal", ScriptedParams(field=field))
@@ -475,9 +477,10 @@ def test_a_ball_near_the_own_defense_area_is_taken_from_the_goal_side_after_shar
     t = 60.0
     reasons = set()
     action = None
-    for _ in range(60):
+    for k in range(60):
         t -= 1 / 30
-        action = policy(_obs(time_left=t, ball=ball, **_goal_slots(pose, field)))
+        sigma = 0.32 if k < 30 else 0.1  # the localiser sharpens its pose while the robot watches
+        action = policy(_obs(time_left=t, ball=ball, pose=pose, sigma=sigma, **_goal_slots(pose, field)))
         if policy.info["last_transition"]:
             reasons.add(policy.info["last_transition"][2])
     assert any("defense area" in r for r in reasons)
@@ -540,10 +543,10 @@ def _secure_push(x: float) -> float:
     pose = Pose2D(x, 0.0, 0.0)
     policy = make_scripted_policy("empty_goal", ScriptedParams(field=FIELD))
     slots = {**_goal_slots(pose), "ball": (policy.params.ball_offset, 0.0)}
-    _run(policy, [_obs(**slots)] * 10)
+    _run(policy, [_obs(pose=pose, **slots)] * 10)
     assert policy.info["pose"] is not None
     policy._go(State.CAPTURE, "test")
-    action = policy(_obs(sensor=True, **slots))
+    action = policy(_obs(sensor=True, pose=pose, **slots))
     assert policy.state is State.CAPTURE
     return float(action[0]) * policy.params.limits.max_speed
 

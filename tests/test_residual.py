@@ -127,43 +127,52 @@ def test_gated_features_add_the_pose_std_and_the_look_time():
     np.testing.assert_array_equal(f[-2:], [1.0, 1.0])  # no fit: std 1; both clipped to 1
 
 
-def _localise_steps(seed: int, gate: float, params: ScriptedParams | None = None, field=FIELD) -> tuple[int, int]:
-    """Control steps a gated residual env spends in localise with a constant gate output, and the trial's
-    steps (empty_goal, no motion correction; ``params`` for the scripted policy)."""
-    env = _residual_env(gated=True, field=field)
-    if params is not None:
-        env.scripted = make_scripted_policy("empty_goal", params)
-    env.reset(seed=seed)
-    localise = steps = 0
-    while True:
-        _, _, term, trunc, info = env.step(np.array([0, 0, 0, gate], np.float32))
-        steps += 1
-        localise += info["scripted_state"] == "localise"
-        if term or trunc:
-            return localise, steps
+LAB = FieldGeometry(name="lab_4x3", length=4.0, width=3.0, goal_width=0.7, defense_width=2.0, defense_depth=0.8)
+"""A small two-goal field: it has an own defense area (the half field has none)."""
+
+
+def _rough_pose_near_the_own_area(scripted, steps: int = 5, gate=None):
+    """Feed ``scripted`` (empty_goal on ``LAB``) a known but rough pose (std 0.32 m) beside a ball 0.2 m in
+    front of the own defense area, for ``steps`` steps; ``gate``: a gated residual's output applied after
+    each step. Returns the states."""
+    from perception.pose_belief import PoseBelief, PoseHypothesis
+    from policies.residual import apply_gate
+
+    pose = Pose2D(-1.0, 0.5, -math.pi / 2)  # facing the ball at (-1.0, 0.0), 0.5 m ahead
+    ball = pose.to_local((-1.0, 0.0))
+    belief = PoseBelief((PoseHypothesis(pose.x, pose.y, pose.theta, np.diag([0.0512, 0.0512, 0.01])),), known=True)
+    states = []
+    for i in range(steps):
+        obs = encode({"ball": Percept(float(ball[0]), float(ball[1]), cov=np.eye(2) * 1e-4)},
+                     Proprioception(time_left=60.0 - i / 30), belief)
+        scripted(obs)
+        states.append(scripted.state)
+        if gate is not None:
+            apply_gate(scripted, np.array([0, 0, 0, gate]))
+    return states
 
 
 def test_the_gate_trusts_the_pose_instead_of_localising():
     from policies.residual import apply_gate
 
-    closed, steps_closed = _localise_steps(11, 0.0)
-    opened, steps_open = _localise_steps(11, 1.0)
-    assert closed > 30  # the scripted policy stops to watch the goal for over a second
-    assert opened <= 2 and steps_open < steps_closed  # the gate ends each localise at once
+    # A ball beside the own defense area with a rough pose: the script stops to sharpen its pose ...
+    scripted = make_scripted_policy("empty_goal", ScriptedParams(field=LAB))
+    assert _rough_pose_near_the_own_area(scripted)[-1] is State.LOCALISE
+    # ... where the distance to the own area that voids the trust is 0, an open gate sends it on at once.
+    params = ScriptedParams(field=LAB, localise=LocaliseParams(untrusted_own_area_distance=0.0))
+    opened = make_scripted_policy("empty_goal", params)
+    states = _rough_pose_near_the_own_area(opened, gate=1.0)
+    assert states[-1] is State.APPROACH and states.count(State.LOCALISE) <= 1
+    closed = make_scripted_policy("empty_goal", params)
+    assert _rough_pose_near_the_own_area(closed, gate=0.4)[-1] is State.LOCALISE  # below the threshold
     scripted = make_scripted_policy("empty_goal", ScriptedParams(field=FIELD))
     assert not apply_gate(scripted, np.array([0, 0, 0, 1.0]))  # search: not a gated state
     assert not scripted.info["pose_trusted"]
     scripted._go(State.LOCALISE, "test")
     assert not apply_gate(scripted, np.array([0, 0, 0, 1.0]))  # no pose to trust
-    scripted.reset()
-    g = FIELD.goal_width / 2
-    goal = {"goal_centre": (1.5, 0.0), "goal_post_left": (1.5, g), "goal_post_right": (1.5, -g)}  # 1.5 m ahead
-    for i in range(10):
-        scripted(encode({k: Percept(x, y, cov=np.eye(2) * 1e-4) for k, (x, y) in goal.items()},
-                        Proprioception(time_left=60.0 - i / 30)))
-    assert scripted.snapshot.pose is not None
-    scripted._go(State.LOCALISE, "test")
-    assert not apply_gate(scripted, np.array([0, 0, 0, 0.4]))  # below the threshold
+    scripted = make_scripted_policy("empty_goal", params)
+    _rough_pose_near_the_own_area(scripted)
+    assert scripted.snapshot.pose is not None and scripted.state is State.LOCALISE
     assert not apply_gate(scripted, np.array([0, 0, 1.0]))  # an ungated residual has no gate
     assert apply_gate(scripted, np.array([0, 0, 0, 0.6])) and scripted.info["pose_trusted"]
     scripted._go(State.CARRY, "test")
@@ -171,13 +180,9 @@ def test_the_gate_trusts_the_pose_instead_of_localising():
 
 
 def test_a_trusted_pose_counts_for_nothing_with_the_ball_near_the_own_defense_area():
-    # Seed 7 puts the ball beside the own defense area of a small two-goal field (the half field has none):
-    # the open gate no longer cuts the looks there, unless the distance is set to 0.
-    lab = FieldGeometry(name="lab_4x3", length=4.0, width=3.0, goal_width=0.7, defense_width=2.0, defense_depth=0.8)
-    opened, _ = _localise_steps(7, 1.0, field=lab)
-    anywhere, _ = _localise_steps(7, 1.0, ScriptedParams(field=lab, localise=LocaliseParams(untrusted_own_area_distance=0.0)),
-                                  field=lab)
-    assert opened > 30 and anywhere <= 2
+    scripted = make_scripted_policy("empty_goal", ScriptedParams(field=LAB))
+    states = _rough_pose_near_the_own_area(scripted, steps=10, gate=1.0)
+    assert all(s is State.LOCALISE for s in states[1:])
 
 
 def test_gated_residual_exports_and_loads(tmp_path):

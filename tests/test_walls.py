@@ -15,6 +15,7 @@ import ssl_blackout_env  # noqa: F401  (registers the env ids)
 from perception.field import CHALLENGE_2021, DIVISION_B, ROBOT
 from perception.observation import Proprioception, SlotView, encode
 from perception.percept import Percept
+from perception.pose_belief import PoseBelief, PoseHypothesis
 from policies.scripted import ScriptedParams, State, make_scripted_policy
 from policies.scripted.geometry import Pose2D, wall_clearance
 from ssl_blackout_env.tasks import StartState
@@ -26,14 +27,16 @@ WALL_Y = F.half_width + F.boundary_width
 
 
 def _obs(pose: Pose2D, ball_attack=None, sensor=False, time_left=60.0, vx=0.0):
-    """The target goal's points (and the ball) seen from ``pose``, exact."""
+    """The target goal's points (and the ball) seen from ``pose``, exact, and ``pose`` as the localiser's
+    belief (known, 1 cm)."""
     g = F.goal_width / 2
     pts = {"goal_centre": (F.half_length, 0.0), "goal_post_left": (F.half_length, g),
            "goal_post_right": (F.half_length, -g)}
     if ball_attack is not None:
         pts["ball"] = ball_attack
     percepts = {k: Percept(*pose.to_local(v), cov=np.eye(2) * 1e-6) for k, v in pts.items()}
-    return encode(percepts, Proprioception(vx=vx, ball_sensor=sensor, time_left=time_left))
+    belief = PoseBelief((PoseHypothesis(pose.x, pose.y, pose.theta, np.diag([5e-5, 5e-5, 1e-4])),), known=True)
+    return encode(percepts, Proprioception(vx=vx, ball_sensor=sensor, time_left=time_left), belief)
 
 
 def _localised(task: str, pose: Pose2D, ball_attack=None):
@@ -112,13 +115,14 @@ def test_an_exploration_waypoint_behind_a_wall_is_given_up():
 
 def _hand_placed(task: str, name: str):
     """Hand-placed starts on the 2021 half field (its rules: the trial goes on past the lines): the ball
-    touching the side wall, in the goal-side corner, or in a corner behind the halfway line."""
+    touching the side wall, in the goal-side corner, or in a corner behind the halfway line. The pose is
+    the oracle's (the wall behaviour, not the localiser, is under test)."""
     corners = CHALLENGE_2021.boundary()
     (x0, y0), (x1, y1) = corners.min(axis=0), corners.max(axis=0)
     ball = {"side_wall": (1.5, y1 - RB - 0.001), "corner": (x1 - RB - 0.001, y1 - RB - 0.001),
             "corner_back": (x0 + RB + 0.001, y0 + RB + 0.001)}[name]
     ids = {"grab_ball": "SSLBlackout/GrabBall-v0", "empty_goal": "SSLBlackout/ScoreEmptyGoal-v0"}
-    env = gym.make(ids[task], field="challenge_2021")
+    env = gym.make(ids[task], field="challenge_2021", obs_options={"pose": "truth"})
     policy = make_scripted_policy(task, ScriptedParams(field=CHALLENGE_2021))
     obs, _ = env.reset(seed=0, options={"start": StartState(robot=(1.0, 0.0, 0.0), ball=ball)})
     policy.reset()

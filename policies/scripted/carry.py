@@ -59,17 +59,22 @@ class Carry:
         self._narrow_for = 0.0
         self._drag_since: float | None = None
         self._dragged = False
+        self._spot_cache: tuple | None = None  # (ball, defender key, kick spot) of the last spot search
 
     def forget_aim(self) -> None:
         """Leaving ``carry``: the aim, and whether the ball was dragged out, start afresh next time."""
         self.aim = None
+        self._spot_cache = None
         self._drag_since = None
         self._dragged = False
 
     def _near_wall(self, ball_attack: np.ndarray, clear: float) -> bool:
         """Whether a ball at ``ball_attack`` lies within ``clear`` of the walls or behind a goal line."""
         f = self.params.field
-        return not f.in_field(ball_attack, f.boundary_width - clear) or abs(ball_attack[0]) > f.half_length
+        m = f.boundary_width - clear
+        x, y = float(ball_attack[0]), float(ball_attack[1])
+        inside = f.x_min - m <= x <= f.x_max + m and abs(y) <= f.half_width + m
+        return not inside or abs(x) > f.half_length
 
     def _drag(self) -> RobotCommand | None:
         """The drag-out command while the ball (on the dribbler, by the pose or its estimate) is near a wall;
@@ -119,8 +124,10 @@ class Carry:
         clearance = p.robot.radius + p.ball_offset + p.shield.defense_margin + 0.1
         rects = defense_rects(f, clearance)
 
+        x_lo, x_hi, y_hi = f.x_min + 0.3, f.x_max - 0.3, f.half_width - 0.3
+
         def ok(q) -> bool:
-            if not f.in_field(q, -0.3):
+            if not (x_lo <= q[0] <= x_hi and abs(q[1]) <= y_hi):
                 return False
             return all(point_rect_distance(q, r) > 0.0 for r in rects)
 
@@ -135,6 +142,21 @@ class Carry:
             _, half = self._aim_point(slots, ball_attack)
             if half >= c.min_gap:
                 return ball_attack
+        # The search below costs ~40 aim evaluations: its spot is kept until the ball or the defender moved.
+        defender, pose = slots["robot"], self._est.pose
+        dx, dy = pose.point_to_parent(defender.x, defender.y) if defender.known and pose is not None else (0.0, 0.0)
+        key = (float(ball_attack[0]), float(ball_attack[1]), dx, dy, defender.known)
+        cached = self._spot_cache
+        # Far from its spot the ball may move farther before the spot is looked for again.
+        moved = 0.0 if cached is None else math.hypot(key[0] - cached[0][0], key[1] - cached[0][1])
+        if cached is not None and moved < max(0.3, 0.5 * math.hypot(key[0] - cached[1][0], key[1] - cached[1][1])) \
+                and math.hypot(key[2] - cached[0][2], key[3] - cached[0][3]) < 0.05 and key[4] == cached[0][4]:
+            return cached[1]
+        spot = self._search_kick_spot(slots, ball_attack, ok, score, kick_distance, goal, rel)
+        self._spot_cache = (key, spot)
+        return spot
+
+    def _search_kick_spot(self, slots, ball_attack, ok, score, kick_distance, goal, rel) -> np.ndarray:
         angle0 = math.atan2(rel[1], rel[0])
         candidates = []
         for dist in (kick_distance, 0.8 * kick_distance, 0.65 * kick_distance):
@@ -153,12 +175,19 @@ class Carry:
 
     def carry_towards(self, goal: np.ndarray, proprio: Proprioception) -> RobotCommand:
         """Not localised but the goal (robot frame) seen: dribble the ball towards it (turning in place to
-        face it) until the robot is near enough to localise itself; the localised carry then takes over."""
+        face it) until ``raw_stop_distance`` from it; the localised carry takes over once the pose is known.
+        Still without a pose there, kick once aimed within a quarter of the goal's width and settled."""
         p, m, c = self.params, self.params.motion, self.params.carry
-        to_goal = goal - np.array([p.ball_offset, 0.0])
+        to_goal = np.asarray(goal, dtype=float) - np.array([p.ball_offset, 0.0])
         dist = float(np.hypot(*to_goal))
         aim_err = math.atan2(to_goal[1], to_goal[0])
         self.aim = Aim(error=aim_err, window=0.0, distance=dist, to_spot=max(dist - c.raw_stop_distance, 0.0))
+        speed = math.hypot(proprio.vx, proprio.vy)
+        if dist <= c.raw_stop_distance + 0.3 and abs(aim_err) < math.atan2(0.25 * p.field.goal_width, dist) \
+                and abs(proprio.omega) < c.settle_omega and speed < c.settle_speed:
+            self._go(State.KICK, f"aimed at the seen goal (error {math.degrees(aim_err):.1f} deg), no pose")
+            self.kicks += 1
+            return RobotCommand(dribbler=True, kick_speed=c.kick_fraction * p.limits.max_kick_speed)
         omega = clip(m.carry_heading_gain * aim_err, m.hold_omega)
         v = 0.0
         if dist > c.raw_stop_distance:

@@ -47,6 +47,17 @@ class Pose2D:
         c, s = math.cos(self.theta), math.sin(self.theta)
         return np.array([c * v[0] + s * v[1], -s * v[0] + c * v[1]])
 
+    def point_to_local(self, x: float, y: float) -> tuple[float, float]:
+        """``to_local`` of the point (x, y) with plain floats."""
+        c, s = math.cos(self.theta), math.sin(self.theta)
+        dx, dy = x - self.x, y - self.y
+        return c * dx + s * dy, -s * dx + c * dy
+
+    def point_to_parent(self, x: float, y: float) -> tuple[float, float]:
+        """``to_parent`` of the point (x, y) with plain floats."""
+        c, s = math.cos(self.theta), math.sin(self.theta)
+        return self.x + c * x - s * y, self.y + s * x + c * y
+
 
 def wall_clearance(f: FieldGeometry, q, radius: float) -> float:
     """How far (m) a disc of ``radius`` at attack-frame ``q`` stays from the boundary walls' inner faces
@@ -75,13 +86,51 @@ def point_rect_distance(p, rect) -> float:
     return math.hypot(dx, dy)
 
 
-def segment_hits_rect(a, b, rect, samples: int = 24) -> bool:
-    """Whether one of ``samples`` evenly spaced points of the segment a-b lies in the rectangle."""
-    for t in np.linspace(0.0, 1.0, samples):
-        p = (a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1]))
-        if point_rect_distance(p, rect) == 0.0:
-            return True
-    return False
+def segment_hits_rect(a, b, rect) -> bool:
+    """Whether the segment a-b meets the (closed) rectangle (x_lo, x_hi, y_lo, y_hi) (Liang-Barsky clipping)."""
+    x_lo, x_hi, y_lo, y_hi = rect
+    ax, ay = float(a[0]), float(a[1])
+    dx, dy = float(b[0]) - ax, float(b[1]) - ay
+    t0, t1 = 0.0, 1.0
+    for p, q in ((-dx, ax - x_lo), (dx, x_hi - ax), (-dy, ay - y_lo), (dy, y_hi - ay)):
+        if p == 0.0:
+            if q < 0.0:
+                return False
+        elif p < 0.0:
+            t0 = max(t0, q / p)
+        else:
+            t1 = min(t1, q / p)
+        if t0 > t1:
+            return False
+    return True
+
+
+def detour(here, goal, rect, corners) -> tuple[float, float] | None:
+    """The first corner of the shortest path from ``here`` to ``goal`` round the rectangle ``rect`` through
+    the points ``corners`` (outside it); None when the straight segment is clear or no path through the
+    corners exists. Shortest paths by Dijkstra over here, the corners and the goal."""
+    if not segment_hits_rect(here, goal, rect):
+        return None
+    nodes = [tuple(here)] + [tuple(c) for c in corners] + [tuple(goal)]
+    n = len(nodes)
+    dist = [math.inf] * n
+    first: list[int | None] = [None] * n
+    dist[0] = 0.0
+    done = [False] * n
+    for _ in range(n):
+        u = min((k for k in range(n) if not done[k]), key=lambda k: dist[k])
+        if dist[u] == math.inf or u == n - 1:
+            break
+        done[u] = True
+        for v in range(1, n):
+            if done[v] or segment_hits_rect(nodes[u], nodes[v], rect):
+                continue
+            d = dist[u] + math.hypot(nodes[v][0] - nodes[u][0], nodes[v][1] - nodes[u][1])
+            if d < dist[v]:
+                dist[v] = d
+                first[v] = v if u == 0 else first[u]
+    k = first[n - 1]
+    return None if k is None or k == n - 1 else nodes[k]
 
 
 def open_gaps(

@@ -57,13 +57,14 @@ from typing import Any
 import numpy as np
 
 from perception.action import RobotCommand, command_to_action
-from perception.observation import Proprioception, SlotView, decode
+from perception.observation import Proprioception
 from policies.scripted.approach import Approach
 from policies.scripted.carry import Aim, Carry
 from policies.scripted.estimator import NO_BALL, Estimator
 from policies.scripted.geometry import Pose2D, defense_rects, point_rect_distance
 from policies.scripted.motion import Motion
 from policies.scripted.params import ScriptedParams
+from policies.scripted.reading import Slot, read
 from policies.scripted.search import Search
 from policies.scripted.shield import Shield
 from policies.scripted.states import BALL_TASKS, State, canonical_task
@@ -111,7 +112,7 @@ class ScriptedPolicy:
         scoring = self.task != "grab_ball"
         defended = self.task == "defended_goal"
         self._scoring = scoring
-        self._est = Estimator(params.estimator, params.field, params.robot, defender_in_target_area=defended)
+        self._est = Estimator(params.estimator, params.field, params.robot)
         self._shield = Shield(params, scoring, self._est)
         self._motion = Motion(params, scoring, self._est, self._shield)
         self._search = Search(params, scoring, self._est, self._motion, self._go)
@@ -151,14 +152,14 @@ class ScriptedPolicy:
 
     @property
     def snapshot(self) -> Snapshot:
-        fit = self._est.pose_fit
+        est = self._est
         return Snapshot(
             state=self._state,
             state_since=self._state_since,
             last_transition=self._last_transition,
             time=self._est.time,
             pose=self._est.pose,
-            pose_sigma=None if fit is None else float(fit.position_sigma),
+            pose_sigma=None if est.pose_estimate is None else float(est.pose_sigma),
             look_time=self._look_time,
             pose_trusted=self._pose_trusted,
             aim=self._carry.aim,
@@ -198,12 +199,13 @@ class ScriptedPolicy:
         return self.act(observation)
 
     def act(self, observation: np.ndarray) -> np.ndarray:
-        slots, proprio = decode(observation)  # raises ValueError for a wrong shape or non-finite values
+        slots, proprio, belief = read(observation)  # raises ValueError for a wrong shape or non-finite values
         est = self._est
-        est.update(slots, proprio, take_remembered_ball=self._state in (State.SEARCH, State.EXPLORE))
+        est.update(slots, proprio, belief, take_remembered_ball=self._state in (State.SEARCH, State.EXPLORE))
         if est.switched:
             self._approach.forget_plan()
         self._turned += abs(est.motion.omega) * est.dt
+        self._search.observe()
         cmd = self._step(slots, proprio)
         if self._state is State.CAPTURE and proprio.ball_sensor:
             cmd = self._shield.limit_secure_push(cmd)
@@ -237,10 +239,10 @@ class ScriptedPolicy:
         if state is not State.CARRY:
             self._carry.forget_aim()
 
-    def _goal_known(self, slots: dict[str, SlotView]) -> bool:
+    def _goal_known(self, slots: dict[str, Slot]) -> bool:
         return self._est.pose is not None or self._est.raw_goal(slots) is not None
 
-    def _ball_near_defense_area(self, slots: dict[str, SlotView], distance: float | None = None,
+    def _ball_near_defense_area(self, slots: dict[str, Slot], distance: float | None = None,
                                 own_only: bool = False) -> bool:
         """Scoring tasks: whether the known ball is within ``distance`` (default ``precise_ball_distance``)
         of a defense area (``own_only``: of the own one), by the pose estimate (used however uncertain;
@@ -264,7 +266,7 @@ class ScriptedPolicy:
         return self._search_with_ball and self._state in (State.SEARCH, State.EXPLORE)
 
     # ------------------------------------------------------------------ the machine
-    def _step(self, slots: dict[str, SlotView], proprio: Proprioception) -> RobotCommand:
+    def _step(self, slots: dict[str, Slot], proprio: Proprioception) -> RobotCommand:
         p = self.params
         est = self._est
         holding = proprio.ball_sensor
@@ -321,7 +323,7 @@ class ScriptedPolicy:
         lp = p.localise
         trusted = self._pose_trusted and not self._ball_near_defense_area(slots, lp.untrusted_own_area_distance,
                                                                           own_only=True)
-        if s is State.APPROACH and scoring and est.mapped_goal() is not None and not trusted:
+        if s is State.APPROACH and scoring and est.raw_goal(slots) is not None and not trusted:
             if est.pose is None and self._look_time < lp.look_budget:
                 self._go(State.LOCALISE, "no pose: watch the goal before approaching")
             elif self._look_time < lp.precise_look_budget and est.pose_sigma > lp.precise_enter_sigma \
@@ -334,12 +336,12 @@ class ScriptedPolicy:
             budget = lp.precise_look_budget if precise else lp.look_budget
             if est.pose is not None and (not precise or est.pose_sigma <= lp.precise_sigma):
                 self._go(State.APPROACH, "localised")
-            elif self._look_time >= budget or est.mapped_goal() is None:
+            elif self._look_time >= budget or est.raw_goal(slots) is None:
                 self._go(State.APPROACH, "look budget spent, approaching without a" + (" sharp" if est.pose else "") + " pose")
         s = self._state
         if s is State.LOCALISE:
             self._look_time += est.dt
-            return self._approach.localise()
+            return self._approach.localise(slots)
         if s is State.SEARCH:
             return self._search.search(slots, with_ball, self._turned)
         if s is State.EXPLORE:

@@ -1,15 +1,14 @@
-"""The scripted policy of MoveToPoint (2022 stage 3 / 2020 stage 4): localise from the target goal, drive to
-the target the observation gives (attack frame) while facing the goal, watch it at the target, stop.
-
-It has the scoring policies' pose and nothing else: ``policies.scripted.estimator`` (odometry and the target
-goal's map), so it must see the goal to know where it is.
+"""The scripted policy of MoveToPoint (2022 stage 3 / 2020 stage 4): drive to the target the observation gives
+(attack frame) by the pose belief of the observation (``policies.scripted.estimator``), facing the target
+goal, watch at the target, stop.
 
 States (``MoveState``)
 ----------------------
-look     turn in place until the goal is in view, then face it and watch until the pose's std is at most
-         ``look_sigma`` (at most ``look_budget`` s; then go with the pose there is);
-explore  no goal after a full turn (it is beyond the camera's range): drive a leg of a star around the start
-         point (``SearchParams.star_legs``), turn again at its end;
+look     the pose not known: turn in place (towards the goal once it is seen or estimated, from
+         ``look_min_distance`` to ``localise_distance`` away) until the localiser calls the pose known and
+         its std is at most ``look_sigma`` (at most ``look_budget`` s; then go with the pose there is);
+explore  neither a known pose nor the goal after a full turn: drive a leg of a star around the start point
+         (``SearchParams.star_legs``), turn again at its end;
 drive    to the target, facing the goal (the holonomic base drives in any direction, so the goal stays in
          view and keeps correcting the pose), slowing to stop at it;
 settle   at the target by the pose (within ``arrive_distance``): stand still facing the goal and watch;
@@ -26,13 +25,12 @@ from typing import Any
 
 import numpy as np
 
-from perception.observation import decode
 from policies.scripted.estimator import Estimator
 from policies.scripted.geometry import Pose2D, clip
 from policies.scripted.params import ScriptedParams
+from policies.scripted.reading import read
 from perception.action import RobotCommand, command_to_action
 
-_GOAL_SLOTS = ("goal_centre", "goal_post_left", "goal_post_right")
 
 
 class MoveState(str, Enum):
@@ -81,7 +79,7 @@ class MoveToPointPolicy:
             "state_since": self._since,
             "time": est.time,
             "pose": None if est.pose is None else (est.pose.x, est.pose.y, est.pose.theta),
-            "pose_sigma": None if est.pose_fit is None else float(est.pose_fit.position_sigma),
+            "pose_sigma": None if pose is None else float(est.pose_sigma),
             "target": None if self._target is None else tuple(self._target),
             "distance_estimate": None if pose is None or self._target is None
             else float(np.hypot(*(self._target - (pose.x, pose.y)))),
@@ -92,9 +90,9 @@ class MoveToPointPolicy:
         return self.act(observation)
 
     def act(self, observation: np.ndarray) -> np.ndarray:
-        slots, proprio = decode(observation)  # raises ValueError for a wrong shape or non-finite values
+        slots, proprio, belief = read(observation)  # raises ValueError for a wrong shape or non-finite values
         est = self._est
-        est.update(slots, proprio, take_remembered_ball=False)
+        est.update(slots, proprio, belief, take_remembered_ball=False)
         self._turned += abs(est.motion.omega) * est.dt
         self._target = None if proprio.target is None else np.array(proprio.target, dtype=float)
         cmd = self._step(slots)
@@ -111,7 +109,6 @@ class MoveToPointPolicy:
         p, est = self.params.move, self._est
         if self._target is None or self._state is MoveState.DONE:
             return RobotCommand()
-        seen = any(slots[n].visible for n in _GOAL_SLOTS)
         s = self._state
         watched = est.time - self._since
         if s is MoveState.LOOK and (
@@ -122,15 +119,15 @@ class MoveToPointPolicy:
             self._go(MoveState.DRIVE)
         s = self._state
         if s is MoveState.LOOK:
-            return self._look(seen)
+            return self._look(slots)
         if s is MoveState.EXPLORE:
-            return self._explore(seen)
+            return self._explore(slots)
         # Driving or settling: by the pose, or once it has grown too rough (the goal out of the camera's
         # range behind the robot) by the map's estimate carried by the odometry.
         pose = est.pose if est.pose is not None else est.pose_estimate
-        if pose is None:  # the map is gone: look again
+        if pose is None:  # the belief is gone: look again
             self._go(MoveState.LOOK)
-            return self._look(seen)
+            return self._look(slots)
         local = pose.to_local(self._target)
         dist = float(np.hypot(*local))
         if s is MoveState.DRIVE:
@@ -163,16 +160,17 @@ class MoveToPointPolicy:
         ux, uy = local / dist
         return RobotCommand(vx=v * ux, vy=v * uy, omega=self._face_goal(pose))
 
-    def _look(self, seen: bool) -> RobotCommand:
-        """Turn until the goal is mapped, then face it from ``look_min_distance`` to ``localise_distance``
-        away; with nothing to fit a pose to after ``2 look_budget`` s (or no goal in a full turn), explore."""
+    def _look(self, slots) -> RobotCommand:
+        """Turn until the goal is seen or estimated, then face it from ``look_min_distance`` to
+        ``localise_distance`` away; without a pose after ``2 look_budget`` s (or no goal in a full turn),
+        explore."""
         est, p = self._est, self.params
-        if self._turned > p.search.search_turn or est.time - self._since > 2 * p.move.look_budget:
-            est.forget_pose()
+        if self._turned > p.search.search_turn and est.raw_goal(slots) is None \
+                or est.time - self._since > 2 * p.move.look_budget:
             self._go(MoveState.EXPLORE)
             self._leg = None
-            return self._explore(seen)
-        goal = est.mapped_goal()
+            return self._explore(slots)
+        goal = est.raw_goal(slots)
         if goal is None:
             return RobotCommand(omega=p.move.look_omega)
         err = math.atan2(goal[1], goal[0])
@@ -188,12 +186,12 @@ class MoveToPointPolicy:
         v *= max(0.0, math.cos(err)) ** 2
         return RobotCommand(vx=v * goal[0] / dist, vy=v * goal[1] / dist, omega=omega)
 
-    def _explore(self, seen: bool) -> RobotCommand:
+    def _explore(self, slots) -> RobotCommand:
         """Drive out along the next leg of a star around the start point, then look again."""
         est, p = self._est, self.params
-        if est.mapped_goal() is not None:
+        if est.goal_in_view(slots):
             self._go(MoveState.LOOK)
-            return self._look(seen)
+            return self._look(slots)
         if self._leg is None:
             if not self._star:
                 self._star = list(p.search.star_legs)

@@ -25,36 +25,19 @@ def _check_numbers(obj) -> None:
 
 @dataclass(frozen=True)
 class EstimatorParams:
-    """The policy's own estimates (``policies.scripted.estimator``): the ball memory and the pose from the
-    target goal's map."""
+    """The policy's own estimates (``policies.scripted.estimator``): the ball memory and how the pose belief
+    is used."""
 
     camera_hfov: float = math.radians(53.0)
     """Horizontal field of view; a remembered ball inside it that is not seen is stale."""
     detection_range: float = 3.5
-    pose_gate: float = 4.0
-    """A goal-point measurement farther than this many stds (Mahalanobis) from its mapped estimate is
-    rejected (a false detection) once the point has ``pose_gate_after`` measurements' worth of
-    information; ``pose_reset_after`` rejections of one point in a row clear the map."""
-    pose_gate_after: float = 4.0
-    pose_reset_after: int = 8
-    max_localise_distance: float = 3.5
-    """Goal points farther than this are not mapped."""
-    goal_sigma_floor: float = 0.2
-    """Goal points count as at least this uncertain (m): the perception pipeline's tracker reports its own,
-    smaller, filtered std, while its real error (the fitted noise model) is 0.14-0.35 m."""
-    goal_lateral_ratio: float = 0.4
-    """A goal point's std across the line of sight, as a fraction of its reported ``sigma`` (taken as the
-    std along it): cameras measure bearings better than ranges."""
-    map_forget_distance: float = 6.0
-    map_forget_turn: float = 12.0
-    """The goal map's information fades by exp(-(distance / map_forget_distance + turn / map_forget_turn))
-    with the motion (m, rad), so that odometry drift does not pile up."""
     max_pose_sigma: float = 0.35
-    """The pose is used (barriers, planning, kicking) only while its std is below this."""
-    mirror_decay: float = 0.97
-    mirror_margin: float = 4.0
-    """See ``Estimator``: the mirrored goal reading takes over when its decayed count of contradictions
-    with the field is this much lower."""
+    """The pose is used (barriers, planning, kicking) only while the localiser calls it known and its
+    position std is below this (m)."""
+    jump_distance: float = 0.3
+    jump_angle: float = math.radians(20.0)
+    """A belief that moved this much (m, rad) more than the odometry in one step has switched to another
+    hypothesis: plans made on the old one are dropped."""
     ball_confirm_frames: int = 2
     """A newly seen ball is trusted after this many consecutive detections (false positives are single)."""
     known_ball_max_age: float = 0.5
@@ -62,7 +45,7 @@ class EstimatorParams:
     stale_time: float = 0.4
     """A remembered ball that should be in view but is not seen for this long is forgotten."""
     raw_goal_max_age: float = 15.0
-    """Not localised: goal slots older than this do not count as the seen goal."""
+    """Without a pose estimate: goal slots older than this do not count as the seen goal."""
 
     def __post_init__(self) -> None:
         _check_numbers(self)
@@ -124,14 +107,16 @@ class SearchParams:
     star_directions: int = 3
     star_legs: tuple[float, ...] = (1.5, 3.0, 4.5)
     """Blind exploration: out-and-back legs of these lengths in ``star_directions`` directions."""
-    grid_spacing: float = 2.2
-    """Localised exploration: spacing of the waypoint grid."""
-    line_margin: float = 0.5
-    """Localised: keep the exploration grid this far inside the field lines."""
-    pose_settle_measurements: int = 20
+    coverage_cell: float = 0.5
+    """Localised exploration: the cell size (m) of the grid of places looked at."""
+    coverage_range: float = 2.8
+    """A cell counts as looked at once a point of the camera's view cone up to this range (m) fell in it."""
+    wall_margin: float = 0.35
+    """Exploration waypoints keep the robot centre this far (m) inside the walls ..."""
+    defense_clearance: float = 0.3
+    """... and (scoring tasks) this far beyond its radius from the defense areas."""
     pose_settle_omega: float = 0.8
-    """Scoring tasks: the search turn slows to this while the goal is in view and the pose has fewer than
-    ``pose_settle_measurements`` looks."""
+    """Scoring tasks: the search turn slows to this while the goal is in view and the pose is not known."""
     blocked_time: float = 0.7
     """Exploring: a waypoint the robot makes no headway to for this long (s; odometry speed under 0.05 m/s
     while it drives at more than 0.3 m/s: a wall is in the way) is given up."""
@@ -140,8 +125,8 @@ class SearchParams:
         _check_numbers(self)
         if self.star_directions < 1 or not self.star_legs or any(not (L > 0) for L in self.star_legs):
             raise ValueError("SearchParams.star_directions must be >= 1 and star_legs positive lengths")
-        if self.grid_spacing <= 0.2:
-            raise ValueError("SearchParams.grid_spacing must exceed 0.2 m")
+        if self.coverage_cell <= 0.1:
+            raise ValueError("SearchParams.coverage_cell must exceed 0.1 m")
 
 
 @dataclass(frozen=True)
@@ -203,8 +188,6 @@ class ApproachParams:
     no_progress_time: float = 3.0
     """Approaching, the ball no nearer (by 5 cm) for this long: relax the barriers' margins (the robot is
     dithering between barriers)."""
-    distrust_time: float = 8.0
-    """Approaching, the ball no nearer for this long (relaxed margins and all): the goal maps are cleared."""
     secure_time: float = 0.2
     """Keep creeping forward this long after the break-beam fires (it sees the ball before contact)."""
     hold_retry_time: float = 0.6

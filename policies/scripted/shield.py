@@ -40,29 +40,30 @@ in GrabBall).
         """Accept the risk: the barriers keep the robot from a ball in a tight spot."""
         self.relaxed = True
 
-    def barriers(self, here: np.ndarray) -> list[tuple[np.ndarray, float]]:
+    def barriers(self, here) -> list[tuple[tuple[float, float], float]]:
         """(outward normal, clearance m) of each boundary the robot centre at attack-frame ``here`` must not
         cross: in the scoring tasks both defense areas grown by the robot radius and by the pose
         uncertainty; none in GrabBall."""
+        if not self.scoring:
+            return []
         p, f, s = self.params, self.params.field, self.params.shield
         r = p.robot.radius
         extra = min(self._est.pose_sigma, s.max_uncertainty_margin)  # a less certain pose keeps farther off
         if self.relaxed:
             extra = 0.0  # was blocked for a while (a ball in a tight corner): accept the risk
-        barriers: list[tuple[np.ndarray, float]] = []
-        if self.scoring:
-            for rect in defense_rects(f, r + extra):
-                x_lo, x_hi, y_lo, y_hi = rect
-                nearest = np.array([min(max(here[0], x_lo), x_hi), min(max(here[1], y_lo), y_hi)])
-                d = here - nearest
-                dist = float(np.hypot(*d))
-                if dist > 1e-9:
-                    barriers.append((d / dist, dist))
-                else:  # inside: push out through the nearest side
-                    gaps = [(here[0] - x_lo, np.array([-1.0, 0.0])), (x_hi - here[0], np.array([1.0, 0.0])),
-                            (here[1] - y_lo, np.array([0.0, -1.0])), (y_hi - here[1], np.array([0.0, 1.0]))]
-                    depth, n = min(gaps, key=lambda g: g[0])
-                    barriers.append((n, -depth))
+        hx, hy = float(here[0]), float(here[1])
+        barriers: list[tuple[tuple[float, float], float]] = []
+        for x_lo, x_hi, y_lo, y_hi in defense_rects(f, r + extra):
+            dx = hx - min(max(hx, x_lo), x_hi)
+            dy = hy - min(max(hy, y_lo), y_hi)
+            dist = math.hypot(dx, dy)
+            if dist > 1e-9:
+                barriers.append(((dx / dist, dy / dist), dist))
+            else:  # inside: push out through the nearest side
+                gaps = [(hx - x_lo, (-1.0, 0.0)), (x_hi - hx, (1.0, 0.0)), (hy - y_lo, (0.0, -1.0)),
+                        (y_hi - hy, (0.0, 1.0))]
+                depth, n = min(gaps, key=lambda g: g[0])
+                barriers.append((n, -depth))
         return barriers
 
     def margins(self) -> tuple[float, float]:
@@ -74,7 +75,7 @@ in GrabBall).
         """Localised: whether the robot centre may stand at attack-frame ``q``: every barrier at least
         ``barrier_margin + defense_margin`` away."""
         need = sum(self.margins())
-        return all(clearance >= need for _, clearance in self.barriers(np.asarray(q, dtype=float)))
+        return all(clearance >= need for _, clearance in self.barriers(q))
 
     def limit(self, cmd: RobotCommand, pose: Pose2D | None = None, floor: RobotCommand | None = None,
               margin: float | None = None, min_speed: float | None = None) -> tuple[RobotCommand, bool]:
@@ -86,27 +87,31 @@ in GrabBall).
         pose = pose or self._est.pose
         if pose is None:
             return cmd, False
+        barriers = [b for b in self.barriers((pose.x, pose.y)) if b[1] <= 1.0]
+        if not barriers:
+            return cmd, False
         s = self.params.shield
         c, sn = math.cos(pose.theta), math.sin(pose.theta)
-        v = np.array([c * cmd.vx - sn * cmd.vy, sn * cmd.vx + c * cmd.vy])  # attack frame
-        v_floor = None if floor is None else np.array([c * floor.vx - sn * floor.vy, sn * floor.vx + c * floor.vy])
+        vx, vy = c * cmd.vx - sn * cmd.vy, sn * cmd.vx + c * cmd.vy  # attack frame
+        fx = fy = 0.0
+        if floor is not None:
+            fx, fy = c * floor.vx - sn * floor.vy, sn * floor.vx + c * floor.vy
         changed = False
         margin = self.margins()[0] if margin is None else margin
-        for n, clearance in self.barriers(np.array([pose.x, pose.y])):
-            if clearance > 1.0:
-                continue
-            towards = -float(v @ n)
+        for (nx, ny), clearance in barriers:
+            towards = -(vx * nx + vy * ny)
             allowed = s.barrier_gain * (clearance - margin)
             if min_speed is not None:
                 allowed = max(allowed, min_speed)
-            if v_floor is not None:
-                allowed = max(allowed, -float(v_floor @ n))
+            if floor is not None:
+                allowed = max(allowed, -(fx * nx + fy * ny))
             if towards > allowed:
-                v = v + (towards - allowed) * n
+                vx += (towards - allowed) * nx
+                vy += (towards - allowed) * ny
                 changed = True
         if not changed:
             return cmd, False
-        return RobotCommand(vx=float(c * v[0] + sn * v[1]), vy=float(-sn * v[0] + c * v[1]), omega=cmd.omega,
+        return RobotCommand(vx=c * vx + sn * vy, vy=-sn * vx + c * vy, omega=cmd.omega,
                             dribbler=cmd.dribbler, kick_speed=cmd.kick_speed), True
 
     def safe(self, cmd: RobotCommand, may_get_stuck: bool, dt: float) -> RobotCommand:
