@@ -54,8 +54,8 @@ class Approach:
         self._side_plan: np.ndarray | None = None  # start-frame point of a sidestep round a blocked ball
 
     def localise(self, slots: dict[str, Slot]) -> RobotCommand:
-        """Face the target goal (by the pose estimate, else as last seen) and watch it; farther than
-        ``localise_distance``, drive towards it."""
+        """Face the target goal (by the pose estimate, else as last seen) and watch it while the localiser
+        settles; farther than ``localise_distance``, drive towards it."""
         m, lp = self.params.motion, self.params.localise
         goal = self._est.raw_goal(slots)
         bearing = math.atan2(goal[1], goal[0])
@@ -141,16 +141,16 @@ class Approach:
     def _goal_side_target(self, slots: dict[str, Slot]) -> tuple[bool, np.ndarray | None]:
         """(whether the ball is far from the target goal, the point (robot frame) to reach before the final
         approach or None to approach directly). Scoring tasks, a ball at least ``far_ball_distance`` from
-        the mapped goal: the robot takes the ball from the goal side, so that its footprint is never between
-        the ball and the own defense area (which a pose fixed from the far goal places only to a few
-        decimetres), and then turns in place towards the goal. When the pose estimate (however uncertain)
+        the goal (by the pose estimate): the robot takes the ball from the goal side, so that its footprint
+        is never between the ball and the own defense area (whatever the pose's error there), and then turns
+        in place towards the goal. When the pose estimate (however uncertain)
         puts the ball beside the own defense area (wider than its half-width less 0.1 m), the approach comes
         from the field's side, 60 deg from the goal direction, instead. The final approach is direct once the
         robot is in a 20 deg cone round that direction; from elsewhere it goes round the ball. Not when the
         localised pose puts the robot's capture spot on that side into a wall (a ball against a wall), nor
         after this approach made no progress for ``no_progress_time`` (``approach`` skips it then)."""
         p = self.params
-        goal = self._est.mapped_goal()
+        goal = self._est.goal_by_pose()
         ball = slots["ball"]
         if not self.scoring or goal is None or not ball.known:
             return False, None

@@ -94,7 +94,7 @@ class Estimator:
         """How long (s) the pose has been known without a break (0 while it is not)."""
         return self._known_time
 
-    def mapped_goal(self) -> tuple[float, float] | None:
+    def goal_by_pose(self) -> tuple[float, float] | None:
         """The target goal's centre (robot frame) by the pose estimate, or None without one."""
         est = self._pose_est
         return None if est is None else est.point_to_local(self.field.half_length, 0.0)
@@ -103,7 +103,7 @@ class Estimator:
         """The target goal centre in the robot frame: by the pose estimate, else from the goal slots
         themselves (the centre if known, else the mean of the known posts); None if none is known or all are
         older than ``raw_goal_max_age``."""
-        mapped = self.mapped_goal()
+        mapped = self.goal_by_pose()
         if mapped is not None:
             return mapped
         max_age = self.params.raw_goal_max_age

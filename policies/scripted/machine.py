@@ -10,12 +10,14 @@ counter-clockwise; the clock is the observation's ``time_left`` (s). Two more fr
 
 * the *start frame*: the robot's pose at reset, integrated from the odometry velocities (dead reckoning);
 * the *attack frame*: origin at the field centre, x towards the target goal (the field frame when the
-  target is the positive goal). The robot localises itself in it from the target-goal points mapped in
-  the odometry frame (``policies.scripted.goal_map``; used once its std is below ``max_pose_sigma``); then
-  it knows where the field lines and both defense areas are.
+  target is the positive goal). The robot's pose in it is the self-localiser's belief, read from the
+  observation's pose group (``perception.observation.decode_pose``; used while the localiser calls it
+  known and its std is below ``max_pose_sigma``); then it knows where the walls and both defense areas
+  are. Without it the policy falls back on what it sees (the goal slots) and a blind exploration.
 
-The package splits the policy by job: ``geometry`` (poses, defense areas, open gaps), ``estimator`` (clock,
-odometry, the policy's own ball, the goal map and the pose), ``shield`` (velocity barriers), the behaviours
+The package splits the policy by job: ``reading`` (the observation as plain floats), ``geometry`` (poses,
+defense areas, open gaps, detours), ``estimator`` (clock, odometry, the policy's own ball, the pose from the
+belief), ``shield`` (velocity barriers), the behaviours
 ``search`` (search / explore), ``approach`` (localise / approach / capture) and ``carry`` (carry / kick) on
 the primitives of ``motion``, and this module, the state machine that switches between them; ``params``
 holds their tuning, one dataclass per part.
@@ -23,17 +25,20 @@ holds their tuning, one dataclass per part.
 States (``State``)
 ------------------
 search      turn in place at ``search_omega`` for a full turn, looking for the ball (holding the ball: the
-            goal, at ``hold_omega`` so that the dribbler keeps it);
-explore     drive to the next exploration waypoint, then search again. Localised: a grid over the field,
-            nearest unvisited point first, never near a defense area or a field line. Not localised: a
-            star of out-and-back legs of growing length around the start point (the field's position is
-            unknown, so every leg is a risk; going back to the start point is not); a waypoint blocked by
-            a wall is given up;
-localise    (scoring tasks) about to approach the ball without a pose, or with a pose too rough for a ball
-            near a defense area: turn to the goal's mapped position (and drive towards it while it is
-            farther than ``localise_distance``) and watch it until the pose is good enough (at most
-            ``look_budget`` / ``precise_look_budget`` s per trial), since the defense areas are invisible
-            until then;
+            goal, at ``hold_omega`` so that the dribbler keeps it); localised, the turn ends as soon as the
+            places round the robot have all been looked at;
+explore     localised: sweep the field, driving towards the nearest cell of a coverage grid the camera has
+            not yet looked at (``search.Coverage``; waypoints inside the walls and clear of the defense
+            areas, which the drive goes round). Not localised: a star of out-and-back legs of growing
+            length around the start point (the field's position is unknown, so every leg is a risk; going
+            back to the start point is not), a search turn at each leg's end; a waypoint blocked by a wall
+            is given up;
+localise    (scoring tasks; the self-pose, not ``perception.localization``'s box-to-floor projection) about
+            to approach the ball without a known pose, or with one too rough for a ball near a defense
+            area: turn to the goal (by the pose estimate, else as last seen; driving towards it while it is
+            farther than ``localise_distance``) and watch it until the localiser's pose is good enough (at
+            most ``look_budget`` / ``precise_look_budget`` s per trial), since the defense areas are
+            invisible until then;
 approach    drive to the ball facing it, slowing down as it gets near; a ball far from the target goal (near
             the own defense area) from the goal side, or from the field's side beside that area; otherwise,
             localised, from a direction that keeps the robot out of the defense areas and inside the field;
@@ -44,7 +49,8 @@ carry       holding the ball, goal known: a ball taken at a wall (or behind a go
             out, the robot backing off straight with it (``drag_clear``); localised, move the ball to the kick spot (at most
             ``kick_distance`` from the goal, outside the defense area) while turning about the ball to face
             the aim point: the goal centre, or in ScoreDefendedGoal the middle of the wider gap between the
-            defender and a post; not yet localised, dribble towards the seen goal;
+            defender and a post; not localised, dribble towards the seen goal and, still without a pose
+            ``raw_stop_distance`` from it, kick once aimed at it;
 kick        flat kick at ``kick_fraction`` of the maximum kick speed once aligned and settled;
 follow      after the kick: stop and wait; if the trial goes on, look for the ball again.
 """
@@ -84,7 +90,7 @@ class Snapshot:
     pose: Pose2D | None
     """The localised pose (attack frame), None when not localised."""
     pose_sigma: float | None
-    """The pose fit's position std (m; None without a fit, which may be too rough to be ``pose``)."""
+    """The belief's position std (m; None without a hypothesis; one too rough is no ``pose``)."""
     look_time: float
     """Time spent in ``localise`` in this trial (s)."""
     pose_trusted: bool
@@ -142,7 +148,7 @@ class ScriptedPolicy:
 
     @property
     def estimator(self) -> Estimator:
-        """The policy's own estimates (odometry, ball, goal map, pose)."""
+        """The policy's own estimates (odometry, ball, pose)."""
         return self._est
 
     @property

@@ -152,7 +152,7 @@ class LocaliseParams:
     and the robot's footprint must pass within centimetres of the area."""
     localise_distance: float = 2.0
     localise_speed: float = 1.0
-    """In ``localise``, drive towards the mapped goal (facing it) until it is this near (m): far away, the
+    """In ``localise``, drive towards the goal (facing it) until it is this near (m): far away, the
     goal's posts are too close together in the image to fix the heading, and a heading error moves the
     position on an arc round the goal."""
 
@@ -182,7 +182,7 @@ class ApproachParams:
     the walls; a ball against a wall is taken from a direction that allows it (in a corner: the one that
     keeps the robot farthest from the walls, about the diagonal)."""
     far_ball_distance: float = 2.8
-    """Scoring tasks: a ball at least this far (m) from the mapped target goal (near the own defense area,
+    """Scoring tasks: a ball at least this far (m) from the target goal (by the pose estimate; near the own defense area,
     where the goal gives the worst pose) is approached from the goal side, and from the outside of the
     field when it lies near a side of the own defense area (see ``Approach.goal_side_target``)."""
     no_progress_time: float = 3.0
