@@ -102,7 +102,7 @@ def combine(scripted_action: np.ndarray, delta: np.ndarray, scale: float) -> np.
 def residual_action(scripted: ScriptedPolicy, scripted_action: np.ndarray, delta: np.ndarray,
                     scale: float) -> np.ndarray:
     """The executed action: ``combine``, then ``scripted.shield``: the correction may not drive the robot
-    towards a field line or a defense area beyond the script's own limits (by the script's pose, else its
+    towards a defense area beyond the script's own limits (by the script's pose, else its
     pose estimate)."""
     return scripted.shield(combine(scripted_action, delta, scale), scripted_action)
 
