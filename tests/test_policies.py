@@ -445,13 +445,13 @@ def test_the_pose_is_the_beliefs_while_known_and_sharp_enough():
     policy(_obs(pose=truth, sigma=0.1))
     assert (est.pose.x, est.pose.y, est.pose.theta) == pytest.approx((1.0, -1.0, 0.5), abs=1e-6)
     assert est.pose_sigma == pytest.approx(0.1, abs=1e-6)
-    np.testing.assert_allclose(est.mapped_goal(), truth.to_local((FIELD.half_length, 0.0)), atol=1e-5)
+    np.testing.assert_allclose(est.goal_by_pose(), truth.to_local((FIELD.half_length, 0.0)), atol=1e-5)
     policy(_obs(time_left=60 - 1 / 30, pose=truth, known=False))
     assert est.pose is None and est.pose_estimate is not None
     policy(_obs(time_left=60 - 2 / 30, pose=truth, sigma=EstimatorParams().max_pose_sigma + 0.1))
     assert est.pose is None and est.pose_estimate is not None
     policy(_obs(time_left=60 - 3 / 30, goal_centre=(2.0, 0.5)))
-    assert est.pose is None and est.pose_estimate is None and est.mapped_goal() is None
+    assert est.pose is None and est.pose_estimate is None and est.goal_by_pose() is None
     assert policy.snapshot.pose_sigma is None
 
 
