@@ -1,8 +1,8 @@
 """Fixed input scaling of the learned policies, inside the network (so the SB3 zip and its ONNX export
 both take the raw observation vector of ``perception.observation``).
 
-Each element is divided by a typical magnitude (positions and the target by 3 m, ages by 5 s, time left by
-60 s, velocities by the command limits) and clipped to [-5, 5]. The residual policies' input
+Each element is divided by a typical magnitude (positions, the target and the own pose by 3 m, ages by 5 s,
+stds by 0.5 m, time left by 60 s, velocities by the command limits) and clipped to [-5, 5]. The residual policies' input
 (``policies.residual``) starts with the observation, scaled the same way; its other elements are already
 of order one. Needs torch.
 """
@@ -14,11 +14,13 @@ import torch
 from gymnasium import spaces
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
-from perception.observation import OBS_SIZE, PROPRIO_FIELDS, SLOT_FIELDS, SLOTS, TASK_FIELDS, index
+from perception.observation import OBS_SIZE, POSE_FIELDS, PROPRIO_FIELDS, SLOT_FIELDS, SLOTS, TASK_FIELDS, index
 
 _SLOT_SCALE = {"visible": 1.0, "known": 1.0, "x": 3.0, "y": 3.0, "age": 5.0, "sigma": 0.5}
 _PROPRIO_SCALE = {"odom_vx": 2.5, "odom_vy": 2.5, "odom_omega": 6.0, "ball_sensor": 1.0, "time_left": 60.0}
 _TASK_SCALE = {"target_given": 1.0, "target_x": 3.0, "target_y": 3.0}
+_POSE_SCALE = {"x": 3.0, "y": 3.0, "cos_heading": 1.0, "sin_heading": 1.0, "position_sigma": 0.5,
+               "heading_sigma": 1.0, "known": 1.0}
 
 
 def input_scale(size: int) -> np.ndarray:
@@ -44,6 +46,8 @@ def observation_scale() -> np.ndarray:
         scale[index("proprio", name)] = _PROPRIO_SCALE[name]
     for name in TASK_FIELDS:
         scale[index("task", name)] = _TASK_SCALE[name]
+    for name in POSE_FIELDS:
+        scale[index("pose", name)] = _POSE_SCALE[name]
     return scale
 
 
