@@ -12,8 +12,9 @@ explore  neither a known pose nor the goal after a full turn: drive a leg of a s
 drive    to the target, facing the goal (the holonomic base drives in any direction, so the goal stays in
          view and keeps correcting the pose), slowing to stop at it;
 settle   at the target by the pose (within ``arrive_distance``): stand still facing the goal and watch;
-         after ``settle_time`` s, if the refined pose puts the target farther than ``correct_distance``,
-         drive again (at most ``max_corrections`` times); else done;
+         after ``settle_time`` s (and until the std is at most ``settle_sigma``, at most ``settle_budget`` s),
+         if the target by the pose averaged over the watch is farther than ``correct_distance``, drive
+         there by the odometry (at most ``max_corrections`` times), then settle again; else done;
 done     zero command to the end of the trial (the rules end it 10 s after the robot stopped).
 """
 
@@ -65,6 +66,8 @@ class MoveToPointPolicy:
         self._legs_done = 0
         self._blocked = 0.0
         self._target: np.ndarray | None = None
+        self._settle_sum = (0.0, 0.0, 0)  # the target in the odometry frame summed over the settle steps
+        self._odom_target: tuple[float, float] | None = None  # a correction's target, odometry frame
 
     @property
     def state(self) -> MoveState:
@@ -104,6 +107,9 @@ class MoveToPointPolicy:
             self._state = state
             self._since = self._est.time
             self._turned = 0.0
+            if state is MoveState.SETTLE:
+                self._settle_sum = (0.0, 0.0, 0)
+                self._odom_target = None
 
     def _step(self, slots) -> RobotCommand:
         p, est = self.params.move, self._est
@@ -128,18 +134,30 @@ class MoveToPointPolicy:
         if pose is None:  # the belief is gone: look again
             self._go(MoveState.LOOK)
             return self._look(slots)
-        local = pose.to_local(self._target)
-        dist = float(np.hypot(*local))
         if s is MoveState.DRIVE:
+            if self._odom_target is not None:  # a correction: to the settled estimate, by the odometry
+                local = np.array(est.odom.point_to_local(*self._odom_target))
+            else:
+                local = pose.to_local(self._target)
+            dist = float(np.hypot(*local))
             if dist <= p.arrive_distance:
                 self._go(MoveState.SETTLE)
                 return RobotCommand(omega=self._face_goal(pose))
             return self._drive(local, dist, pose)
-        # settle
+        # settle: each step's pose puts the target somewhere in the odometry frame (the robot stands still,
+        # so the odometry does not drift); their mean is the estimate the correction drives to.
+        tx, ty = est.odom.point_to_parent(*pose.point_to_local(float(self._target[0]), float(self._target[1])))
+        sx, sy, n = self._settle_sum
+        self._settle_sum = (sx + tx, sy + ty, n + 1)
         if watched < p.settle_time or est.pose_sigma > p.settle_sigma and watched < p.settle_budget:
             return RobotCommand(omega=self._face_goal(pose))
+        sx, sy, n = self._settle_sum
+        mean = (sx / n, sy / n)
+        local = np.array(est.odom.point_to_local(*mean))
+        dist = float(np.hypot(*local))
         if dist > p.correct_distance and self._corrections < p.max_corrections:
             self._corrections += 1
+            self._odom_target = mean
             self._go(MoveState.DRIVE)
             return self._drive(local, dist, pose)
         self._go(MoveState.DONE)
