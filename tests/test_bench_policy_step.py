@@ -1,0 +1,23 @@
+"""scripts/bench_policy_step.py (documented in docs/policies.md) runs as documented on a tiny budget."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_bench_policy_step_prints_a_row_per_task(tmp_path):
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "bench_policy_step.py"), "--field", "division_b",
+                           "--rules", "2020", "--episodes", "1", "--repeats", "1", "--task", "grab_ball",
+                           "move_to_point"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    rows = {line.split()[0]: line.split() for line in proc.stdout.splitlines()[2:]}
+    assert set(rows) == {"grab_ball", "move_to_point"}
+    for row in rows.values():
+        steps, median = int(row[1]), float(row[2])
+        assert steps > 0 and median > 0
