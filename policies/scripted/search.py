@@ -214,6 +214,8 @@ class Search:
         """Drive to the next exploration waypoint; there (not localised), search again."""
         p = self.params
         pose = self._est.pose
+        if pose is None and self._waypoint is not None and self._waypoint[0] == "attack":
+            pose = self._est.pose_estimate  # the belief lost ``known`` for a moment: keep the sweep going
         look = None  # the point to face (robot frame); None: the way driven
         if pose is not None and not with_ball:
             wp = self._waypoint
