@@ -1,12 +1,17 @@
 #!/usr/bin/env python
-"""Benchmark the field-line percept (perception.field_lines.FieldLineDetector) on one core.
+"""Benchmark the field-line percept (perception.field_lines.FieldLineDetector) and the state mode's landmarks
+(ssl_blackout_env.sensor.IdealSensor.landmarks) on one core.
 
-Renders ``--frames`` 640x480 frames at random poses (ssl_blackout_env.synthetic_frames.random_scene, domain
-randomisation on with the perception mode's pose jitter), runs the detector ``--repeats`` times over them with
-OpenCV and the BLAS pools at one thread, and prints the milliseconds per frame (median, p90) and the points
-per frame. Target (issue 19): <= 5 ms per frame.
+Percept: renders ``--frames`` 640x480 frames at random poses (ssl_blackout_env.synthetic_frames.random_scene,
+domain randomisation on with the perception mode's pose jitter), runs the detector ``--repeats`` times over
+them with OpenCV and the BLAS pools at one thread, and prints the milliseconds per frame (median, p90) and
+the points per frame. Target (issue 19): <= 5 ms per frame.
 
-    OMP_NUM_THREADS=1 python scripts/bench_field_lines.py --frames 100 --repeats 3
+State mode (``--sensor-steps`` > 0): the ideal sensor on Division B with the shipped noise model at random
+poses with 0-5 other robots: microseconds per step of ``measure`` alone and of ``measure`` + ``landmarks``
+(best of 5 passes, to keep other processes' load out). Target: landmarks < 100 us per step.
+
+    OMP_NUM_THREADS=1 python scripts/bench_field_lines.py --frames 100 --repeats 3 --sensor-steps 2000
 """
 
 from __future__ import annotations
@@ -28,6 +33,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--field", default="division_b")
+    ap.add_argument("--sensor-steps", type=int, default=2000)
     args = ap.parse_args(argv)
     if args.frames < 1 or args.repeats < 1:
         ap.error("--frames and --repeats must be >= 1")
@@ -64,6 +70,45 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"field lines on {args.frames} rendered 640x480 frames x {args.repeats}, one thread: "
           f"median {out['median_ms']:.2f} ms, p90 {out['p90_ms']:.2f} ms, max {out['max_ms']:.2f} ms per frame; "
           f"{out['points_per_frame']:.1f} points per frame; detector setup {setup_ms:.0f} ms")
+    if args.sensor_steps > 0:
+        out.update(bench_sensor(field, args.sensor_steps, args.seed))
+    return out
+
+
+def bench_sensor(field, steps: int, seed: int) -> dict:
+    import math
+
+    from perception.camera import DEFAULT_CAMERA
+    from ssl_blackout_env.sensor import IdealSensor, NoiseModel, NormalStream
+
+    rng = np.random.default_rng(seed)
+    hx, hy = field.half_length, field.half_width
+    poses = [(float(rng.uniform(field.x_min, hx)), float(rng.uniform(-hy, hy)), float(rng.uniform(-math.pi, math.pi)))
+             for _ in range(steps)]
+    robots = [tuple((float(rng.uniform(field.x_min, hx)), float(rng.uniform(-hy, hy)), 0.0)
+                    for _ in range(int(rng.integers(0, 6)))) for _ in range(steps)]
+    goal = tuple(map(tuple, (field.goal_centre(1), *field.goal_posts(1))))
+    sensor = IdealSensor(DEFAULT_CAMERA, NoiseModel(), field=field)
+    normals = NormalStream(np.random.default_rng(seed))
+    ball = (0.0, 0.0)
+    best_m = best_l = math.inf
+    points = 0
+    for _ in range(5):
+        t0 = time.perf_counter()
+        for p, r in zip(poses, robots):
+            sensor.measure(p, ball, goal, r, normals)
+        t1 = time.perf_counter()
+        points = 0
+        for p, r in zip(poses, robots):
+            sensor.measure(p, ball, goal, r, normals)
+            points += len(sensor.landmarks().lines)
+        t2 = time.perf_counter()
+        best_m, best_l = min(best_m, (t1 - t0) / steps), min(best_l, (t2 - t1) / steps)
+    out = {"sensor_measure_us": best_m * 1e6, "sensor_landmarks_us": (best_l - best_m) * 1e6,
+           "sensor_points_per_step": points / steps}
+    print(f"state-mode sensor on {field.name}, {steps} random poses, best of 5: measure {out['sensor_measure_us']:.1f} us, "
+          f"landmarks {out['sensor_landmarks_us']:.1f} us per step on top; {out['sensor_points_per_step']:.1f} line points "
+          "per step")
     return out
 
 

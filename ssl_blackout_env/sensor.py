@@ -16,6 +16,15 @@ every kind of noise off, and ``NoiseModel.unfitted()`` gives the hand-set defaul
 Reference points (robot frame, x forward, y left, z up): the ball centre (z = ball radius), the target
 goal's centre and inner post corners on the floor (z = 0), another robot's centre at half its height.
 
+Landmarks for the self-localiser (``IdealSensor.landmarks``, built with ``field=``): the white field lines
+seen this step as points, and both goals' posts. Line points are drawn from the true lines (straight lines
+and the centre circle, sampled every ``LINE_SAMPLE_SPACING``) inside the camera's floor view, within the
+line percept's range (``FieldLineConfig().max_range``) and not behind another robot, each kept with the
+probability the fitted density of the real percept (``perception.field_lines``) gives at its distance, moved
+by the fitted radial/lateral noise plus one common camera-pitch error per frame, with false points at the
+fitted rate (``NoiseModel.line_*``, fitted by ``scripts/fit_line_noise.py``). Their random numbers come from a
+generator of their own, spawned from the env's seed, so the slots' draws are the same with or without them.
+
 Speed: for a pinhole camera the image rectangle is the intersection of five half-spaces through the
 camera centre (four image edges and the plane in front of the optical centre), so on each horizontal
 plane the field of view is five half-planes, precomputed once; ``in_fov`` agrees with
@@ -32,11 +41,18 @@ from pathlib import Path
 import numpy as np
 
 from perception.camera import CameraModel
-from perception.field import BALL, ROBOT, BallSpec, RobotSpec
+from perception.field import BALL, ROBOT, BallSpec, FieldGeometry, RobotSpec
+from perception.field_lines import FieldLineConfig
+from perception.landmarks import FrameLandmarks, LinePoints
 from perception.observation import SLOTS
 from perception.percept import Percept
+from perception.tracker import GoalMeasurement
 
 DETECTION_RANGE = 3.5
+LINE_RANGE = FieldLineConfig().max_range
+"""Line points farther than this (m) are not seen: the line percept's own range."""
+LINE_SAMPLE_SPACING = 0.04
+"""Spacing (m) of the samples on the true lines that the line points are drawn from."""
 _KINDS = ("ball", "goal", "robot")
 _GOAL_SLOTS = ("goal_centre", "goal_post_left", "goal_post_right")
 
@@ -148,9 +164,16 @@ class NoiseModel:
     gets noise ``odom_translation`` x its length (per component) and ``odom_rotation`` x its angle plus
     ``odom_rotation_per_m`` x its length; the odometry velocity reading gets ``odom_velocity`` (m/s)
     and ``odom_omega`` (rad/s). ``ball``, ``goal``, ``robot``: the ``DetectionModel`` of each kind (detection
-    probability, dropouts, false positives, error scale). ``enabled=False`` (or ``NoiseModel.zero()``)
-    switches everything off. The position and detection defaults are those fitted to the real pipeline
-    (``noise_model.json``, written by ``scripts/fit_noise_model.py``) where that file exists.
+    probability, dropouts, false positives, error scale). Field-line points (``IdealSensor.landmarks``): a
+    point at distance ``d`` has radial std ``line_radial_base + line_radial_per_m * d + line_radial_per_m2 *
+    d**2`` and lateral std ``line_lateral_base + line_lateral_per_m * d`` of its own, plus a camera-pitch
+    error common to the frame (std ``line_pitch_sigma``, rad; it moves a point ``(d^2 + h^2) / h`` times that
+    along the line of sight); a visible line gives ``line_density * d**-line_density_power / (1 + exp((d -
+    line_density_d50) / line_density_d_scale))`` points per metre of its length at distance ``d``;
+    ``line_false_rate`` false points per frame (mean) lie anywhere in view. ``enabled=False`` (or
+    ``NoiseModel.zero()``) switches everything off. The position and detection defaults are those fitted to
+    the real pipeline (``noise_model.json``, written by ``scripts/fit_noise_model.py``; the ``line_*`` values
+    by ``scripts/fit_line_noise.py``) where that file exists.
     """
 
     enabled: bool = True
@@ -167,6 +190,17 @@ class NoiseModel:
     ball: DetectionModel = _fitted_detection("ball")
     goal: DetectionModel = _fitted_detection("goal")
     robot: DetectionModel = _fitted_detection("robot")
+    line_radial_base: float = _fitted_float("line_radial_base", 0.005)
+    line_radial_per_m: float = _fitted_float("line_radial_per_m", 0.0)
+    line_radial_per_m2: float = _fitted_float("line_radial_per_m2", 0.01)
+    line_lateral_base: float = _fitted_float("line_lateral_base", 0.005)
+    line_lateral_per_m: float = _fitted_float("line_lateral_per_m", 0.003)
+    line_pitch_sigma: float = _fitted_float("line_pitch_sigma", math.radians(0.3))
+    line_density: float = _fitted_float("line_density", 20.0)
+    line_density_power: float = _fitted_float("line_density_power", 1.0)
+    line_density_d50: float = _fitted_float("line_density_d50", 50.0)
+    line_density_d_scale: float = _fitted_float("line_density_d_scale", 1.0)
+    line_false_rate: float = _fitted_float("line_false_rate", 0.0)
 
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool):
@@ -181,6 +215,8 @@ class NoiseModel:
             v = getattr(self, f.name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"NoiseModel.{f.name} must be a finite number >= 0, got {v!r}")
+        if self.line_density_d_scale <= 0:
+            raise ValueError(f"NoiseModel.line_density_d_scale must be > 0, got {self.line_density_d_scale!r}")
 
     @staticmethod
     def zero() -> "NoiseModel":
@@ -190,7 +226,11 @@ class NoiseModel:
     def unfitted() -> "NoiseModel":
         """The hand-set model before any fit: the original position noise and perfect detection."""
         return NoiseModel(radial_base=0.01, radial_per_m=0.02, radial_per_m2=0.01, lateral_base=0.005,
-                          lateral_per_m=0.01, ball=DetectionModel(), goal=DetectionModel(), robot=DetectionModel())
+                          lateral_per_m=0.01, ball=DetectionModel(), goal=DetectionModel(), robot=DetectionModel(),
+                          line_radial_base=0.005, line_radial_per_m=0.0, line_radial_per_m2=0.01,
+                          line_lateral_base=0.005, line_lateral_per_m=0.003, line_pitch_sigma=math.radians(0.3),
+                          line_density=20.0, line_density_power=1.0, line_density_d50=50.0,
+                          line_density_d_scale=1.0, line_false_rate=0.0)
 
     def to_dict(self) -> dict:
         """Plain JSON-ready values (detection models as nested objects)."""
@@ -225,12 +265,32 @@ class NoiseModel:
         return (self.radial_base + self.radial_per_m * d + self.radial_per_m2 * d * d,
                 self.lateral_base + self.lateral_per_m * d)
 
+    def line_sigmas(self, distance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(radial, lateral) std (m) of a field-line point's own noise at ``distance`` (m), arrays; zero when
+        disabled (the frame's common pitch error comes on top)."""
+        d = np.asarray(distance, dtype=float)
+        if not self.enabled:
+            return np.zeros_like(d), np.zeros_like(d)
+        return (self.line_radial_base + self.line_radial_per_m * d + self.line_radial_per_m2 * d * d,
+                self.line_lateral_base + self.line_lateral_per_m * d)
+
+    def line_points_per_metre(self, distance: np.ndarray) -> np.ndarray:
+        """Expected field-line points per metre of visible line at ``distance`` (m)."""
+        d = np.maximum(np.asarray(distance, dtype=float), 0.05)
+        return self.line_density * d ** -self.line_density_power / (
+            1.0 + np.exp(np.minimum((d - self.line_density_d50) / self.line_density_d_scale, 700.0)))
+
 
 class NormalStream:
     """Standard normal numbers drawn in blocks from one generator (cheap to take one at a time)."""
 
     def __init__(self, rng: np.random.Generator, block: int = 4096) -> None:
         self.reset(rng, block)
+
+    @property
+    def generator(self) -> np.random.Generator:
+        """The generator the numbers come from."""
+        return self._rng
 
     def reset(self, rng: np.random.Generator, block: int = 4096) -> None:
         self._rng = rng
@@ -305,7 +365,8 @@ class IdealSensor:
     """Measures the observation slots from the true state once per control step.
 
     After ``measure`` the attribute ``slots`` maps each visible slot to a tuple
-    ``(x, y, cxx, cxy, cyy, sigma)`` (robot frame, m, m^2); invisible slots are absent.
+    ``(x, y, cxx, cxy, cyy, sigma)`` (robot frame, m, m^2); invisible slots are absent, and ``landmarks()``
+    gives that step's field lines and goals (it needs the ``field``).
     """
 
     def __init__(
@@ -315,7 +376,11 @@ class IdealSensor:
         max_range: float = DETECTION_RANGE,
         robot_spec: RobotSpec = ROBOT,
         ball_spec: BallSpec = BALL,
+        field: FieldGeometry | None = None,
     ) -> None:
+        if field is not None and not isinstance(field, FieldGeometry):
+            raise ValueError(f"field must be a FieldGeometry, got {type(field).__name__}")
+        self.field = field
         self.fov = FieldOfView(camera, max_range)
         self.noise = noise if noise is not None else NoiseModel()
         self.robot_spec = robot_spec
@@ -331,10 +396,34 @@ class IdealSensor:
             d.perfect and d.false_positive_rate == 0.0 for d in (n.ball, n.goal, n.robot))
         self._half_fov = camera.hfov / 2
         self._hit_prev = {k: True for k in _KINDS}
+        self._lines = _LineSampler(self)
+        self._state: tuple | None = None  # (pose, robot-frame robot centres, target goal side) of the last measure
 
     def reset(self) -> None:
         """Start a new episode: forget the previous frame's hits and misses (dropout persistence)."""
         self._hit_prev = {k: True for k in _KINDS}
+        self._lines.reset()
+
+    def landmarks(self) -> FrameLandmarks:
+        """The field landmarks of the latest ``measure``'s step (robot frame): the visible field-line points with
+        the fitted line noise model, and each goal of the field whose posts are in view as a
+        ``GoalMeasurement`` (the target goal: the measured goal slots of this step; the other goal: the same
+        detection and noise model, drawn from the landmarks' own generator). Computed once per step."""
+        if self.field is None:
+            raise ValueError("IdealSensor.landmarks: the sensor has no field; build it with field=<the env's FieldGeometry>")
+        if self._state is None:
+            raise ValueError("IdealSensor.landmarks: call measure() first")
+        return self._lines.landmarks(*self._state)
+
+    def visible_line_samples(self) -> np.ndarray:
+        """Robot-frame (K, 2) samples (every ``LINE_SAMPLE_SPACING``) of the true field lines that the latest
+        ``measure``'s step could see: in the camera's floor view, within ``LINE_RANGE``, not behind a robot."""
+        if self.field is None:
+            raise ValueError("IdealSensor.visible_line_samples: the sensor has no field; build it with field=...")
+        if self._state is None:
+            raise ValueError("IdealSensor.visible_line_samples: call measure() first")
+        pose, occ, _ = self._state
+        return self._lines.visible(self.field, pose, occ)
 
     def measure(
         self,
@@ -352,6 +441,7 @@ class IdealSensor:
         for rx, ry, _ in robots:
             dx, dy = rx - px, ry - py
             occ.append((c * dx + s * dy, -s * dx + c * dy))
+        self._lines.step(normals)
         out: dict[str, tuple[float, float, float, float, float, float]] = {}
         fov = self.fov
         dx, dy = ball_xy[0] - px, ball_xy[1] - py
@@ -371,6 +461,7 @@ class IdealSensor:
         if self._detection_on:
             self._detect(out, normals)
         self.slots = out
+        self._state = (pose, occ, 1 if goal_points[0][0] >= 0 else -1)
         return out
 
     @staticmethod
@@ -465,4 +556,237 @@ class IdealSensor:
         }
 
 
-__all__ = ["DETECTION_RANGE", "DetectionModel", "FITTED_PATH", "NoiseModel", "NormalStream", "FieldOfView", "IdealSensor", "SLOTS"]
+class _LineSampler:
+    """The landmarks of ``IdealSensor``: true line samples in view -> noisy line points; both goals."""
+
+    def __init__(self, sensor: "IdealSensor") -> None:
+        self.sensor = sensor
+        self._samples: np.ndarray | None = None
+        self._field: FieldGeometry | None = None
+        self._parent: np.random.Generator | None = None
+        self.rng = np.random.default_rng(0)
+        self._step = 0
+        self._cached: tuple[int, FrameLandmarks] | None = None
+        self._other_hit = True
+        fov = sensor.fov
+        self._planes = np.array(fov.half_planes(0.0))  # (5, 3) on the floor
+        # expected line points per sample against the distance (m), tabulated every cm
+        self._density_d = np.linspace(0.0, LINE_RANGE + 0.1, int(100 * (LINE_RANGE + 0.1)) + 1)
+        self._density_p = sensor.noise.line_points_per_metre(self._density_d) * LINE_SAMPLE_SPACING
+        # robot-frame homogeneous (x, y, 1) -> (x, y, the half-plane values)
+        self._xy_planes = np.column_stack([np.eye(3)[:, :2], self._planes.T])
+        self._cam = np.array(fov.centre)
+
+    def reset(self) -> None:
+        self._other_hit = True
+        self._cached = None
+
+    def step(self, normals: "NormalStream") -> None:
+        """A new step; a new generator behind ``normals`` (the env was seeded) spawns the landmarks' own."""
+        self._step += 1
+        g = normals.generator
+        if g is not self._parent:
+            self._parent = g
+            seq = getattr(g.bit_generator, "seed_seq", None)
+            self.rng = np.random.default_rng(seq.spawn(1)[0] if seq is not None else 0)
+
+    def samples(self, field: FieldGeometry) -> np.ndarray:
+        """Samples on the field's true lines every ``LINE_SAMPLE_SPACING``: field-frame (x, y, 1, tx, ty) (M, 5)
+        with (tx, ty) the line's direction there times the sample spacing."""
+        if self._samples is None or self._field is not field:
+            pieces = []
+            for a, b in field.field_lines():
+                length = float(np.hypot(*(b - a)))
+                n = max(1, int(math.ceil(length / LINE_SAMPLE_SPACING)))
+                t = (np.arange(n) + 0.5) / n
+                tangent = np.tile((b - a) / n, (n, 1))
+                pieces.append(np.column_stack([a + t[:, None] * (b - a), np.ones(n), tangent]))
+            a0, a1 = field.centre_arc()
+            r = field.centre_circle_radius
+            n = max(8, int(math.ceil(r * (a1 - a0) / LINE_SAMPLE_SPACING)))
+            ang = a0 + (np.arange(n) + 0.5) / n * (a1 - a0)
+            step = r * (a1 - a0) / n
+            pieces.append(np.column_stack([r * np.cos(ang), r * np.sin(ang), np.ones(n), -step * np.sin(ang),
+                                           step * np.cos(ang)]))
+            self._samples = np.concatenate(pieces)
+            self._field = field
+        return self._samples
+
+    def visible(self, field: FieldGeometry, pose, occ, tangents: bool = False) -> np.ndarray:
+        """Robot-frame (K, 2) of the true line samples in the camera's floor view within ``LINE_RANGE`` and
+        not hidden behind another robot; with ``tangents`` (K, 4): also the line's direction times the sample
+        spacing (robot frame)."""
+        samples = self.samples(field)
+        px, py, th = pose
+        c, s = math.cos(th), math.sin(th)
+        # (x, y, 1, tx, ty) -> (robot x, y, the five half-plane values, robot tx, ty): one product for all
+        m = np.zeros((5, 9))
+        m[:3, :7] = np.array([[c, -s, 0.0], [s, c, 0.0], [-(c * px + s * py), s * px - c * py, 1.0]]) @ self._xy_planes
+        m[3:, 7:] = ((c, -s), (s, c))
+        v = samples @ m
+        x, y = v[:, 0], v[:, 1]
+        keep = x * x + y * y <= LINE_RANGE * LINE_RANGE
+        fov = self.sensor.fov
+        if fov.exact:
+            for k in range(2, 7):
+                keep &= v[:, k] >= 0.0
+        else:
+            keep &= fov.camera.in_view(np.stack([x, y, np.zeros(len(x))], axis=1))
+        v = v[keep]
+        if occ and len(v):
+            v = v[self._unoccluded(v[:, 0], v[:, 1], occ)]
+        return v[:, [0, 1, 7, 8]] if tangents else v[:, :2]
+
+    def _unoccluded(self, x: np.ndarray, y: np.ndarray, occ) -> tuple[np.ndarray, np.ndarray]:
+        """Whether the line of sight from the camera to each floor point misses every robot's cylinder (as
+        ``IdealSensor._occluded`` for z = 0)."""
+        cx, cy, cz = self._cam
+        spec = self.sensor.robot_spec
+        r, hr = spec.radius, spec.height
+        dx, dy = x - cx, y - cy
+        hidden = None
+        for qx, qy in occ:
+            wx, wy = qx - cx, qy - cy
+            if wx < -r or wx * wx + wy * wy > (LINE_RANGE + r) ** 2:
+                continue  # behind the camera or beyond every point
+            if hidden is None:
+                l2 = np.maximum(dx * dx + dy * dy, 1e-12)
+                hidden = np.zeros(len(x), bool)
+            t = (wx * dx + wy * dy) / l2
+            perp2 = wx * wx + wy * wy - t * t * l2
+            inside = perp2 < r * r
+            if not inside.any():
+                continue
+            half = np.sqrt(np.maximum(r * r - perp2, 0.0) / l2)
+            t_out = t + half
+            # the ray is lowest inside the cylinder where it leaves it (or at the point)
+            hidden |= inside & (t_out > 0.0) & (t - half < 1.0) & (cz * (1.0 - np.minimum(t_out, 1.0)) < hr)
+        return np.ones(len(x), bool) if hidden is None else ~hidden
+
+    def landmarks(self, pose, occ, target_side: int) -> FrameLandmarks:
+        if self._cached is not None and self._cached[0] == self._step:
+            return self._cached[1]
+        sensor = self.sensor
+        field = sensor.field
+        lines = self._lines(self.visible(field, pose, occ, tangents=True))
+        goals = []
+        for side in field.goal_sides:
+            g = self._target_goal() if side == target_side else self._other_goal(field, side, pose, occ)
+            if g is not None:
+                goals.append(g)
+        out = FrameLandmarks(lines, tuple(goals))
+        self._cached = (self._step, out)
+        return out
+
+    def _lines(self, samples: np.ndarray) -> LinePoints:
+        """Noisy line points from the visible true samples (K, 4): x, y, tangent x, y (robot frame)."""
+        nm = self.sensor.noise
+        h = float(self._cam[2])
+        if not nm.enabled:
+            xy = samples[:: max(1, int(round(0.1 / LINE_SAMPLE_SPACING))), :2]
+            cov = np.zeros((len(xy), 2, 2))
+            cov[:, 0, 0] = cov[:, 1, 1] = 1e-6
+            return LinePoints(xy, cov)
+        rng = self.rng
+        x, y = samples[:, 0], samples[:, 1]
+        d = np.sqrt(x * x + y * y)
+        # expected points per sample; near lines give several, spread along the line over the sample's span
+        m = len(d)
+        u = rng.random(2 * m)
+        count = (np.interp(d, self._density_d, self._density_p) + u[:m]).astype(np.int64)
+        idx = np.repeat(np.arange(m), count) if count.max(initial=0) > 1 else np.flatnonzero(count)
+        sub = samples[idx]
+        off = (u[m: m + len(idx)] if len(idx) <= m else rng.random(len(idx))) - 0.5
+        x = sub[:, 0] + off * sub[:, 2]
+        y = sub[:, 1] + off * sub[:, 3]
+        d = d[idx]
+        n_false = int(rng.poisson(nm.line_false_rate)) if nm.line_false_rate > 0 else 0
+        if n_false:
+            fd = 0.3 + (LINE_RANGE - 0.3) * rng.random(n_false)
+            fb = (2.0 * rng.random(n_false) - 1.0) * self.sensor._half_fov
+            x = np.concatenate([x, fd * np.cos(fb)])
+            y = np.concatenate([y, fd * np.sin(fb)])
+            d = np.concatenate([d, fd])
+        n = len(d)
+        if not n:
+            return LinePoints.empty()
+        rx, ry = x - self._cam[0], y - self._cam[1]
+        rd = np.maximum(np.sqrt(rx * rx + ry * ry), 1e-9)
+        ux, uy = rx / rd, ry / rd
+        sr = nm.line_radial_base + (nm.line_radial_per_m + nm.line_radial_per_m2 * d) * d
+        sl = nm.line_lateral_base + nm.line_lateral_per_m * d
+        k = (rd * rd + h * h) * (nm.line_pitch_sigma / h)  # floor shift along the ray per pitch std
+        z = rng.standard_normal(2 * n + 1)
+        nr = sr * z[1:n + 1] + k * z[0]
+        nl = sl * z[n + 1:]
+        out = np.empty((n, 2))
+        out[:, 0] = x + ux * nr - uy * nl
+        out[:, 1] = y + uy * nr + ux * nl
+        vr = sr * sr + k * k
+        vl = sl * sl
+        cov = np.empty((n, 2, 2))
+        cov[:, 0, 0] = ux * ux * vr + uy * uy * vl
+        cov[:, 0, 1] = cov[:, 1, 0] = ux * uy * (vr - vl)
+        cov[:, 1, 1] = uy * uy * vr + ux * ux * vl
+        return LinePoints(out, cov)
+
+    def _target_goal(self) -> GoalMeasurement | None:
+        """The target goal as this step's measured goal slots have it (none when its posts were not measured)."""
+        slots = self.sensor.slots
+        posts = [slots.get(k) for k in ("goal_post_left", "goal_post_right")]
+        if posts[0] is None and posts[1] is None:
+            return None
+        left, right = (None if v is None else Percept(v[0], v[1], cov=np.array([[v[2], v[3]], [v[3], v[4]]]))
+                       for v in posts)
+        return GoalMeasurement(post_left=left, post_right=right)
+
+    def _other_goal(self, field: FieldGeometry, side: int, pose, occ) -> GoalMeasurement | None:
+        """The non-target goal: its posts through the sensor's visibility, noise and goal detection model,
+        with the landmarks' own random numbers."""
+        sensor = self.sensor
+        px, py, th = pose
+        c, s = math.cos(th), math.sin(th)
+        centre = field.goal_centre(side)
+        names = ("goal_centre", "goal_post_left", "goal_post_right")
+        pts = {}
+        for name, (gx, gy) in zip(names, (centre, *field.goal_posts(side))):
+            dx, dy = gx - px, gy - py
+            x, y = c * dx + s * dy, -s * dx + c * dy
+            if sensor.fov.in_fov(x, y, 0.0) and not sensor._occluded(x, y, 0.0, occ, -1):
+                pts[name] = (x, y)
+        if "goal_post_left" not in pts and "goal_post_right" not in pts:
+            self._other_hit = True
+            return None
+        nm = sensor.noise
+        stream = _GeneratorNormals(self.rng)
+        if nm.enabled and not nm.goal.perfect:
+            first = next(pts[k] for k in names if k in pts)
+            dm = nm.goal
+            p = dm.probability(math.hypot(*first), abs(math.atan2(first[1], first[0])) / sensor._half_fov)
+            rho = dm.persistence
+            p = p + rho * (1.0 - p) if self._other_hit else p * (1.0 - rho)
+            self._other_hit = bool(self.rng.random() < p)
+            if not self._other_hit:
+                return None
+        out: dict = {}
+        for name in ("goal_post_left", "goal_post_right"):
+            if name in pts:
+                sensor._noisy(out, name, pts[name][0], pts[name][1], stream)
+        left, right = (None if name not in out else
+                       Percept(out[name][0], out[name][1],
+                               cov=np.array([[out[name][2], out[name][3]], [out[name][3], out[name][4]]]))
+                       for name in ("goal_post_left", "goal_post_right"))
+        return GoalMeasurement(post_left=left, post_right=right)
+
+
+class _GeneratorNormals:
+    """``NormalStream.next`` straight from a generator (few numbers)."""
+
+    def __init__(self, rng: np.random.Generator) -> None:
+        self._rng = rng
+
+    def next(self) -> float:
+        return float(self._rng.standard_normal())
+
+
+__all__ = ["DETECTION_RANGE", "LINE_RANGE", "LINE_SAMPLE_SPACING", "DetectionModel", "FITTED_PATH", "NoiseModel", "NormalStream", "FieldOfView", "IdealSensor", "SLOTS"]
