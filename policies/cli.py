@@ -138,8 +138,9 @@ def register(groups: dict) -> None:
 
     from policies.train import add_arguments
 
-    t = groups["train"].add_parser("policy", help="train a PPO/SAC policy with stable-baselines3",
-                                   description="Train a policy for one task with stable-baselines3.")
+    t = groups["train"].add_parser("policy", help="train a PPO/RecurrentPPO/SAC policy with stable-baselines3",
+                                   description="Train a policy for one task with stable-baselines3 (PPO, SAC) or "
+                                   "sb3-contrib (RecurrentPPO); from-scratch recipes: docs/learning.md.")
     add_arguments(t)
     sweep = t.add_argument_group("sweep on Ray Tune (pip install -e '.[ray]'; docs/scale.md)")
     sweep.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",

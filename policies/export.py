@@ -28,6 +28,9 @@ def _actor_module(model):
     from stable_baselines3.common.policies import ActorCriticPolicy
 
     policy = model.policy
+    if getattr(policy, "lstm_actor", None) is not None:
+        raise ValueError("a recurrent policy keeps a state between steps: export it with "
+                         "policies.recurrent_export.export_recurrent_onnx")
     if isinstance(policy, ActorCriticPolicy):
 
         class PPOActor(torch.nn.Module):
@@ -63,11 +66,9 @@ def _actor_module(model):
 def export_onnx(model, path: str | Path, metadata: dict[str, Any] | None = None, kind: str = "policy") -> Path:
     """Write ``model``'s deterministic actor to ``path`` (.onnx); returns the path. ``kind`` is ``policy``
     (observation -> action) or ``residual`` (residual features -> correction)."""
-    import onnx
     import torch
 
     from policies.residual import residual_feature_size, residual_output_size
-    from policies.sb3_policy import ALGOS
 
     if kind == "policy":
         in_size, out_size, in_name, out_name = OBS_SIZE, ACTION_SIZE, "obs", "action"
@@ -103,6 +104,16 @@ def export_onnx(model, path: str | Path, metadata: dict[str, Any] | None = None,
             opset_version=17,
             dynamo=False,
         )
+    return write_metadata(path, model, kind, names, metadata)
+
+
+def write_metadata(path: Path, model, kind: str, names: list[str], metadata: dict[str, Any] | None) -> Path:
+    """Write the metadata entries of the module docstring (plus ``metadata``) into the exported ``path``,
+    check the model and save it; returns the path."""
+    import onnx
+
+    from policies.sb3_policy import ALGOS
+
     proto = onnx.load(str(path))
     algo = "ppo" if type(model).__name__.lower() == "ppo" else type(model).__name__.lower()
     meta = {

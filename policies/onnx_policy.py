@@ -5,6 +5,10 @@ Two kinds of file, told apart by the ``kind`` metadata entry (written by ``polic
 * ``policy`` (the default when the entry is missing): ``obs`` float32 (batch, n), the raw observation
   vector of ``perception.observation`` (any scaling is inside the graph) -> ``action`` float32 (batch, 5)
   in [-1, 1], the deterministic action in the layout of ``perception.action``. ``OnnxPolicy`` runs it.
+  A recurrent policy (``policies.recurrent_export``, metadata ``recurrent``) has the inputs
+  ``RECURRENT_INPUTS`` (the observation, an episode-start flag and its LSTM state) and the outputs
+  ``RECURRENT_OUTPUTS`` (the action and the next state); ``OnnxPolicy`` carries the state from step to
+  step and zeroes it in ``reset()`` (a new trial).
 * ``residual``: a correction of the scripted policy's motion command; ``policies.residual.ResidualPolicy``
   runs it (``policies.loader.load_onnx_policy`` picks the class by the file's kind).
 
@@ -30,6 +34,8 @@ from perception.observation import (LAYOUT_SIZES, LAYOUT_VERSION, OBS_SIZE, Layo
                                     layout_version_of)
 
 POLICY_KINDS = ("policy", "residual")
+RECURRENT_INPUTS = ("obs", "episode_start", "state_h", "state_c")
+RECURRENT_OUTPUTS = ("action", "state_h_out", "state_c_out")
 
 
 class PolicyFileError(ValueError):
@@ -92,7 +98,18 @@ class OnnxNetwork:
             raise PolicyFileError(f"cannot load ONNX policy {self.path}: {exc}") from exc
         inputs = self._session.get_inputs()
         outputs = self._session.get_outputs()
-        if len(inputs) != 1 or len(outputs) < 1:
+        self.recurrent = (tuple(i.name for i in inputs) == RECURRENT_INPUTS
+                          and tuple(o.name for o in outputs) == RECURRENT_OUTPUTS)
+        """Inputs and outputs of a recurrent policy (``run_recurrent``)."""
+        self.state_shape: tuple[int, int] | None = None
+        """(layers, hidden) of a recurrent policy's state."""
+        if self.recurrent:
+            shape = inputs[2].shape
+            if len(shape) != 3 or not all(isinstance(v, int) for v in (shape[0], shape[2])) or inputs[3].shape != shape:
+                raise PolicyFileError(f"ONNX policy {self.path}: state inputs of shape {shape} and {inputs[3].shape}, "
+                                      "not (layers, batch, hidden) both")
+            self.state_shape = (shape[0], shape[2])
+        elif len(inputs) != 1 or len(outputs) < 1:
             raise PolicyFileError(
                 f"ONNX policy {self.path} must have one input and an action output, "
                 f"has inputs {[i.name for i in inputs]} and outputs {[o.name for o in outputs]}"
@@ -139,10 +156,20 @@ class OnnxNetwork:
         (out,) = self._session.run([self._output], {self._input: inputs})[:1]
         return np.asarray(out, dtype=np.float32)
 
+    def run_recurrent(self, inputs: np.ndarray, episode_start: np.ndarray, state: tuple[np.ndarray, np.ndarray]):
+        """A recurrent model's (output, next state) for float32 inputs (n, input_size), episode-start flags
+        (n,) and the state (h, c), each (layers, n, hidden)."""
+        if not np.all(np.isfinite(inputs)):
+            raise ValueError("observation contains non-finite values")
+        feed = dict(zip(RECURRENT_INPUTS, (inputs, np.asarray(episode_start, dtype=np.float32), *state)))
+        out, h, c = self._session.run(list(RECURRENT_OUTPUTS), feed)
+        return np.asarray(out, dtype=np.float32), (h, c)
+
 
 class OnnxPolicy:
-    """``action = policy(observation)`` with an ONNX model of kind ``policy``; stateless, so ``reset()``
-    does nothing.
+    """``action = policy(observation)`` with an ONNX model of kind ``policy``. A feed-forward model is
+    stateless; a recurrent one's state is carried between calls and zeroed by ``reset()`` (call it at the
+    start of every trial, as the benchmark and the robot program do).
 
     ``metadata`` holds the model's custom metadata (task, algo, obs_layout, obs_size, action_size, ...);
     ``obs_layout`` the layout version it was trained on (see the module docstring). Observations are always
@@ -159,9 +186,12 @@ class OnnxPolicy:
         self.obs_layout = model_layout(self.path, self.metadata, self._net.input_width)
         self._width = LAYOUT_SIZES[self.obs_layout]
         self._net.check_sizes(self._width, ACTION_SIZE, f"observation (layout {self.obs_layout})", "action")
+        self.recurrent = self._net.recurrent
+        self._state: tuple[np.ndarray, np.ndarray] | None = None
 
     def reset(self) -> None:
-        """Nothing to reset (the exported actor is feed-forward); kept for the policy interface."""
+        """A new trial: a recurrent model's state starts from zero (a feed-forward model has none)."""
+        self._state = None
 
     @property
     def info(self) -> dict[str, Any]:
@@ -175,11 +205,25 @@ class OnnxPolicy:
         return self.act_batch(as_observation(observation)[None])[0]
 
     def act_batch(self, observations: np.ndarray) -> np.ndarray:
-        """Actions (n, 5) for observations (n, OBS_SIZE)."""
+        """Actions (n, 5) for observations (n, OBS_SIZE) (a recurrent model: one step of n trials)."""
         obs = np.asarray(observations, dtype=np.float32)
         if obs.ndim != 2 or obs.shape[1] != OBS_SIZE:
             raise ValueError(f"observations must have shape (n, {OBS_SIZE}), got {obs.shape}")
-        return np.clip(self._net.run(np.ascontiguousarray(obs[:, : self._width])), -1.0, 1.0)
+        inputs = np.ascontiguousarray(obs[:, : self._width])
+        if not self.recurrent:
+            return np.clip(self._net.run(inputs), -1.0, 1.0)
+        n = len(inputs)
+        layers, hidden = self._net.state_shape
+        if self._state is None:
+            state = (np.zeros((layers, n, hidden), np.float32), np.zeros((layers, n, hidden), np.float32))
+            start = np.ones(n, np.float32)
+        elif self._state[0].shape[1] != n:
+            raise ValueError(f"a recurrent policy stepped with {self._state[0].shape[1]} observations at a time "
+                             f"got {n}; reset() it first")
+        else:
+            state, start = self._state, np.zeros(n, np.float32)
+        action, self._state = self._net.run_recurrent(inputs, start, state)
+        return np.clip(action, -1.0, 1.0)
 
 
 def check_task(network: OnnxNetwork, task: str) -> None:

@@ -1,6 +1,7 @@
-"""Run a stable-baselines3 ``.zip`` (PPO or SAC) as a ``policy(observation) -> action`` object.
+"""Run a stable-baselines3 ``.zip`` (PPO, SAC, or sb3-contrib's RecurrentPPO) as a
+``policy(observation) -> action`` object.
 
-Needs torch and stable-baselines3 (the ``train`` extra); the robot uses the ONNX export instead.
+Needs torch, stable-baselines3 and sb3-contrib (the ``train`` extra); the robot uses the ONNX export instead.
 """
 
 from __future__ import annotations
@@ -15,11 +16,11 @@ import numpy as np
 from perception.observation import LAYOUT_SIZES, OBS_SIZE, layout_version_of
 from policies.onnx_policy import PolicyFileError
 
-ALGOS = ("ppo", "sac")
+ALGOS = ("ppo", "recurrent-ppo", "sac")
 
 
 def detect_algo(path: str | Path) -> str:
-    """``ppo`` or ``sac`` from the policy class stored in an SB3 zip."""
+    """``ppo``, ``recurrent-ppo`` or ``sac`` from the policy class stored in an SB3 zip."""
     path = Path(path)
     try:
         with zipfile.ZipFile(path) as zf:
@@ -29,13 +30,15 @@ def detect_algo(path: str | Path) -> str:
     policy_class = json.dumps(data.get("policy_class", ""))
     if "sac" in policy_class.lower():
         return "sac"
+    if "RecurrentActorCriticPolicy" in policy_class:
+        return "recurrent-ppo"
     if "ActorCriticPolicy" in policy_class or "ppo" in policy_class.lower():
         return "ppo"
     raise PolicyFileError(f"{path}: cannot tell the algorithm from policy_class {policy_class[:200]}")
 
 
 def load_model(path: str | Path, device: str = "cpu"):
-    """The SB3 model (PPO or SAC) in ``path``."""
+    """The SB3 model (PPO, RecurrentPPO or SAC) in ``path``."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"stable-baselines3 policy file not found: {path}")
@@ -43,7 +46,12 @@ def load_model(path: str | Path, device: str = "cpu"):
     import policies.features  # noqa: F401  (the feature extractor class the zip refers to)
     from stable_baselines3 import PPO, SAC
 
-    cls = PPO if algo == "ppo" else SAC
+    if algo == "recurrent-ppo":
+        from sb3_contrib import RecurrentPPO
+
+        cls = RecurrentPPO
+    else:
+        cls = PPO if algo == "ppo" else SAC
     model = cls.load(str(path), device=device)
     from policies.residual import residual_feature_size
 
@@ -57,8 +65,9 @@ def load_model(path: str | Path, device: str = "cpu"):
 
 
 class SB3Policy:
-    """Deterministic actions of an SB3 model; stateless, so ``reset()`` does nothing. Takes current-layout
-    observations; a model trained on an older layout gets the prefix it knows (``obs_layout``)."""
+    """Deterministic actions of an SB3 model; a recurrent model's state is carried between calls and
+    zeroed by ``reset()`` (a new trial). Takes current-layout observations; a model trained on an older
+    layout gets the prefix it knows (``obs_layout``)."""
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
@@ -70,9 +79,13 @@ class SB3Policy:
         self.obs_layout = version
         self._width = LAYOUT_SIZES[version]
         self.algo = detect_algo(self.path)
+        self._state = None
+        self._start = np.ones(1, dtype=bool)
 
     def reset(self) -> None:
-        """Nothing to reset (feed-forward policy)."""
+        """A new trial: a recurrent model's state starts from zero (feed-forward models have none)."""
+        self._state = None
+        self._start = np.ones(1, dtype=bool)
 
     @property
     def info(self) -> dict[str, Any]:
@@ -82,5 +95,7 @@ class SB3Policy:
         obs = np.asarray(observation, dtype=np.float32)
         if obs.shape != (OBS_SIZE,):
             raise ValueError(f"observation must have shape ({OBS_SIZE},), got {obs.shape}")
-        action, _ = self.model.predict(obs[: self._width], deterministic=True)
+        action, self._state = self.model.predict(obs[: self._width], state=self._state, episode_start=self._start,
+                                                 deterministic=True)
+        self._start = np.zeros(1, dtype=bool)
         return np.clip(np.asarray(action, dtype=np.float32), -1.0, 1.0)

@@ -55,15 +55,18 @@ class EvalScore:
 
 
 def evaluate_on_seeds(model, make_env: Callable[[], object], seeds: Sequence[int]) -> EvalScore:
-    """Deterministic trials of ``model`` on a fresh env, one per seed; time from ``info["elapsed"]``."""
+    """Deterministic trials of ``model`` on a fresh env, one per seed (a recurrent model's state carried
+    through each trial); time from ``info["elapsed"]``."""
     env = make_env()
     successes, times, returns = 0, [], []
     try:
         for seed in seeds:
             obs, info = env.reset(seed=int(seed))
             total = 0.0
+            state, start = None, np.ones(1, dtype=bool)  # a recurrent model's state, zeroed per trial
             while True:
-                action, _ = model.predict(obs, deterministic=True)
+                action, state = model.predict(obs, state=state, episode_start=start, deterministic=True)
+                start = np.zeros(1, dtype=bool)
                 obs, reward, terminated, truncated, info = env.step(action)
                 total += float(reward)
                 if terminated or truncated:

@@ -1,19 +1,25 @@
-"""Train a policy for one task with stable-baselines3 (PPO or SAC).
+"""Train a policy for one task with stable-baselines3 (PPO or SAC) or sb3-contrib (RecurrentPPO).
 
-``ssl-blackout train policy --task T --algo ppo|sac --timesteps N --seed S --out DIR``
+``ssl-blackout train policy --task T --algo ppo|recurrent-ppo|sac --timesteps N --seed S --out DIR``
 
 * Vectorised envs (``DummyVecEnv``, or ``SubprocVecEnv`` with ``--subproc``), each wrapped in ``Monitor``;
   SB3's progress bar; ``policies.seeded_eval.SeededEvaluation`` (deterministic, the same held-out starts
   at every evaluation, best model kept: more successes, then less time) and ``CheckpointCallback``;
   TensorBoard logs with ``--tensorboard DIR``; everything seeded from ``--seed``.
 * Observations enter the network raw; ``policies.features.ScaledObservation`` scales them inside it, so
-  the ONNX export takes the same vector the robot builds.
+  the ONNX export takes the same vector the robot builds. ``--normalize-obs`` uses running statistics
+  instead (``policies.obs_norm``, also inside the network and its export).
+* From scratch (docs/learning.md): ``--algo recurrent-ppo`` (an LSTM actor and critic, ``--lstm-hidden``;
+  exported with its state as explicit ONNX inputs/outputs, ``policies.recurrent_export``), ``--shaping W``
+  (the weight of the env's potential-based reward terms) and ``--curriculum STEPS`` (easier starts at first,
+  ``policies.scratch``); every run logs ``logs/progress.csv`` and plots ``learning_curve.png``.
 * The env's dense shaped reward is used as is (its terms are documented in the env). The long-horizon
   search-and-score tasks are hard to discover from scratch in a CPU budget, so an optional warm start
   (``--bc-episodes K``, a curriculum by demonstration) first fits the actor (and the value function, to the
   demonstrations' discounted returns) to K trials of the scripted policy, then lets RL improve on it.
 
-Outputs in ``--out``: ``<task>.zip`` (final), ``best/best_model.zip``, ``checkpoints/``, ``eval/``,
+Outputs in ``--out``: ``<task>.zip`` (final), ``best/best_model.zip``, ``checkpoints/``, ``eval/``, ``logs/``,
+``learning_curve.png``,
 ``<task>.onnx`` (the exported deterministic actor of this run's best model, or of its final model when
 nothing was evaluated), ``train.json`` (config and timings). A non-empty ``--out`` is refused unless
 ``--resume`` (continue the run there from its final model; its best model must be beaten) or
@@ -40,11 +46,12 @@ from policies.residual import DEFAULT_SCALE
 from policies.scripted import TASK_NAMES, canonical_task
 from ssl_blackout_env.tasks import RewardConfig
 
-ALGOS = ("ppo", "sac")
-RUN_OUTPUTS: tuple[str, ...] = ("*.zip", "*.onnx", "train.json", "best", "checkpoints", "eval")
+ALGOS = ("ppo", "recurrent-ppo", "sac")
+RUN_OUTPUTS: tuple[str, ...] = ("*.zip", "*.onnx", "train.json", "best", "checkpoints", "eval", "logs",
+                                "learning_curve.png")
 """What a run writes into ``--out`` (``--overwrite`` removes these and nothing else)."""
 RESUME_KEYS: tuple[str, ...] = ("task", "algo", "obs_mode", "field_name", "seed", "eval_seed", "eval_episodes", "residual",
-                                "residual_scale", "residual_gate", "gamma", "failure_reward")
+                                "residual_scale", "residual_gate", "gamma", "failure_reward", "normalize_obs", "lstm_hidden")
 """Settings a ``--resume`` must share with the run it continues (its evaluations must stay comparable)."""
 
 
@@ -100,6 +107,16 @@ class TrainConfig:
     failure_reward: float = RewardConfig.failure
     """The reward of a failed trial (``ssl_blackout_env.tasks.RewardConfig.failure``; the other weights
     stay the defaults)."""
+    normalize_obs: bool = False
+    """Scale the observation by running statistics (``policies.obs_norm``) instead of the fixed scale."""
+    shaping: float = 1.0
+    """Weight of the env's potential-based reward terms (``policies.scratch.shaped_reward``; 0: none)."""
+    curriculum_steps: int = 0
+    """Env steps over which the training starts go from easy to the task's own (0: no curriculum)."""
+    lstm_hidden: int = 128
+    """``recurrent-ppo``: the LSTM's hidden size (actor and critic each have one)."""
+    n_steps: int | None = None
+    """PPO's rollout length per env (None: ``ppo_rollout_steps(n_envs)``, about 2,048 steps in all)."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "task", canonical_task(self.task))
@@ -139,6 +156,18 @@ class TrainConfig:
             check_edition(self.rules)
         if not isinstance(self.early_end, bool):
             raise ValueError(f"TrainConfig.early_end must be True or False, got {self.early_end!r}")
+        if not isinstance(self.normalize_obs, bool):
+            raise ValueError(f"TrainConfig.normalize_obs must be True or False, got {self.normalize_obs!r}")
+        if not (math.isfinite(self.shaping) and self.shaping >= 0):
+            raise ValueError(f"TrainConfig.shaping must be a number >= 0, got {self.shaping!r}")
+        if not (isinstance(self.curriculum_steps, int) and self.curriculum_steps >= 0):
+            raise ValueError(f"TrainConfig.curriculum_steps must be a non-negative integer, got {self.curriculum_steps!r}")
+        if self.n_steps is not None and not (isinstance(self.n_steps, int) and self.n_steps >= 2):
+            raise ValueError(f"TrainConfig.n_steps must be None or an integer >= 2, got {self.n_steps!r}")
+        if not (isinstance(self.lstm_hidden, int) and self.lstm_hidden >= 1):
+            raise ValueError(f"TrainConfig.lstm_hidden must be a positive integer, got {self.lstm_hidden!r}")
+        if self.algo == "recurrent-ppo" and (self.bc_episodes or self.dagger_rounds):
+            raise ValueError("--algo recurrent-ppo learns from scratch: it takes no --bc-episodes or --dagger-rounds")
         if self.residual_gate and not self.residual:
             raise ValueError("residual_gate needs residual (--residual-gate with --residual)")
         if self.residual and (self.bc_episodes or self.dagger_rounds):
@@ -146,14 +175,16 @@ class TrainConfig:
                              "--dagger-rounds")
 
 
-def config_env_factory(config: TrainConfig):
+def config_env_factory(config: TrainConfig, training: bool = False):
     """The env constructor (for SB3) a run of ``config`` trains and evaluates in: the task env with
-    ``config.failure_reward``, a ``ResidualEnv`` around it for a residual run."""
+    ``config.failure_reward`` and ``config.shaping``, a ``ResidualEnv`` around it for a residual run; with
+    ``training`` and ``config.curriculum_steps`` the curriculum's starts (``policies.scratch``)."""
     import gymnasium as gym
 
     from perception.field import get_field
     from policies.benchmark import make_env
     from policies.residual_env import ResidualEnv
+    from policies.scratch import StartCurriculum, shaped_reward
 
     class SuccessInfo(gym.Wrapper):
         """Copies the env's ``success`` to ``is_success`` (what SB3's Monitor logs)."""
@@ -166,11 +197,13 @@ def config_env_factory(config: TrainConfig):
 
     def make():
         env = make_env(config.task, config.obs_mode, config.field_name,
-                       reward=RewardConfig(failure=config.failure_reward), rules=config.rules,
+                       reward=shaped_reward(config.shaping, config.failure_reward), rules=config.rules,
                        early_end=config.early_end)
         if config.residual:
             env = ResidualEnv(env, config.task, get_field(config.field_name), config.residual_scale,
                               config.residual_gate)
+        if training and config.curriculum_steps:
+            env = StartCurriculum(env)
         return SuccessInfo(env)
 
     return make
@@ -300,6 +333,10 @@ def export_trained(model, path: str | Path, config: TrainConfig, **extra: Any) -
     }
     if config.residual:
         meta.update(residual_scale=config.residual_scale, states=list(STATE_NAMES), gate=config.residual_gate)
+    if config.algo == "recurrent-ppo":
+        from policies.recurrent_export import export_recurrent_onnx
+
+        return export_recurrent_onnx(model, path, {**meta, **extra})
     return export_onnx(model, path, {**meta, **extra}, kind="residual" if config.residual else "policy")
 
 
@@ -312,9 +349,14 @@ def zero_actor_output(model) -> None:
         model.policy.action_net.bias.zero_()
 
 
-def ppo_rollout_steps(n_envs: int) -> int:
-    """PPO's ``n_steps`` (per env) for ``n_envs`` envs: rollouts of about 2,048 steps in all."""
-    return max(64, 2048 // n_envs)
+def ppo_rollout_steps(n_envs: int, n_steps: int | None = None) -> int:
+    """PPO's ``n_steps`` (per env) for ``n_envs`` envs: ``n_steps`` if given, else rollouts of about 2,048
+    steps in all."""
+    return n_steps if n_steps is not None else max(64, 2048 // n_envs)
+
+
+RECURRENT_NET_ARCH = [128, 128]
+"""``recurrent-ppo``: the MLP after each LSTM (the feed-forward policies use [256, 256])."""
 
 
 def build_model(config: TrainConfig, env):
@@ -322,8 +364,10 @@ def build_model(config: TrainConfig, env):
     from stable_baselines3 import PPO, SAC
 
     from policies.features import ScaledObservation
+    from policies.obs_norm import RunningNormalization
 
-    policy_kwargs: dict[str, Any] = {"features_extractor_class": ScaledObservation, "net_arch": [256, 256]}
+    extractor = RunningNormalization if config.normalize_obs else ScaledObservation
+    policy_kwargs: dict[str, Any] = {"features_extractor_class": extractor, "net_arch": [256, 256]}
     common = {
         "seed": config.seed,
         "device": "cpu",
@@ -331,16 +375,25 @@ def build_model(config: TrainConfig, env):
         "tensorboard_log": config.tensorboard,
         "learning_rate": config.learning_rate,
     }
+    if config.algo == "recurrent-ppo":
+        from sb3_contrib import RecurrentPPO
+
+        policy_kwargs.update(log_std_init=config.init_log_std, activation_fn=torch.nn.Tanh,
+                             net_arch=RECURRENT_NET_ARCH, lstm_hidden_size=config.lstm_hidden, n_lstm_layers=1)
+        return RecurrentPPO("MlpLstmPolicy", env, n_steps=ppo_rollout_steps(config.n_envs, config.n_steps),
+                            batch_size=min(256, ppo_rollout_steps(config.n_envs, config.n_steps) * config.n_envs),
+                            n_epochs=5, gamma=config.gamma, gae_lambda=0.95, clip_range=0.2,
+                            ent_coef=config.ent_coef, policy_kwargs=policy_kwargs, **common)
     if config.algo == "ppo":
         policy_kwargs["log_std_init"] = config.init_log_std
         policy_kwargs["activation_fn"] = torch.nn.Tanh
-        n_steps = ppo_rollout_steps(config.n_envs)
+        n_steps = ppo_rollout_steps(config.n_envs, config.n_steps)
         careful = bool(config.bc_episodes or config.residual)
         model = PPO(
             "MlpPolicy",
             env,
             n_steps=n_steps,
-            batch_size=256,
+            batch_size=min(256, n_steps * config.n_envs),
             n_epochs=5,
             gamma=config.gamma,
             gae_lambda=0.95,
@@ -405,7 +458,9 @@ def train(config: TrainConfig, *, on_evaluation=None, resume: bool = False, over
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    from policies.sb3_policy import load_model
+    from policies.sb3_policy import detect_algo, load_model
+    from policies.obs_norm import ObsNormalizationCallback
+    from policies.scratch import CurriculumCallback, plot_learning_curve, run_logger
 
     trained_before, eval_rows = 0, []
     if resume:
@@ -414,14 +469,13 @@ def train(config: TrainConfig, *, on_evaluation=None, resume: bool = False, over
     t_start = time.time()
     factory = config_env_factory(config)
     vec_cls = SubprocVecEnv if config.subproc else DummyVecEnv
-    env = make_vec_env(factory, n_envs=config.n_envs, seed=config.seed, vec_env_cls=vec_cls)
+    env = make_vec_env(config_env_factory(config, training=True), n_envs=config.n_envs, seed=config.seed,
+                       vec_env_cls=vec_cls)
     model = build_model(config, env)
     if config.init_from:
-        # Continue from an earlier run: its weights (and normalisation-free feature scaling) in this model.
-        from policies.sb3_policy import load_model
-
+        # Continue from an earlier run: its weights (and its feature scaling or normalisation statistics).
         previous = load_model(config.init_from)
-        if type(previous).__name__.lower() != config.algo:
+        if detect_algo(config.init_from) != config.algo:
             raise ValueError(f"--init-from {config.init_from} is a {type(previous).__name__} model, not {config.algo}")
         if previous.observation_space.shape != model.observation_space.shape:
             raise ValueError(f"--init-from {config.init_from} takes inputs of shape {previous.observation_space.shape}, "
@@ -451,13 +505,21 @@ def train(config: TrainConfig, *, on_evaluation=None, resume: bool = False, over
                                   success_floor=config.residual, on_evaluation=on_evaluation)
     if eval_rows:
         evaluation.continue_from(eval_rows)
+    extra_callbacks = []
+    if config.normalize_obs:
+        extra_callbacks.append(ObsNormalizationCallback())
+    if config.curriculum_steps:
+        extra_callbacks.append(CurriculumCallback(config.curriculum_steps))
     callbacks = CallbackList(
         [
+            *extra_callbacks,
             evaluation,
             CheckpointCallback(save_freq=per_env(config.checkpoint_freq), save_path=str(out / "checkpoints"),
                                name_prefix=config.task),
         ]
     )
+    tb_log_name = f"{config.task}_{config.algo}"
+    model.set_logger(run_logger(out, config.tensorboard, tb_log_name, resume))
     if config.bc_episodes or config.init_from or config.residual:
         # The warm-started model (a zero residual: the scripted policy) is the first candidate for the best
         # model: RL has to beat it.
@@ -466,7 +528,7 @@ def train(config: TrainConfig, *, on_evaluation=None, resume: bool = False, over
     t_learn = time.time()
     model.num_timesteps = trained_before  # resumed: checkpoints and evaluation rows count on
     model.learn(total_timesteps=config.timesteps, callback=callbacks, progress_bar=config.progress_bar,
-                tb_log_name=f"{config.task}_{config.algo}", reset_num_timesteps=not resume)
+                tb_log_name=tb_log_name, reset_num_timesteps=not resume)
     summary["learn_seconds"] = time.time() - t_learn
     final = out / f"{config.task}.zip"
     model.save(str(final))
@@ -486,6 +548,8 @@ def train(config: TrainConfig, *, on_evaluation=None, resume: bool = False, over
         timesteps_trained=trained_before + trained,
         timesteps_this_run=trained,
         best_eval=asdict(evaluation.best) if evaluation.best is not None else None,
+        learning_curve=str(plot_learning_curve(out, f"{config.task} {config.algo} seed {config.seed} "
+                                                    f"({config.obs_mode}, {config.field_name})")),
         wall_seconds=time.time() - t_start,
     )
     (out / "train.json").write_text(json.dumps(summary, indent=2) + "\n")
@@ -525,6 +589,11 @@ def config_from_args(args) -> TrainConfig:
         failure_reward=args.failure_reward,
         ent_coef=args.ent_coef,
         eval_seed=args.eval_seed,
+        normalize_obs=args.normalize_obs,
+        shaping=args.shaping,
+        curriculum_steps=args.curriculum,
+        lstm_hidden=args.lstm_hidden,
+        n_steps=args.n_steps,
     )
 
 
@@ -534,8 +603,9 @@ def main_train_policy(args) -> int:
     trained = summary["timesteps_this_run"]
     why = ""
     if trained != config.timesteps:
-        why = (f" (asked {config.timesteps}; PPO trains whole rollouts of {ppo_rollout_steps(config.n_envs)} steps x "
-               f"{config.n_envs} envs)" if config.algo == "ppo" else f" (asked {config.timesteps})")
+        why = (f" (asked {config.timesteps}; PPO trains whole rollouts of "
+               f"{ppo_rollout_steps(config.n_envs, config.n_steps)} steps x "
+               f"{config.n_envs} envs)" if config.algo in ("ppo", "recurrent-ppo") else f" (asked {config.timesteps})")
     total = f", {summary['timesteps_trained']} in all" if args.resume else ""
     print(f"trained {config.task} with {config.algo} for {trained} steps{why}{total} in {summary['wall_seconds']:.0f} s")
     print(f"model: {summary['final_model']}  best: {summary['best_model']}  onnx: {summary['onnx']}")
@@ -582,6 +652,20 @@ def add_arguments(parser) -> None:
     parser.add_argument("--failure-reward", type=float, default=RewardConfig.failure,
                         help="reward of a failed trial (default %(default)s)")
     parser.add_argument("--gamma", type=float, default=0.99, help="discount factor (default %(default)s)")
+    scratch = parser.add_argument_group("from-scratch recipes (docs/learning.md)")
+    scratch.add_argument("--normalize-obs", action="store_true",
+                         help="scale observations by running statistics inside the network (exported with it) "
+                         "instead of the fixed scale")
+    scratch.add_argument("--shaping", type=float, default=1.0,
+                         help="weight of the env's potential-based reward terms (approach, face, ball progress); "
+                         "0: only points, time, success and failure (default %(default)s; training only)")
+    scratch.add_argument("--curriculum", type=int, default=0, metavar="STEPS",
+                         help="start trials near the ball (or the target) and widen to the task's own starts over "
+                         "the first STEPS env steps (default 0: off; evaluation always uses the task's starts)")
+    scratch.add_argument("--n-steps", type=int, default=None,
+                         help="PPO/RecurrentPPO rollout length per env (default: 2048 / --n-envs, at least 64)")
+    scratch.add_argument("--lstm-hidden", type=int, default=128,
+                         help="--algo recurrent-ppo: LSTM hidden size (default %(default)s)")
     parser.add_argument("--no-progress", action="store_true")
     parser.add_argument("--resume", action="store_true",
                         help="continue the run in --out from its final model (same task and settings; the steps "
