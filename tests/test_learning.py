@@ -200,3 +200,22 @@ def test_csv_log_learning_curve_and_resume_continue_the_run(tmp_path):
     assert [e["timesteps"] for e in evals] == [16, 16, 32]  # the resumed model is evaluated first
     with pytest.raises(ValueError, match="lstm_hidden"):
         train(TrainConfig(**{**TINY, **kw, "out": str(out), "lstm_hidden": 4}), resume=True)
+
+
+def test_robot_program_runs_a_recurrent_policy_in_the_simulator(recurrent_run, tmp_path, monkeypatch):
+    import argparse
+
+    from hardware import cli as robot
+    from policies.onnx_policy import OnnxPolicy
+
+    resets = []
+    original = OnnxPolicy.reset
+    monkeypatch.setattr(OnnxPolicy, "reset", lambda self: (resets.append(self.recurrent), original(self))[1])
+    config = tmp_path / "robot.toml"
+    config.write_text(f'[policy]\nmodel = "{recurrent_run[1]["onnx"]}"\n\n[trial]\ntask = "grab_ball"\n')
+    parser = argparse.ArgumentParser()
+    robot.add_arguments(parser)
+    args = parser.parse_args(["--sim", "--config", str(config), "--max-frames", "20", "--seed", "4"])
+    result, _ = robot.run(args, log=lambda *a, **k: None)
+    assert result.outcome == "end_of_stream" and result.started and result.running_frames > 5
+    assert resets == [True]  # the runner reset the recurrent policy's state at START
