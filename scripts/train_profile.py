@@ -4,7 +4,8 @@ steps, in policy inference (the rest of rollout collection: the forward pass, th
 the gradient updates.
 
     python scripts/train_profile.py                      # grab_ball, state mode, ppo + recurrent-ppo, 1 and 8 envs
-    python scripts/train_profile.py --algo ppo --n-envs 1 4 16 --steps 4096 --obs-mode perception
+    python scripts/train_profile.py --algo ppo --n-envs 1 4 16 --steps 8192
+    python scripts/train_profile.py --obs-mode perception --algo ppo --n-envs 1 --steps 256 --n-steps 128
 
 Each configuration trains ``--steps`` env steps from scratch (a few thousand: the numbers are rates, no
 policy is meant to learn) in one process (``DummyVecEnv``, one torch thread, as ``train policy`` without
@@ -46,7 +47,8 @@ class TimedEnv(gym.Wrapper):
             self.clock[0] += time.perf_counter() - t
 
 
-def profile(algo: str, n_envs: int, steps: int, task: str, obs_mode: str, normalize_obs: bool) -> dict:
+def profile(algo: str, n_envs: int, steps: int, task: str, obs_mode: str, normalize_obs: bool,
+            n_steps: int | None = None) -> dict:
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.env_util import make_vec_env
@@ -57,7 +59,7 @@ def profile(algo: str, n_envs: int, steps: int, task: str, obs_mode: str, normal
 
     torch.set_num_threads(1)
     config = TrainConfig(task=task, algo=algo, n_envs=n_envs, obs_mode=obs_mode, normalize_obs=normalize_obs,
-                         progress_bar=False)
+                         n_steps=n_steps, progress_bar=False)
     env_clock = [0.0]
     factory = config_env_factory(config, training=True)
     env = make_vec_env(lambda: TimedEnv(factory(), env_clock), n_envs=n_envs, seed=0, vec_env_cls=DummyVecEnv)
@@ -88,7 +90,7 @@ def profile(algo: str, n_envs: int, steps: int, task: str, obs_mode: str, normal
     env_s = env_clock[0]
     inference = max(0.0, phases.collect - env_s)
     updates = max(0.0, wall - phases.collect)
-    return {"algo": algo, "n_envs": n_envs, "rollout": ppo_rollout_steps(n_envs) * n_envs, "steps": trained,
+    return {"algo": algo, "n_envs": n_envs, "rollout": ppo_rollout_steps(n_envs, n_steps) * n_envs, "steps": trained,
             "wall_s": wall, "steps_per_s": trained / wall, "env": env_s / wall, "inference": inference / wall,
             "updates": updates / wall, "env_steps_per_s": trained / env_s if env_s else float("inf")}
 
@@ -101,13 +103,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--n-envs", type=int, nargs="+", default=[1, 8])
     p.add_argument("--steps", type=int, default=4096, help="env steps per configuration (default %(default)s)")
     p.add_argument("--normalize-obs", action="store_true")
+    p.add_argument("--n-steps", type=int, default=None,
+                   help="rollout length per env (default: the recipe's, 2048 / envs; shorter for a quick look at "
+                   "perception mode)")
     args = p.parse_args(argv)
     print(f"{args.task}, {args.obs_mode} mode, {args.steps} steps per configuration, one process, 1 torch thread")
     print("| algo | envs | rollout | steps | wall (s) | steps/s | env | inference | updates | env alone (steps/s) |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for algo in args.algo:
         for n in args.n_envs:
-            r = profile(algo, n, args.steps, args.task, args.obs_mode, args.normalize_obs)
+            r = profile(algo, n, args.steps, args.task, args.obs_mode, args.normalize_obs, args.n_steps)
             print(f"| {r['algo']} | {r['n_envs']} | {r['rollout']} | {r['steps']} | {r['wall_s']:.1f} | "
                   f"{r['steps_per_s']:.0f} | {100 * r['env']:.0f} % | {100 * r['inference']:.0f} % | "
                   f"{100 * r['updates']:.0f} % | {r['env_steps_per_s']:.0f} |", flush=True)

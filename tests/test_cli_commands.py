@@ -76,6 +76,24 @@ def test_train_policy_with_progress_bar_then_benchmark_it(tmp_path):
                  "--workers", "1", cwd=tmp_path)
 
 
+def test_train_recurrent_from_scratch_resume_it_benchmark_it_and_profile(tmp_path):
+    # docs/learning.md's recipe shape on a tiny budget: recurrent PPO, running statistics, curriculum, resume.
+    pytest.importorskip("sb3_contrib")
+    args = ["train", "policy", "--task", "grab_ball", "--algo", "recurrent-ppo", "--lstm-hidden", "8",
+            "--normalize-obs", "--curriculum", "64", "--shaping", "0.5", "--timesteps", "16", "--n-envs", "1",
+            "--n-steps", "16", "--eval-freq", "10000", "--eval-episodes", "1", "--out", "runs/R", "--no-progress"]
+    ssl_blackout(*args, cwd=tmp_path)
+    proc = ssl_blackout(*args, "--resume", cwd=tmp_path)
+    assert "for 16 steps, 32 in all" in proc.stdout
+    run = tmp_path / "runs" / "R"
+    assert (run / "learning_curve.png").is_file() and (run / "logs" / "progress.csv").is_file()
+    ssl_blackout("benchmark", "--policy", "runs/R/grab_ball.onnx", "--task", "grab_ball", "--episodes", "1",
+                 "--workers", "1", cwd=tmp_path)
+    out = python("scripts/train_profile.py", "--algo", "ppo", "recurrent-ppo", "--n-envs", "1", "--steps", "32",
+                 "--n-steps", "16", cwd=tmp_path).stdout
+    assert out.count("| 1 | 16 | 32 |") == 2
+
+
 # --- perception: detector, calibration, localisation ---------------------------------------------------
 def _yolo_folder(root: Path, frames: dict[int, int]) -> None:
     """A YOLO folder of rendered frames: ``frames`` maps frame numbers (the train/val split goes by them) to seeds."""
