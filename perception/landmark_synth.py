@@ -44,6 +44,10 @@ class SynthConfig:
     goal_lateral_b: float = 0.01
     p_alternative: float = 0.3
     """Probability that a two-post goal comes with an alternative reading (the far post moved along its ray)."""
+    pitch_jitter: float = 0.0
+    """Std (rad) of a per-frame camera pitch error shared by all points of the frame: a floor point at distance
+    d is seen at ``camera_height / tan(atan(camera_height / d) + e)`` (far points move most, all together)."""
+    camera_height: float = 0.17
     odom_trans: float = 0.03
     """Odometry error std per metre travelled, each axis."""
     odom_rot_per_metre: float = 0.02
@@ -101,6 +105,7 @@ class LandmarkSynth:
               goals: bool = True) -> FrameLandmarks:
         c = self.config
         pose = np.asarray(pose, dtype=float)
+        pitch = rng.normal(0.0, c.pitch_jitter) if c.pitch_jitter > 0 else 0.0
         pts = np.zeros((0, 2))
         if lines:
             rel = _to_robot(self._samples, pose)
@@ -115,7 +120,8 @@ class LandmarkSynth:
             pts = rel
         cov = _radial_cov(pts, c.radial_a, c.radial_b, c.lateral_a, c.lateral_b) if len(pts) else np.zeros((0, 2, 2))
         if len(pts):
-            pts = pts + _sample(cov, rng)
+            pts = self._pitched(pts + _sample(cov, rng), pitch)
+            cov = cov + self._pitch_cov(pts)
         measured = []
         if goals:
             for side in self.field.goal_sides:
@@ -124,7 +130,8 @@ class LandmarkSynth:
                 if not seen.any():
                     continue
                 pcov = _radial_cov(posts, c.goal_radial_a, c.goal_radial_b, c.goal_lateral_a, c.goal_lateral_b)
-                noisy = posts + _sample(pcov, rng)
+                noisy = self._pitched(posts + _sample(pcov, rng), pitch)
+                pcov = pcov + self._pitch_cov(noisy)
                 pp = [Percept(float(noisy[k, 0]), float(noisy[k, 1]), cov=pcov[k]) if seen[k] else None
                       for k in range(2)]
                 g = GoalMeasurement(pp[0], pp[1])
@@ -136,6 +143,24 @@ class LandmarkSynth:
                     g = GoalMeasurement(pp[0], pp[1], alternative=GoalMeasurement(alt[0], alt[1]))
                 measured.append(g)
         return FrameLandmarks(LinePoints(pts, cov), tuple(measured))
+
+    def _pitch_cov(self, xy: np.ndarray) -> np.ndarray:
+        """The radial covariance a pitch error of ``pitch_jitter`` gives each point (as the real percept
+        reports it, ``perception.field_lines``)."""
+        h = self.config.camera_height
+        d = np.hypot(xy[:, 0], xy[:, 1])
+        u = xy / np.maximum(d, 1e-9)[:, None]
+        sr = (d * d + h * h) / h * self.config.pitch_jitter
+        return (sr * sr)[:, None, None] * u[:, :, None] * u[:, None, :]
+
+    def _pitched(self, xy: np.ndarray, pitch: float) -> np.ndarray:
+        if pitch == 0.0:
+            return xy
+        h = self.config.camera_height
+        d = np.hypot(xy[:, 0], xy[:, 1])
+        ang = np.minimum(np.arctan2(h, d) + pitch, 1.5)
+        scale = h / np.tan(np.maximum(ang, 0.02)) / np.maximum(d, 1e-9)
+        return xy * scale[:, None]
 
     def odometry(self, pose_prev: np.ndarray, pose_now: np.ndarray, rng: np.random.Generator) -> OdometryDelta:
         c = self.config

@@ -70,6 +70,23 @@ def _mirror(p: np.ndarray) -> np.ndarray:
     return np.stack([-p[:, 0], -p[:, 1], _wrap(p[:, 2] + math.pi)], axis=1)
 
 
+_FLIP = np.array([[1.0, 1.0, -1.0], [1.0, 1.0, -1.0], [-1.0, -1.0, 1.0]])
+"""Sign pattern of a pose covariance under ``_mirror`` (x, y change sign, heading does not)."""
+
+
+def _mirror_one(m: np.ndarray) -> np.ndarray:
+    return np.array([-m[0], -m[1], math.atan2(-math.sin(m[2]), -math.cos(m[2]))])
+
+
+def _inv3(m: np.ndarray) -> np.ndarray:
+    """Inverse of a symmetric positive-definite 3x3 matrix (cofactors: much cheaper than np.linalg here)."""
+    (a, b, c), (_, d, e), (_, _, f) = m.tolist()
+    A, B, C = d * f - e * e, c * e - b * f, b * e - c * d
+    D, E, F = a * f - c * c, b * c - a * e, a * d - b * b
+    det = a * A + b * B + c * C
+    return np.array([[A, B, C], [B, D, E], [C, E, F]]) / det
+
+
 def _sigmoid(x: np.ndarray) -> np.ndarray:
     return 0.5 * (1.0 + np.tanh(0.5 * x))
 
@@ -85,11 +102,11 @@ class LocaliserConfig:
 
     n_particles: int = 300
     """Particles while tracking (the belief is ``known``)."""
-    n_particles_global: int = 1500
+    n_particles_global: int = 1000
     """Particles while the pose is not known (global localisation, after a kidnapping)."""
     max_line_points: int = 40
     """At most this many of a frame's line points are used by the particles while tracking (evenly picked)."""
-    max_line_points_global: int = 20
+    max_line_points_global: int = 16
     """... and while the pose is not known."""
     odom_trans_noise: float = 0.05
     """Odometry translation error std per metre travelled, each axis."""
@@ -109,6 +126,9 @@ class LocaliserConfig:
     line_outlier: float = 0.1
     """Mixture weight of a false line point (``eps``)."""
     line_effective_points: float = 12.0
+    line_effective_points_global: float = 4.0
+    """... while the pose is not known (fewer: the filter waits longer before it settles on one of several
+    look-alike poses)."""
     """The line log-likelihood is scaled to count at most this many independent points."""
     goal_sigma_floor: float = 0.05
     """Floor on a goal post's std (m)."""
@@ -126,6 +146,9 @@ class LocaliserConfig:
     """Augmented MCL: rate of the short average."""
     inject_max: float = 0.2
     """At most this share of the particles is drawn afresh in one resampling."""
+    goal_inject: float = 0.05
+    """Share of the particles drawn afresh from the poses a two-post goal gives, whenever one is seen (a wrong
+    lock a goal-width off, say, has no particle near the true pose otherwise)."""
     inject_ratio: float = 0.85
     """Particles are drawn afresh only while the short average is below this share of the long one (the
     share ``1 - short / (inject_ratio * long)``, at most ``inject_max``): what the camera sees changes the
@@ -137,19 +160,33 @@ class LocaliserConfig:
     max_hypotheses: int = 4
     min_hypothesis_weight: float = 0.02
     """Clusters holding less of the weight are not reported."""
+    settle_frames: int = 15
+    """The pose becomes ``known`` (and the filter drops to ``n_particles``) only after the heaviest cluster
+    has been tight for this many consecutive frames: a quick lock is too often onto a look-alike pose."""
+    anchor_sigma: float = 2.0
+    """On a two-goal field, particles drawn afresh get the odds of their pose against its mirror image from
+    the belief at the time, broadened by this std (m); 0: even odds."""
     known_weight: float = 0.7
     known_position_sigma: float = 0.25
     known_heading_sigma: float = 0.25
     pull_clusters: int = 3
     """While the pose is not known, the heaviest this many clusters are moved onto their best fit to the
     frame each step (0: never)."""
+    particle_every: int = 5
+    """While the pose is known, the particle filter runs every this many frames (on the odometry summed
+    since its last step); the frames between only update the pose tracker (``refine``), which is much cheaper.
+    The particle filter runs every frame while the pose is not known."""
     refine: bool = True
     """Refine the hypothesis the pose tracker agrees with (see the module docstring)."""
-    refine_iterations: int = 3
+    refine_iterations: int = 2
     refine_sigma_floor: float = 0.01
     """Floor on a line point's std (m) in the refinement."""
     refine_gate: float = 0.4
     """The pose tracker agrees with a hypothesis whose mean is this close (m; heading: ``cluster_heading``)."""
+    camera_height: float = 0.17
+    """Height (m) of the camera above the floor, for ``pitch_sigma``."""
+    pitch_sigma: float = math.radians(0.2)
+    """Std (rad) of the camera's per-frame pitch error that the refinement estimates with the pose (0: off)."""
     refine_huber: float = 2.0
     """Residuals beyond this many standard deviations are down-weighted (Huber)."""
 
@@ -161,18 +198,18 @@ class LocaliserConfig:
                     raise ValueError(f"LocaliserConfig.{f.name} must be a bool, got {v!r}")
                 continue
             if f.name in ("n_particles", "n_particles_global", "max_line_points", "max_line_points_global",
-                          "max_hypotheses", "refine_iterations", "pull_clusters"):
-                if isinstance(v, bool) or not isinstance(v, int) or v < (0 if f.name == "pull_clusters" else 1):
-                    raise ValueError(f"LocaliserConfig.{f.name} must be an integer >= {0 if f.name == 'pull_clusters' else 1}, got {v!r}")
+                          "max_hypotheses", "refine_iterations", "pull_clusters", "particle_every", "settle_frames"):
+                if isinstance(v, bool) or not isinstance(v, int) or v < (0 if f.name in ("pull_clusters", "settle_frames") else 1):
+                    raise ValueError(f"LocaliserConfig.{f.name} must be an integer >= {0 if f.name in ('pull_clusters', 'settle_frames') else 1}, got {v!r}")
                 continue
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise ValueError(f"LocaliserConfig.{f.name} must be a finite number >= 0, got {v!r}")
         for name in ("line_outlier", "goal_outlier", "outside_weight", "resample_ess", "alpha_slow",
-                     "alpha_fast", "inject_max", "inject_ratio", "min_hypothesis_weight", "known_weight"):
+                     "alpha_fast", "inject_max", "inject_ratio", "goal_inject", "min_hypothesis_weight", "known_weight"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"LocaliserConfig.{name} must be in [0, 1], got {getattr(self, name)!r}")
-        for name in ("line_sigma_floor", "line_sigma_global", "goal_sigma_floor", "grid_cell", "cluster_radius", "cluster_heading",
-                     "line_effective_points", "refine_sigma_floor", "refine_huber"):
+        for name in ("camera_height", "line_sigma_floor", "line_sigma_global", "goal_sigma_floor", "grid_cell", "cluster_radius", "cluster_heading",
+                     "line_effective_points", "line_effective_points_global", "refine_sigma_floor", "refine_huber"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"LocaliserConfig.{name} must be > 0, got {getattr(self, name)!r}")
         if not 0 < self.line_outlier < 1 or not 0 < self.goal_outlier < 1:
@@ -250,6 +287,7 @@ class _FieldModel:
     shape: tuple[int, int]  # (nx, ny)
     cell: float
     dist: np.ndarray  # (nx * ny,) float32 distance to the nearest line
+    line: np.ndarray  # (nx * ny, 3) float32: the nearest line's unit normal n and offset c (n . q - c = residual)
     wall_lo: np.ndarray
     wall_hi: np.ndarray
 
@@ -313,10 +351,14 @@ def _field_model(field: FieldGeometry, cell: float) -> _FieldModel:
     gy = lo[1] + (np.arange(ny) + 0.5) * cell
     pts = np.stack(np.meshgrid(gx, gy, indexing="ij"), axis=-1).reshape(-1, 2)
     dist = np.empty(len(pts), dtype=np.float32)
+    line = np.empty((len(pts), 3), dtype=np.float32)
     for i in range(0, len(pts), 20000):
-        dist[i:i + 20000] = _nearest_on_lines(prim, pts[i:i + 20000])[0]
+        d, near, nrm = _nearest_on_lines(prim, pts[i:i + 20000])
+        dist[i:i + 20000] = d
+        line[i:i + 20000, :2] = nrm
+        line[i:i + 20000, 2] = np.einsum("mk,mk->m", nrm, near)
     posts = np.stack([field.goal_posts(s) for s in field.goal_sides])
-    return _FieldModel(seg_a, seg_d, seg_n, prim[3], prim[4], posts, lo, (nx, ny), float(cell), dist,
+    return _FieldModel(seg_a, seg_d, seg_n, prim[3], prim[4], posts, lo, (nx, ny), float(cell), dist, line,
                        wall_lo, wall_hi)
 
 
@@ -370,6 +412,10 @@ class SelfLocaliser:
             raise ValueError(f"SelfLocaliser: config must be a LocaliserConfig, got {type(config).__name__}")
         self.config = config or LocaliserConfig()
         self._model = _field_model(self.field, self.config.grid_cell)
+        # log((1 - eps) exp(-z) + eps) of the line-point mixture, tabulated in z = d^2 / (2 s^2)
+        z = np.arange(4096) / 4096 * 24.0
+        self._lut = np.log((1.0 - self.config.line_outlier) * np.exp(-z) + self.config.line_outlier).astype(np.float32)
+        self._lut_scale = 4096 / 24.0
         self._prim = (self._model.seg_a, self._model.seg_d, self._model.seg_n, self._model.radius, self._model.arc)
         self._rng: np.random.Generator | None = None
         self._p: np.ndarray | None = None
@@ -384,6 +430,14 @@ class SelfLocaliser:
         self._symmetric = self.field.goals == 2
         self._lam: np.ndarray | None = None
         self._concentrated = False  # the heaviest cluster (with its mirror image) is tight and holds most weight
+        self._acc = (0.0, 0.0, 0.0)  # odometry since the last particle-filter step, and its time
+        self._acc_dt = 0.0
+        self._since_pf = 0
+        self._tight_frames = 0  # consecutive particle-filter steps with a tight heaviest cluster
+        self._goal_rejected = False  # the pose tracker found a two-post goal inconsistent since the last step
+        self._anchor: np.ndarray | None = None  # the last known pose, moved on by the odometry since
+        self._clusters_last: list = []
+        self._track_idx = 0
 
     # ---- public API ------------------------------------------------------------------------------------
 
@@ -395,7 +449,13 @@ class SelfLocaliser:
     def particles(self) -> tuple[np.ndarray, np.ndarray] | None:
         if self._p is None:
             return None
-        return self._p.copy(), self._w.copy()
+        p = self._p.copy()
+        dx, dy, dth = self._acc  # the odometry the particles have not been moved by yet (noise-free)
+        cs, sn = np.cos(p[:, 2]), np.sin(p[:, 2])
+        p[:, 0] += cs * dx - sn * dy
+        p[:, 1] += sn * dx + cs * dy
+        p[:, 2] = _wrap(p[:, 2] + dth)
+        return p, self._w.copy()
 
     def reset(self, prior: PosePrior | None = None, seed: int | None = None) -> PoseBelief:
         prior = PosePrior.unknown() if prior is None else prior
@@ -410,6 +470,9 @@ class SelfLocaliser:
         self._w_slow = self._w_fast = 0.0
         self._track = None
         self._concentrated = False
+        self._acc, self._acc_dt, self._since_pf = (0.0, 0.0, 0.0), 0.0, 0
+        self._tight_frames = 0
+        self._anchor = None
         self._belief = self._make_belief(None)
         return self._belief
 
@@ -421,7 +484,17 @@ class SelfLocaliser:
         if self._p is None:
             raise RuntimeError("SelfLocaliser.step called before reset")
         c = self.config
-        self._move(odo, float(dt))
+        dt = float(dt)
+        ax, ay, ath = self._acc
+        ca, sa = math.cos(ath), math.sin(ath)
+        self._acc = (ax + ca * odo[0] - sa * odo[1], ay + sa * odo[0] + ca * odo[1], ath + odo[2])
+        self._acc_dt += dt
+        self._since_pf += 1
+        self._predict_track(odo, dt)
+        if self._anchor is not None:
+            x, y, th = self._anchor.tolist()
+            cs, sn = math.cos(th), math.sin(th)
+            self._anchor = np.array([x + cs * odo[0] - sn * odo[1], y + sn * odo[0] + cs * odo[1], th + odo[2]])
         tracking = self._concentrated
         max_pts = c.max_line_points if tracking else c.max_line_points_global
         lines = landmarks.lines
@@ -431,8 +504,14 @@ class SelfLocaliser:
         else:
             pts, cov = lines.xy, lines.cov
         readings = [_goal_readings(g) for g in landmarks.goals]
+        if tracking and self._track is not None and self._since_pf < c.particle_every and self._clusters_last:
+            self._belief = self._between((pts, cov, readings), odo)
+            return self._belief
+        self._move(self._acc, self._acc_dt)
+        self._acc, self._acc_dt, self._since_pf = (0.0, 0.0, 0.0), 0.0, 0
         floor = c.line_sigma_floor if tracking else c.line_sigma_global
-        loglik, per_obs, n_obs = self._log_likelihood(self._p, pts, cov, readings, floor)
+        effective = c.line_effective_points if tracking else c.line_effective_points_global
+        loglik, per_obs, n_obs = self._log_likelihood(self._p, pts, cov, readings, floor, effective)
         lw = np.log(np.maximum(self._w, 1e-300)) + loglik
         lw -= lw.max()
         w = np.exp(lw)
@@ -450,20 +529,44 @@ class SelfLocaliser:
         self._w = w
         target = c.n_particles if tracking and inject == 0.0 else c.n_particles_global
         ess = 1.0 / float(np.dot(w, w))
-        if ess < c.resample_ess * len(w) or inject > 0.01 or target != len(w):
-            self._resample(target, inject, readings)
-        self._belief = self._make_belief((pts, cov, readings, odo, float(dt)))
+        two_posts = any(len(which) == 2 for r in readings for which, _, _ in r)
+        goal_share = c.goal_inject if two_posts and (self._goal_rejected or not tracking) else 0.0
+        self._goal_rejected = False
+        if ess < c.resample_ess * len(w) or inject > 0.01 or goal_share > 0 or target != len(w):
+            self._resample(target, inject, goal_share, (pts, cov, readings))
+        self._belief = self._make_belief((pts, cov, readings))
         return self._belief
+
+    def _between(self, frame, odo: tuple[float, float, float]) -> PoseBelief:
+        """A frame between two particle-filter steps: the clusters move by the odometry, the pose tracker is
+        updated with the frame and replaces its cluster."""
+        dx, dy, dth = odo
+        for cl in self._clusters_last:
+            x, y, th = cl[1].tolist()
+            cs, sn = math.cos(th), math.sin(th)
+            th += dth
+            cl[1] = np.array([x + cs * dx - sn * dy, y + sn * dx + cs * dy, math.atan2(math.sin(th), math.cos(th))])
+        pts, cov, readings = frame
+        mu, P = self._update(self._track[0], self._track[1], pts, cov, readings)
+        self._goal_rejected |= self._last_rejected
+        self._track = (mu, P)
+        cl = self._clusters_last[self._track_idx]
+        cl[1], cl[2] = mu, P
+        return self._belief_from(self._clusters_last)
 
     # ---- motion ----------------------------------------------------------------------------------------
 
-    def _move(self, odo: tuple[float, float, float], dt: float) -> None:
+    def _motion_sigmas(self, odo: tuple[float, float, float], dt: float) -> tuple[float, float]:
         c = self.config
-        dx, dy, dth = odo
-        travel = math.hypot(dx, dy)
+        travel = math.hypot(odo[0], odo[1])
         s_xy = math.sqrt((c.odom_trans_noise * travel) ** 2 + c.random_walk_xy ** 2 * dt)
-        s_th = math.sqrt((c.odom_rot_noise * abs(dth)) ** 2 + (c.odom_rot_per_metre * travel) ** 2
+        s_th = math.sqrt((c.odom_rot_noise * abs(odo[2])) ** 2 + (c.odom_rot_per_metre * travel) ** 2
                          + c.random_walk_theta ** 2 * dt)
+        return s_xy, s_th
+
+    def _move(self, odo: tuple[float, float, float], dt: float) -> None:
+        dx, dy, dth = odo
+        s_xy, s_th = self._motion_sigmas(odo, dt)
         n = len(self._p)
         noise = self._rng.standard_normal((n, 3))
         ddx = dx + s_xy * noise[:, 0]
@@ -473,18 +576,28 @@ class SelfLocaliser:
         self._p[:, 0] += cs * ddx - sn * ddy
         self._p[:, 1] += sn * ddx + cs * ddy
         self._p[:, 2] = _wrap(th + dth + s_th * noise[:, 2])
-        if self._track is not None:
-            mu, cov = self._track
-            cs0, sn0 = math.cos(mu[2]), math.sin(mu[2])
-            F = np.array([[1.0, 0.0, -sn0 * dx - cs0 * dy], [0.0, 1.0, cs0 * dx - sn0 * dy], [0.0, 0.0, 1.0]])
-            mu = np.array([mu[0] + cs0 * dx - sn0 * dy, mu[1] + sn0 * dx + cs0 * dy, _wrap(mu[2] + dth)])
-            Q = np.diag([s_xy ** 2, s_xy ** 2, s_th ** 2])
-            self._track = (mu, F @ cov @ F.T + Q)
+
+    def _predict_track(self, odo: tuple[float, float, float], dt: float) -> None:
+        if self._track is None:
+            return
+        dx, dy, dth = odo
+        s_xy, s_th = self._motion_sigmas(odo, dt)
+        mu, cov = self._track
+        x, y, th = mu.tolist()
+        cs0, sn0 = math.cos(th), math.sin(th)
+        F = np.array([[1.0, 0.0, -sn0 * dx - cs0 * dy], [0.0, 1.0, cs0 * dx - sn0 * dy], [0.0, 0.0, 1.0]])
+        th += dth
+        mu = np.array([x + cs0 * dx - sn0 * dy, y + sn0 * dx + cs0 * dy, math.atan2(math.sin(th), math.cos(th))])
+        cov = F @ cov @ F.T
+        cov[0, 0] += s_xy ** 2
+        cov[1, 1] += s_xy ** 2
+        cov[2, 2] += s_th ** 2
+        self._track = (mu, cov)
 
     # ---- measurement model -----------------------------------------------------------------------------
 
     def _log_likelihood(self, p: np.ndarray, pts: np.ndarray, cov: np.ndarray, readings: list,
-                        floor: float) -> tuple[np.ndarray, np.ndarray, int]:
+                        floor: float, effective: float) -> tuple[np.ndarray, np.ndarray, int]:
         """Log-likelihood (N,) of the frame for particles p (N, 3), the mean per-observation likelihood (N,)
         (for augmented MCL) and the number of observations."""
         c = self.config
@@ -498,16 +611,29 @@ class SelfLocaliser:
             a, b, d = cov[:, 0, 0], cov[:, 0, 1], cov[:, 1, 1]
             lam = 0.5 * (a + d) + np.sqrt(0.25 * (a - d) ** 2 + b * b)
             inv2s2 = 0.5 / (lam + floor ** 2)
-            qx = p[:, 0:1] + cs[:, None] * pts[None, :, 0] - sn[:, None] * pts[None, :, 1]
-            qy = p[:, 1:2] + sn[:, None] * pts[None, :, 0] + cs[:, None] * pts[None, :, 1]
+            # Grid coordinates of every point for every particle, in float32 (the bulk of the filter's work).
+            inv_cell = 1.0 / m.cell
+            c32 = (cs * inv_cell).astype(np.float32)[:, None]
+            s32 = (sn * inv_cell).astype(np.float32)[:, None]
+            ux = pts[:, 0].astype(np.float32)[None, :]
+            uy = pts[:, 1].astype(np.float32)[None, :]
+            ox = ((p[:, 0] - m.lo[0]) * inv_cell).astype(np.float32)[:, None]
+            oy = ((p[:, 1] - m.lo[1]) * inv_cell).astype(np.float32)[:, None]
             nx, ny = m.shape
-            ix = np.clip(((qx - m.lo[0]) / m.cell).astype(np.int32), 0, nx - 1)
-            iy = np.clip(((qy - m.lo[1]) / m.cell).astype(np.int32), 0, ny - 1)
-            dist = m.dist[ix * ny + iy]
-            lik = (1.0 - c.line_outlier) * np.exp(-(dist * dist) * inv2s2[None, :]) + c.line_outlier
-            ll = np.log(lik).sum(axis=1)
+            ix = (ox + c32 * ux - s32 * uy).astype(np.int32)
+            iy = (oy + s32 * ux + c32 * uy).astype(np.int32)
+            np.clip(ix, 0, nx - 1, out=ix)
+            np.clip(iy, 0, ny - 1, out=iy)
+            ix *= ny
+            ix += iy
+            dist = np.take(m.dist, ix)
+            z = dist * dist
+            z *= (inv2s2 * self._lut_scale).astype(np.float32)[None, :]
+            k = z.astype(np.int32)
+            np.minimum(k, len(self._lut) - 1, out=k)
+            ll = (np.take(self._lut, k) @ np.ones(len(pts), dtype=np.float32)).astype(float)
             log_sum += ll
-            total += ll * min(1.0, c.line_effective_points / len(pts))
+            total += ll * min(1.0, effective / len(pts))
             n_obs += len(pts)
         for reading_list in readings:
             best = np.full(n, -np.inf)
@@ -597,8 +723,11 @@ class SelfLocaliser:
         gx, gy = cs * ex + sn * ey, -sn * ex + cs * ey
         return -0.5 * ((gx - prior.x) ** 2 + (gy - prior.y) ** 2) / s2
 
-    def _goal_poses(self, readings: list, n: int) -> np.ndarray:
-        """``n`` poses drawn around those that the frame's two-post goal readings give (every field goal)."""
+    def _goal_poses(self, frame, n: int) -> np.ndarray:
+        """``n`` poses drawn around those that the frame's two-post goal readings give (every field goal),
+        each first refined by Gauss-Newton with the whole frame (lines and goals), so that they can compete
+        with a cluster that has settled on a look-alike pose."""
+        pts, cov, readings = frame
         cands = []
         for reading_list in readings:
             for which, xy, _ in reading_list:
@@ -606,38 +735,58 @@ class SelfLocaliser:
                     continue
                 ml, mr = xy[0], xy[1]
                 dm = mr - ml
-                rng_m = float(np.hypot(*(0.5 * (ml + mr))))
+                mid = 0.5 * (ml + mr)
+                rng_m = float(np.hypot(*mid))
                 for posts in self._model.posts:
                     df = posts[1] - posts[0]
                     th = math.atan2(df[1], df[0]) - math.atan2(dm[1], dm[0])
                     cs, sn = math.cos(th), math.sin(th)
-                    mid = 0.5 * (ml + mr)
                     pos = 0.5 * (posts[0] + posts[1]) - np.array([cs * mid[0] - sn * mid[1], sn * mid[0] + cs * mid[1]])
-                    cands.append((pos[0], pos[1], th, 0.05 + 0.05 * rng_m, 0.05 + 0.05 / max(rng_m, 0.5)))
+                    s_xy, s_th = 0.05 + 0.05 * rng_m, 0.05 + 0.05 / max(rng_m, 0.5)
+                    mu, P = self._update(np.array([pos[0], pos[1], th]), np.diag([s_xy ** 2, s_xy ** 2, s_th ** 2]),
+                                         pts, cov, readings)
+                    cands.append((mu, np.linalg.cholesky(P + np.eye(3) * 1e-8)))
         if not cands or n == 0:
             return np.zeros((0, 3))
-        cands = np.array(cands)
-        pick = cands[self._rng.integers(0, len(cands), n)]
+        pick = self._rng.integers(0, len(cands), n)
         noise = self._rng.standard_normal((n, 3))
-        out = pick[:, :3].copy()
-        out[:, :2] += noise[:, :2] * pick[:, 3:4]
-        out[:, 2] = _wrap(out[:, 2] + noise[:, 2] * pick[:, 4])
+        out = np.array([cands[k][0] + cands[k][1] @ noise[i] for i, k in enumerate(pick)])
+        out[:, 2] = _wrap(out[:, 2])
         return out
 
-    def _resample(self, target: int, inject: float, readings: list) -> None:
+    def _anchor_odds(self, p: np.ndarray) -> np.ndarray:
+        """Log-odds of fresh poses against their mirror images from the current belief, broadened to
+        ``anchor_sigma``: a robot that got lost is more likely near where it was believed to be than on the
+        other half. NaN (decided when clustered) where the belief has no preference."""
+        c = self.config
+        if not self._symmetric or not self._belief.hypotheses or c.anchor_sigma == 0:
+            return np.full(len(p), np.nan)
+        s2 = 2.0 * c.anchor_sigma ** 2
+        mirror = _mirror(p)
+        anchors = [(1.0, self._anchor)] if self._anchor is not None else [
+            (h.weight, h.pose) for h in self._belief.hypotheses]
+        direct = np.zeros(len(p))
+        flipped = np.zeros(len(p))
+        for w, a in anchors:
+            direct += w * np.exp(-((p[:, 0] - a[0]) ** 2 + (p[:, 1] - a[1]) ** 2) / s2)
+            flipped += w * np.exp(-((mirror[:, 0] - a[0]) ** 2 + (mirror[:, 1] - a[1]) ** 2) / s2)
+        return np.clip(np.log(direct + 1e-300) - np.log(flipped + 1e-300), -30.0, 30.0)
+
+    def _resample(self, target: int, inject: float, goal_share: float, frame) -> None:
         n_new = int(round(inject * target))
-        n_keep = target - n_new
+        n_goal = max(int(round(goal_share * target)), n_new // 2)
+        n_keep = target - n_new - n_goal + n_new // 2
         w = self._w
         cum = np.cumsum(w)
         cum[-1] = 1.0
         u = (self._rng.random() + np.arange(n_keep)) / max(n_keep, 1)
         pick = np.searchsorted(cum, u)
         kept, lam = self._p[pick], self._lam[pick]
-        if n_new:
-            from_goals = self._goal_poses(readings, n_new // 2)
-            fresh = np.concatenate([from_goals, self._uniform(n_new - len(from_goals))])
+        if n_new or n_goal:
+            from_goals = self._goal_poses(frame, n_goal)
+            fresh = np.concatenate([from_goals, self._uniform(target - n_keep - len(from_goals))])
             kept = np.concatenate([kept, fresh])
-            lam = np.concatenate([lam, np.full(n_new, np.nan)])
+            lam = np.concatenate([lam, self._anchor_odds(fresh)])
         self._p = kept
         self._lam = lam
         self._w = np.full(target, 1.0 / target)
@@ -650,69 +799,74 @@ class SelfLocaliser:
         mirror image belongs to it (mirrored), with its log-odds negated."""
         c = self.config
         p, w, lam = self._p, self._w, self._lam
+        n = len(p)
         cell = c.cluster_radius
         nb_th = max(1, int(round(_TWO_PI / c.cluster_heading)))
-        bx = np.floor(p[:, 0] / cell).astype(np.int64)
-        by = np.floor(p[:, 1] / cell).astype(np.int64)
-        bt = np.floor((p[:, 2] + math.pi) / _TWO_PI * nb_th).astype(np.int64) % nb_th
+        px, py, pth = p[:, 0], p[:, 1], p[:, 2]
+        cth, sth = np.cos(pth), np.sin(pth)
+        bx = np.floor(px / cell).astype(np.int64)
+        by = np.floor(py / cell).astype(np.int64)
+        bt = np.floor((pth + math.pi) / _TWO_PI * nb_th).astype(np.int64) % nb_th
         bx -= bx.min()
         by -= by.min()
-        span_y = int(by.max()) + 1
-        key = (bx * span_y + by) * nb_th + bt
-        mirror = _mirror(p) if self._symmetric else None
-        free = np.ones(len(p), dtype=bool)
+        key = (bx * (int(by.max()) + 1) + by) * nb_th + bt
+        r2 = c.cluster_radius ** 2
+        cos_h = math.cos(c.cluster_heading)
+        free = np.ones(n, dtype=bool)
+        no_flip = np.zeros(n, dtype=bool)
         out = []
         self._members_of = []
+
+        def mean_of(wm: np.ndarray, sign: np.ndarray) -> np.ndarray:
+            # sign: +1 for a particle as it is, -1 for its mirror image (x, y, cos, sin all change sign)
+            ws = wm * sign
+            tot = wm.sum()
+            return np.array([np.dot(ws, px) / tot, np.dot(ws, py) / tot, math.atan2(np.dot(ws, sth), np.dot(ws, cth))])
+
         for _ in range(c.max_hypotheses):
             if not free.any():
                 break
             sums = np.bincount(key[free], weights=w[free])
             seed = free & (key == int(np.argmax(sums)))
-            mean = self._mean(p[seed], w[seed])
-            for _ in range(2):
-                member, flip = self._members(p, mirror, mean, free)
-                if not member.any():
-                    member, flip = seed, np.zeros(len(p), dtype=bool)
-                q = np.where(flip[:, None], mirror, p) if mirror is not None else p
-                mean = self._mean(q[member], w[member])
-            wm = w[member]
+            mean = mean_of(np.where(seed, w, 0.0), np.ones(n))
+            cm, sm = math.cos(mean[2]), math.sin(mean[2])
+            dx, dy = px - mean[0], py - mean[1]
+            direct = free & (dx * dx + dy * dy <= r2) & (cth * cm + sth * sm >= cos_h)
+            flip = no_flip
+            if self._symmetric:
+                mx, my = px + mean[0], py + mean[1]  # the mirror image's offset, negated
+                flip = free & ~direct & (mx * mx + my * my <= r2) & (-(cth * cm + sth * sm) >= cos_h)
+            member = direct | flip
+            if not member.any():
+                member, flip = seed, no_flip
+            sign = np.where(flip, -1.0, 1.0)
+            wm = np.where(member, w, 0.0)
             share = float(wm.sum())
             if share < c.min_hypothesis_weight:
                 break
-            r = q[member] - mean
-            r[:, 2] = _wrap(r[:, 2])
-            cov = (r * (wm / share)[:, None]).T @ r + np.diag([1e-6, 1e-6, 1e-6])
+            mean = mean_of(wm, sign)
+            idx = np.flatnonzero(member)
+            sg = sign[idx]
+            rr = np.stack([px[idx] * sg - mean[0], py[idx] * sg - mean[1],
+                           _wrap(pth[idx] + np.where(sg < 0, math.pi, 0.0) - mean[2])], axis=1)
+            wi = w[idx] / share
+            cov = (rr * wi[:, None]).T @ rr + np.diag([1e-6, 1e-6, 1e-6])
             on_mean = 1.0
             if self._symmetric:
-                lm = np.where(flip, -lam, lam)[member]
+                lm = lam[idx] * sg
                 known_lam = np.isfinite(lm)
                 if known_lam.any():
-                    on_mean = float(np.dot(wm[known_lam], _sigmoid(lm[known_lam])) / wm[known_lam].sum())
+                    on_mean = float(np.dot(wi[known_lam], _sigmoid(lm[known_lam])) / wi[known_lam].sum())
                 else:
                     on_mean = 0.5
                 fill = _logit(on_mean)
-                idx = np.flatnonzero(member)
-                lam[idx[~known_lam]] = np.where(flip[idx[~known_lam]], -fill, fill)
+                lam[idx[~known_lam]] = fill * sg[~known_lam]
             out.append([share, mean, cov, on_mean])
             self._members_of.append((member, flip))
             free &= ~member
         if self._symmetric:
             lam[~np.isfinite(lam)] = 0.0
         return out
-
-    def _members(self, p: np.ndarray, mirror: np.ndarray | None, mean: np.ndarray,
-                 free: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        c = self.config
-
-        def near(q: np.ndarray) -> np.ndarray:
-            return free & (np.hypot(q[:, 0] - mean[0], q[:, 1] - mean[1]) <= c.cluster_radius) & (
-                np.abs(_wrap(q[:, 2] - mean[2])) <= c.cluster_heading)
-
-        direct = near(p)
-        if mirror is None:
-            return direct, np.zeros(len(p), dtype=bool)
-        flip = near(mirror) & ~direct
-        return direct | flip, flip
 
     @staticmethod
     def _mean(p: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -723,6 +877,7 @@ class SelfLocaliser:
     def _make_belief(self, frame) -> PoseBelief:
         c = self.config
         clusters = self._clusters()
+        self._clusters_last = clusters
         if not clusters:
             self._track = None
             return UNKNOWN_POSE
@@ -733,14 +888,19 @@ class SelfLocaliser:
         elif frame is None:
             self._track = None
         share, _, cov0, _ = clusters[0]
-        self._concentrated = bool(share >= c.known_weight and cov0[0, 0] + cov0[1, 1] <= c.known_position_sigma ** 2
-                                  and cov0[2, 2] <= c.known_heading_sigma ** 2)
+        tight = bool(share >= c.known_weight and cov0[0, 0] + cov0[1, 1] <= c.known_position_sigma ** 2
+                     and cov0[2, 2] <= c.known_heading_sigma ** 2)
+        self._tight_frames = self._tight_frames + 1 if tight else 0
+        self._concentrated = tight and self._tight_frames >= c.settle_frames
+        return self._belief_from(clusters)
+
+    def _belief_from(self, clusters: list) -> PoseBelief:
+        c = self.config
         hyps = []
         for share, mean, cov, on_mean in clusters:
             hyps.append((share * on_mean, mean, cov))
             if self._symmetric:
-                flip = np.diag([-1.0, -1.0, 1.0])
-                hyps.append((share * (1.0 - on_mean), _mirror(mean[None])[0], flip @ cov @ flip))
+                hyps.append((share * (1.0 - on_mean), _mirror_one(mean), _FLIP * cov))
         hyps = [h for h in hyps if h[0] >= c.min_hypothesis_weight]
         if not hyps:
             return UNKNOWN_POSE
@@ -749,8 +909,10 @@ class SelfLocaliser:
         total = sum(h[0] for h in hyps)
         out = tuple(PoseHypothesis(float(m[0]), float(m[1]), float(m[2]), cov, s / total) for s, m, cov in hyps)
         b = out[0]
-        known = (hyps[0][0] >= c.known_weight and b.position_sigma <= c.known_position_sigma
+        known = (self._concentrated and hyps[0][0] >= c.known_weight and b.position_sigma <= c.known_position_sigma
                  and b.heading_sigma <= c.known_heading_sigma)
+        if known:
+            self._anchor = b.pose
         return PoseBelief(out, known)
 
     def _pull(self, clusters: list, frame) -> None:
@@ -758,7 +920,7 @@ class SelfLocaliser:
         near its mean (Gauss-Newton), so that clusters compete at their best fits rather than by the luck of
         where their few particles fell."""
         c = self.config
-        pts, cov, readings, _, _ = frame
+        pts, cov, readings = frame
         if not len(pts) and not readings:
             return
         grow = np.diag([0.1 ** 2, 0.1 ** 2, 0.05 ** 2])
@@ -788,7 +950,7 @@ class SelfLocaliser:
         """Attach the pose tracker to the cluster it agrees with (or to the best one), update it, and put its
         pose and covariance in that cluster (mirroring the cluster to the tracker's side if need be)."""
         c = self.config
-        pts, cov, readings, _, _ = frame
+        pts, cov, readings = frame
 
         def agrees(mean: np.ndarray, mu: np.ndarray) -> bool:
             return (math.hypot(mean[0] - mu[0], mean[1] - mu[1]) <= c.refine_gate
@@ -817,61 +979,105 @@ class SelfLocaliser:
             self._track = (clusters[0][1].copy(), clusters[0][2].copy())
             match = 0
         mu, P = self._update(self._track[0], self._track[1], pts, cov, readings)
+        self._goal_rejected |= self._last_rejected
         self._track = (mu, P)
+        self._track_idx = match
         clusters[match][1], clusters[match][2] = mu, P
 
     def _update(self, mu0: np.ndarray, P0: np.ndarray, pts: np.ndarray, cov: np.ndarray,
                 readings: list) -> tuple[np.ndarray, np.ndarray]:
+        """Gauss-Newton iterations of the pose prior (mu0, P0) with the frame's line points (point-to-line
+        residuals from the grid's nearest line, Huber weights) and goal posts (the best association within a
+        chi-square gate), jointly with the frame's camera pitch error (``pitch_sigma``: it moves every floor
+        point along its line of sight by ``(d^2 + h^2) / h`` per radian, all together, so it is estimated and
+        marginalised rather than left to bias the pose): the updated pose and its covariance."""
         c = self.config
-        info0 = np.linalg.inv(P0)
-        mu = mu0.copy()
-        H = info0
+        m = self._model
+        info0 = np.zeros((4, 4))
+        info0[:3, :3] = _inv3(P0)
+        use_pitch = c.pitch_sigma > 0
+        info0[3, 3] = 1.0 / c.pitch_sigma ** 2 if use_pitch else 1.0
+        mu = np.append(mu0, 0.0)
         scale = min(1.0, c.line_effective_points / len(pts)) if len(pts) else 1.0
+        px, py = pts[:, 0], pts[:, 1]
+        ca, cb, cd = cov[:, 0, 0], cov[:, 0, 1], cov[:, 1, 1]
+        floor2 = c.refine_sigma_floor ** 2
+        h = c.camera_height
+        if use_pitch and len(pts):
+            d = np.hypot(px, py)
+            k = (d * d + h * h) / (h * np.maximum(d, 1e-6))
+            vx, vy = px * k, py * k  # d(point)/d(pitch), robot frame
+        ny_grid = m.shape[1]
+        goals = []
+        g2 = c.goal_sigma_floor ** 2
+        for reading_list in readings:
+            cands = []
+            for which, xy, pcov in reading_list:
+                a_, b_, d_ = pcov[:, 0, 0] + g2, pcov[:, 0, 1], pcov[:, 1, 1] + g2
+                det = a_ * d_ - b_ * b_
+                sinv = np.stack([np.stack([d_, -b_], -1), np.stack([-b_, a_], -1)], -2) / det[:, None, None]
+                dp = np.hypot(xy[:, 0], xy[:, 1])
+                v = xy * ((dp * dp + h * h) / (h * np.maximum(dp, 1e-6)))[:, None] if use_pitch else xy * 0.0
+                for posts in m.posts:
+                    cands.append((posts[which], xy, sinv, v))
+            goals.append(cands)
+        H = info0
+        rejected = False
         for _ in range(c.refine_iterations):
+            rejected = False
             cs, sn = math.cos(mu[2]), math.sin(mu[2])
+            e_p = mu[3]
+            dth = mu[2] - mu0[2]
+            d0 = np.array([mu[0] - mu0[0], mu[1] - mu0[1], math.atan2(math.sin(dth), math.cos(dth)), e_p])
             H = info0.copy()
-            g = info0 @ np.array([mu[0] - mu0[0], mu[1] - mu0[1], _wrap(mu[2] - mu0[2])])
+            g = info0 @ d0
             if len(pts):
-                R = np.array([[cs, -sn], [sn, cs]])
-                q = pts @ R.T + mu[:2]
-                _, near, nrm = _nearest_on_lines(self._prim, q)
-                r = np.einsum("mk,mk->m", nrm, q - near)
-                nr = nrm @ R  # normals in the robot frame
-                var = np.einsum("mi,mij,mj->m", nr, cov, nr) + c.refine_sigma_floor ** 2
-                dq_dth = np.stack([-sn * pts[:, 0] - cs * pts[:, 1], cs * pts[:, 0] - sn * pts[:, 1]], axis=1)
-                J = np.stack([nrm[:, 0], nrm[:, 1], np.einsum("mk,mk->m", nrm, dq_dth)], axis=1)
+                qpx, qpy = (px + e_p * vx, py + e_p * vy) if use_pitch else (px, py)
+                qx = mu[0] + cs * qpx - sn * qpy
+                qy = mu[1] + sn * qpx + cs * qpy
+                ix = np.minimum(np.maximum(((qx - m.lo[0]) / m.cell).astype(np.int32), 0), m.shape[0] - 1)
+                iy = np.minimum(np.maximum(((qy - m.lo[1]) / m.cell).astype(np.int32), 0), ny_grid - 1)
+                ln = m.line[ix * ny_grid + iy]
+                nx, ny = ln[:, 0].astype(float), ln[:, 1].astype(float)
+                r = nx * qx + ny * qy - ln[:, 2]
+                rx, ry = cs * nx + sn * ny, -sn * nx + cs * ny  # the normal in the robot frame
+                var = rx * rx * ca + 2.0 * rx * ry * cb + ry * ry * cd + floor2
+                j3 = nx * (-sn * qpx - cs * qpy) + ny * (cs * qpx - sn * qpy)
+                j4 = rx * vx + ry * vy if use_pitch else np.zeros(len(r))
                 z = np.abs(r) / np.sqrt(var)
                 rw = np.where(z <= c.refine_huber, 1.0, c.refine_huber / np.maximum(z, 1e-12))
-                rw = np.where(z > 4 * c.refine_huber, 0.0, rw)
-                wgt = rw / var * scale
-                H = H + (J * wgt[:, None]).T @ J
-                g = g + J.T @ (wgt * r)
-            for reading_list in readings:
+                wgt = np.where(z > 4 * c.refine_huber, 0.0, rw) / var * scale
+                J = np.stack([nx, ny, j3, j4])
+                Jw = J * wgt
+                H += Jw @ J.T
+                g += Jw @ r
+            for cands in goals:
                 best = None
-                for which, xy, pcov in reading_list:
-                    for posts in self._model.posts:
-                        R = np.array([[cs, -sn], [sn, cs]])
-                        res = xy @ R.T + mu[:2] - posts[which]
-                        Sinv = [np.linalg.inv(R @ (pcov[j] + np.eye(2) * c.goal_sigma_floor ** 2) @ R.T)
-                                for j in range(len(which))]
-                        chi = sum(float(res[j] @ Sinv[j] @ res[j]) for j in range(len(which)))
-                        if best is None or chi < best[0]:
-                            best = (chi, which, xy, res, Sinv, R)
-                chi, which, xy, res, Sinv, R = best
-                if chi > 9.0 * len(which):
+                for posts, xy, sinv, v in cands:
+                    ex, ey = posts[:, 0] - mu[0], posts[:, 1] - mu[1]
+                    z = xy + e_p * v
+                    e = np.stack([cs * ex + sn * ey - z[:, 0], -sn * ex + cs * ey - z[:, 1]], 1)
+                    chi = float(np.einsum("ki,kij,kj->", e, sinv, e))
+                    if best is None or chi < best[0]:
+                        best = (chi, e, sinv, ex, ey, v)
+                chi, e, sinv, ex, ey, v = best
+                if chi > 9.0 * len(e):
+                    rejected = rejected or len(e) == 2
                     continue
-                for j in range(len(which)):
-                    dth = np.array([-sn * xy[j, 0] - cs * xy[j, 1], cs * xy[j, 0] - sn * xy[j, 1]])
-                    J = np.array([[1.0, 0.0, dth[0]], [0.0, 1.0, dth[1]]])
-                    H = H + J.T @ Sinv[j] @ J
-                    g = g + J.T @ Sinv[j] @ res[j]
+                for k in range(len(e)):
+                    Jg = np.array([[-cs, -sn, -sn * ex[k] + cs * ey[k], -v[k, 0]],
+                                   [sn, -cs, -cs * ex[k] - sn * ey[k], -v[k, 1]]])
+                    JS = Jg.T @ sinv[k]
+                    H += JS @ Jg
+                    g += JS @ e[k]
             step = np.linalg.solve(H, g)
             mu = mu - step
-            mu[2] = _wrap(mu[2])
-            if abs(step[0]) + abs(step[1]) < 1e-4 and abs(step[2]) < 1e-4:
+            mu[2] = math.atan2(math.sin(mu[2]), math.cos(mu[2]))
+            if abs(step[0]) + abs(step[1]) < 1e-3 and abs(step[2]) < 1e-3:
                 break
-        P = np.linalg.inv(H)
-        return mu, 0.5 * (P + P.T)
+        P = np.linalg.inv(H)[:3, :3]
+        self._last_rejected = rejected
+        return mu[:3].copy(), 0.5 * (P + P.T)
 
 
 __all__ = ["LocaliserConfig", "PosePrior", "SelfLocaliser"]

@@ -9,7 +9,8 @@ belief is ``known`` (median, p90, heading median), the share of steps known, the
     python scripts/bench_localiser.py --prior unknown --field division_b
 
 Threads are pinned to one (BLAS env variables set before numpy loads, and the process bound to one core
-where the OS allows it). The runs start from ``--prior``: ``hint`` (the target goal's centre in the robot
+where the OS allows it); step times are the process's CPU time (``time.process_time``), so that other jobs on
+a shared machine do not inflate them. The runs start from ``--prior``: ``hint`` (the target goal's centre in the robot
 frame +- ``--hint-sigma``, as the env's goal hint), ``around`` (the start pose +- 0.2 m / 0.2 rad) or
 ``unknown``; on Division B with ``unknown`` the error counts the nearer of the pose and its mirror image.
 """
@@ -73,9 +74,9 @@ def run_once(field, config: LocaliserConfig, synth_config: SynthConfig, steps: i
     for k in range(1, len(traj)):
         lm = synth.frame(traj[k], rng)
         odo = synth.odometry(traj[k - 1], traj[k], rng)
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         b = loc.step(lm, odo, DT)
-        times.append(time.perf_counter() - t0)
+        times.append(time.process_time() - t0)
         if b.known:
             e, he = _error(b, traj[k], mirror)
             known += 1
@@ -88,9 +89,9 @@ def run_once(field, config: LocaliserConfig, synth_config: SynthConfig, steps: i
         prev = after[0]
         out["recover"] = math.inf
         for k, pose in enumerate(after):
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             b = loc.step(synth.frame(pose, rng), synth.odometry(prev, pose, rng), DT)
-            times.append(time.perf_counter() - t0)
+            times.append(time.process_time() - t0)
             prev = pose
             signs = (1, -1) if field.goals == 2 else (1,)
             e = min(math.hypot(s * h.x - pose[0], s * h.y - pose[1]) for h in b.hypotheses[:2] for s in signs)
@@ -108,10 +109,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--particles", default="", help="comma-separated n_particles values to compare "
                     "(n_particles_global scaled by the same factor)")
+    ap.add_argument("--every", default="", help="comma-separated particle_every values to compare")
+    ap.add_argument("--iterations", default="", help="comma-separated refine_iterations values to compare")
+    ap.add_argument("--pitch-sigma", default="", help="comma-separated LocaliserConfig.pitch_sigma values (deg)")
     ap.add_argument("--no-refine", action="store_true", help="also run without the refinement (refine=False)")
     ap.add_argument("--prior", choices=("hint", "around", "unknown"), default="hint")
     ap.add_argument("--hint-sigma", type=float, default=0.5)
     ap.add_argument("--false-points", type=float, default=SynthConfig().false_points)
+    ap.add_argument("--pitch-jitter", type=float, default=0.0, help="per-frame camera pitch error std (deg)")
     ap.add_argument("--kidnap", action="store_true", help="after each run carry the robot elsewhere")
     args = ap.parse_args(argv)
     if hasattr(os, "sched_setaffinity"):
@@ -126,10 +131,20 @@ def main(argv: list[str] | None = None) -> int:
         for n in (int(v) for v in args.particles.split(",")):
             g = max(1, round(base.n_particles_global * n / base.n_particles))
             configs.append((f"n={n}/{g}", replace(base, n_particles=n, n_particles_global=g)))
+    if args.every:
+        configs = [(f"{name} every={k}", replace(cfg, particle_every=k)) for name, cfg in configs
+                   for k in (int(v) for v in args.every.split(","))]
+    if args.iterations:
+        configs = [(f"{name} it={k}", replace(cfg, refine_iterations=k)) for name, cfg in configs
+                   for k in (int(v) for v in args.iterations.split(","))]
+    if args.pitch_sigma:
+        configs = [(f"{name} pitch={v}", replace(cfg, pitch_sigma=math.radians(float(v)))) for name, cfg in configs
+                   for v in args.pitch_sigma.split(",")]
     if args.no_refine:
         configs += [(name + " no-refine", replace(cfg, refine=False)) for name, cfg in list(configs)]
-    synth_config = replace(SynthConfig(), false_points=args.false_points)
-    print(f"prior {args.prior}, {args.runs} runs x {args.steps} steps, false points {args.false_points}/frame")
+    synth_config = replace(SynthConfig(), false_points=args.false_points, pitch_jitter=math.radians(args.pitch_jitter))
+    print(f"prior {args.prior}, {args.runs} runs x {args.steps} steps, false points {args.false_points}/frame, "
+          f"pitch jitter {args.pitch_jitter} deg")
     print(f"{'field':16s} {'config':24s} {'ms med':>7s} {'ms p90':>7s} {'err med':>8s} {'err p90':>8s} "
           f"{'head med':>8s} {'known':>6s} {'wrong':>6s}" + (f" {'recover med/max s':>18s}" if args.kidnap else ""))
     for name in args.field.split(","):

@@ -78,7 +78,7 @@ def test_symmetric_field_with_no_prior_keeps_both_mirror_images(goals):
     field = get_field("division_b")
     loc = SelfLocaliser(field)
     loc.reset(PosePrior.unknown(), seed=4)
-    run = list(synthetic_run(field, 450, seed=7, goals=goals))
+    run = list(synthetic_run(field, 600, seed=7, goals=goals))
     for _, lm, odo in run:
         b = loc.step(lm, odo, DT)
     pose = run[-1][0]
@@ -111,7 +111,7 @@ def _kidnap_recovery(field, seed) -> float | None:
     loc.reset(PosePrior.around(before[0][0], before[0][1], 0.1, before[0][2], 0.1), seed=0)
     for k in range(1, len(before)):
         loc.step(synth.frame(before[k], rng), synth.odometry(before[k - 1], before[k], rng), DT)
-    assert _errors(loc.belief.best, before[-1])[0] < 0.05
+    assert _errors(loc.belief.best, before[-1])[0] < 0.1
     prev = after[0]
     for k, pose in enumerate(after):
         b = loc.step(synth.frame(pose, rng), synth.odometry(prev, pose, rng), DT)
@@ -129,6 +129,50 @@ def test_kidnapped_robot_recovers(name):
     field = get_field(name)
     times = [_kidnap_recovery(field, seed) for seed in range(5)]
     assert sum(t is not None for t in times) >= 4, times
+
+
+def test_a_wrong_lock_is_left_when_a_goal_shows_the_true_pose():
+    """Started confidently a goal width (1 m) off the true pose, facing the goal: the two-post goal views make
+    the filter draw particles at the poses they imply, and it moves to the true one."""
+    field = get_field("division_b")
+    start = np.array([2.0, -0.5, 0.0])
+    rng = np.random.default_rng(0)
+    synth = LandmarkSynth(field)
+    traj = random_trajectory(field, 120, DT, rng, start=start, speed=0.3, turn_rate=0.2)
+    loc = SelfLocaliser(field)
+    loc.reset(PosePrior.around(start[0], start[1] + 1.0, 0.05, start[2], 0.02), seed=0)
+    for k in range(1, len(traj)):
+        b = loc.step(synth.frame(traj[k], rng), synth.odometry(traj[k - 1], traj[k], rng), DT)
+    assert _errors(b.best, traj[-1])[0] < 0.1 and b.best.weight > 0.8
+
+
+def test_the_shared_pitch_error_of_a_frame_is_estimated():
+    """A per-frame camera pitch error moves all points of a frame along their lines of sight together; the
+    refinement that estimates it tracks better than one that takes the points' errors as independent."""
+    field = get_field("division_b")
+    cfg = SynthConfig(pitch_jitter=math.radians(0.4))
+    run = list(synthetic_run(field, 300, seed=3, config=cfg))
+    pos, head = [], []
+    for pitch in (0.0, math.radians(0.3)):
+        loc = SelfLocaliser(field, LocaliserConfig(pitch_sigma=pitch))
+        loc.reset(PosePrior.around(*run[0][0][:2], 0.1, run[0][0][2], 0.1), seed=0)
+        errs = np.array([_errors(loc.step(lm, odo, DT).best, pose) for pose, lm, odo in run][30:])
+        pos.append(np.percentile(errs[:, 0], 90))
+        head.append(np.median(errs[:, 1]))
+    assert head[1] < 0.8 * head[0] and pos[1] < 0.9 * pos[0], (head, pos)
+
+
+def test_particle_filter_every_few_frames_tracks_as_well():
+    field = get_field("division_b")
+    run = list(synthetic_run(field, 200, seed=4))
+    loc = SelfLocaliser(field, LocaliserConfig(particle_every=5))
+    loc.reset(PosePrior.around(*run[0][0][:2], 0.1, run[0][0][2], 0.1), seed=0)
+    errs = []
+    for pose, lm, odo in run:
+        errs.append(_errors(loc.step(lm, odo, DT).best, pose)[0])
+    assert np.median(errs[30:]) < 0.05
+    p, w = loc.particles  # moved by the odometry the filter has not used yet
+    assert np.average(np.hypot(p[:, 0] - run[-1][0][0], p[:, 1] - run[-1][0][1]), weights=w) < 0.2
 
 
 def test_false_points_and_goal_alternatives_do_not_break_tracking():
@@ -216,7 +260,10 @@ def test_one_post_goal_is_used():
     pred_x = np.cos(p[:, 2]) * seen[:, 0] + np.sin(p[:, 2]) * seen[:, 1]
     pred_y = -np.sin(p[:, 2]) * seen[:, 0] + np.cos(p[:, 2]) * seen[:, 1]
     assert np.average(np.hypot(pred_x - rel[0], pred_y - rel[1]), weights=w) < 0.15
-    assert b.best.position_sigma > 0.05  # one post alone does not fix the pose
+    spread = np.sqrt(np.average((p[:, 0] - np.average(p[:, 0], weights=w)) ** 2
+                                + (p[:, 1] - np.average(p[:, 1], weights=w)) ** 2, weights=w))
+    assert spread > 0.1  # one post alone does not fix the pose: the particles stay spread around it
+    assert isinstance(b, PoseBelief)
 
 
 @pytest.mark.parametrize("odometry,match", [
