@@ -76,28 +76,25 @@ def test_without_a_pose_it_looks_then_explores_and_drives_once_the_pose_is_known
     assert policy.state is MoveState.DRIVE and action[0] > 0 and action[1] > 0  # towards (1, 1)
 
 
-def test_the_settle_averages_a_noisy_pose_before_it_stops():
-    """The oracle's pose with a slowly varying error (5 cm per axis, correlated over 0.5 s, as a filter's
-    error is): the settle's mean over its watch lands nearer than the pose of the moment would."""
-    distances = []
-    for seed in range(4):
-        env = gym.make("SSLBlackout/MoveToPoint-v0", field=FIELD, noise=False, obs_options={"pose": "truth"})
-        policy = make_scripted_policy("move_to_point", ScriptedParams(field=FIELD))
-        obs, _ = env.reset(seed=0, options={"start": StartState(robot=(0.5, 1.0, 0.0), ball=PARKED_BALL,
-                                                                target=(1.5, -0.5))})
-        policy.reset()
-        rng = np.random.default_rng(seed)
-        ix, iy = layout.index("pose", "x"), layout.index("pose", "y")
-        a = math.exp(-1 / 30 / 0.5)
-        err = rng.normal(0.0, 0.05, 2)
-        while True:
-            err = a * err + math.sqrt(1 - a * a) * rng.normal(0.0, 0.05, 2)
-            noisy = obs.copy()
-            noisy[ix] += err[0]
-            noisy[iy] += err[1]
-            obs, _, terminated, truncated, info = env.step(policy(noisy))
-            if terminated or truncated:
-                break
-        assert info["end"] == "still"
-        distances.append(info["distance"])
-    assert max(distances) < 0.05 and float(np.mean(distances)) < 0.03
+def test_the_settle_judges_the_pose_averaged_over_its_watch():
+    """Standing at the target while the belief jumps 8 cm either side of it: the mean over the watch is the
+    target, so the policy is done without a correction (the pose of the moment is 8 cm off, beyond
+    ``correct_distance``); with the belief 8 cm off throughout it drives the 8 cm by the odometry."""
+    p = ScriptedParams(field=FIELD)
+    target = (1.0, 0.5)
+
+    def settle(offsets):
+        policy = MoveToPointPolicy(p)
+        t = 60.0
+        steps = int((p.move.look_known_time + 0.2) * 30) + int(p.move.settle_time * 30) + 10
+        for i in range(steps):
+            t -= 1 / 30
+            dx = 0.0 if policy.state is not MoveState.SETTLE else offsets[i % len(offsets)]
+            belief = PoseBelief((PoseHypothesis(target[0] + dx, target[1], 0.0, np.diag([1e-4, 1e-4, 1e-4])),), known=True)
+            policy(layout.encode({}, layout.Proprioception(time_left=t, target=target), belief))
+        return policy
+
+    jumping = settle([0.08, -0.08])
+    assert jumping.state is MoveState.DONE and jumping.info["corrections"] == 0
+    off = settle([0.08])
+    assert off.info["corrections"] == 1

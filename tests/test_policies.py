@@ -446,13 +446,63 @@ def test_the_pose_is_the_beliefs_while_known_and_sharp_enough():
     assert (est.pose.x, est.pose.y, est.pose.theta) == pytest.approx((1.0, -1.0, 0.5), abs=1e-6)
     assert est.pose_sigma == pytest.approx(0.1, abs=1e-6)
     np.testing.assert_allclose(est.goal_by_pose(), truth.to_local((FIELD.half_length, 0.0)), atol=1e-5)
-    policy(_obs(time_left=60 - 1 / 30, pose=truth, known=False))
+    policy(_obs(time_left=60 - 1 / 30, pose=truth, sigma=EstimatorParams().max_pose_sigma + 0.1))
     assert est.pose is None and est.pose_estimate is not None
-    policy(_obs(time_left=60 - 2 / 30, pose=truth, sigma=EstimatorParams().max_pose_sigma + 0.1))
-    assert est.pose is None and est.pose_estimate is not None
-    policy(_obs(time_left=60 - 3 / 30, goal_centre=(2.0, 0.5)))
+    policy(_obs(time_left=60 - 2 / 30, goal_centre=(2.0, 0.5)))
     assert est.pose is None and est.pose_estimate is None and est.goal_by_pose() is None
     assert policy.snapshot.pose_sigma is None
+    fresh = make_scripted_policy("empty_goal", ScriptedParams(field=FIELD))
+    fresh(_obs(pose=truth, known=False))  # not known, and nothing to hold it by
+    assert fresh.estimator.pose is None and fresh.estimator.pose_estimate is not None
+
+
+def test_a_belief_not_known_is_held_by_the_last_known_pose_or_by_its_steadiness():
+    """Known, then not known but agreeing with the last known pose (carried by the odometry): still the pose.
+    A sharp belief never known counts as known after ``hold_steps`` steady steps."""
+    p = ScriptedParams(field=FIELD)
+    pose = Pose2D(1.0, -1.0, 0.5)
+    policy = make_scripted_policy("grab_ball", p)
+    policy(_obs(pose=pose))
+    policy(_obs(time_left=60 - 1 / 30, pose=Pose2D(1.05, -1.0, 0.5), known=False))
+    assert policy.estimator.pose is not None and policy.estimator.held
+    policy(_obs(time_left=60 - 2 / 30, pose=Pose2D(2.5, -1.0, 0.5), known=False))  # 1.5 m off: not held
+    assert policy.estimator.pose is None
+    steady = make_scripted_policy("grab_ball", p)
+    known = []
+    for i in range(p.estimator.hold_steps + 2):
+        steady(_obs(time_left=60 - i / 30, pose=pose, sigma=0.05, known=False))
+        known.append(steady.estimator.pose is not None)
+    assert not any(known[: p.estimator.hold_steps]) and known[-1]
+
+
+def test_the_target_goal_seen_tells_a_belief_from_its_mirror_image():
+    """Division B looks the same from both halves: a belief at the mirror image of the true pose (turned
+    180 degrees about the centre mark) is turned back by the target goal's slots, which it would put at
+    the own goal."""
+    truth = Pose2D(2.5, 0.5, 0.2)
+    mirror = Pose2D(-2.5, -0.5, 0.2 - math.pi)
+    policy = make_scripted_policy("empty_goal", ScriptedParams(field=FIELD))
+    for known in (True, False):
+        policy.reset()
+        policy(_obs(pose=mirror, known=known, **_goal_slots(truth)))
+        pose = policy.estimator.pose
+        assert pose is not None and policy.estimator.flipped
+        assert (pose.x, pose.y) == pytest.approx((truth.x, truth.y), abs=1e-5)
+        assert math.cos(pose.theta - truth.theta) == pytest.approx(1.0)
+    policy.reset()
+    policy(_obs(pose=truth, **_goal_slots(truth)))
+    assert not policy.estimator.flipped and policy.estimator.pose.x == pytest.approx(truth.x, abs=1e-5)
+
+
+def test_of_two_mirrored_hypotheses_trading_places_the_same_one_is_kept():
+    policy = make_scripted_policy("grab_ball", ScriptedParams(field=FIELD))
+    a = Pose2D(1.5, 1.0, 0.3)
+    b = Pose2D(-1.5, -1.0, 0.3 - math.pi)
+    xs = []
+    for i, best in enumerate((a, a, b, a, b, b, a)):
+        policy(_obs(time_left=60 - i / 30, pose=best, sigma=0.05, known=False))
+        xs.append(policy.estimator.pose_estimate.x)
+    assert xs == pytest.approx([1.5] * 7, abs=1e-5)
 
 
 def test_a_belief_that_jumps_against_the_odometry_drops_the_approach_plan():

@@ -11,7 +11,12 @@ robot too).
 * The pose in the attack frame is the self-localiser's (``perception.self_localiser``), read from the
   observation's pose group (``perception.observation.decode_pose``): ``pose`` while the localiser calls it
   known and its std is below ``max_pose_sigma``, ``pose_estimate`` (its best hypothesis however uncertain)
-  otherwise. A jump of the belief against the odometry (another hypothesis won) sets ``switched``.
+  otherwise. A two-goal field looks the same from both halves, and the localiser's belief may hold two
+  mirrored hypotheses (or lock on the wrong one): the target goal's slots, when seen, tell which is right
+  (the one that puts them at the target goal; known then, too). While the belief is not known but sharp,
+  the best hypothesis or its mirror image also counts as the pose if it agrees with the last known pose
+  carried by the odometry (``track_*``). A jump of the belief against the odometry (another hypothesis
+  won) sets ``switched``.
 * The ball is the estimator's own (robot frame, carried by odometry): a new detection counts after
   ``ball_confirm_frames`` agreeing frames, since the sensor reports occasional false positives.
 """
@@ -61,6 +66,12 @@ class Estimator:
         self._pose_sigma = math.inf
         self._heading_sigma = math.inf
         self._known_time = 0.0
+        self._track: Pose2D | None = None  # the last known pose, carried by the odometry
+        self._track_travel = 0.0  # odometry travel since then (m, and 0.1 m per rad turned)
+        self.held = False  # whether the last update took the pose as known though the belief was not
+        self.flipped = False  # whether the last update took the mirror image of the belief's best hypothesis
+        self.mirrored = False  # whether the pose is now the mirror image of the last one (the half decided)
+        self._steady = 0  # consecutive sharp beliefs that agree with the odometry
 
     # ------------------------------------------------------------------ what it knows
     @property
@@ -143,7 +154,7 @@ class Estimator:
                                 0.5 * (prev[2] + proprio.omega), proprio.ball_sensor, proprio.time_left)
         self.motion = motion
         self._integrate_odometry(motion, dt)
-        self._update_pose(belief, motion, dt)
+        self._update_pose(belief, slots, motion, dt)
         self._update_ball_memory(slots, motion, dt, take_remembered_ball)
 
     def _advance_clock(self, proprio: Proprioception) -> float:
@@ -166,31 +177,101 @@ class Estimator:
             wrap(o.theta + motion.omega * dt),
         )
 
-    def _update_pose(self, belief: PoseView | None, motion: Proprioception, dt: float) -> None:
+    @staticmethod
+    def _carried(pose: Pose2D, motion: Proprioception, dt: float) -> Pose2D:
+        """``pose`` moved by this step's odometry (midpoint heading)."""
+        mid = pose.theta + 0.5 * motion.omega * dt
+        c, s = math.cos(mid), math.sin(mid)
+        return Pose2D(pose.x + (c * motion.vx - s * motion.vy) * dt, pose.y + (s * motion.vx + c * motion.vy) * dt,
+                      wrap(pose.theta + motion.omega * dt))
+
+    def _target_goal_side(self, pose: Pose2D, slots: dict[str, Slot]) -> int:
+        """+1 when the target goal's points seen now (the goal slots) lie at the target goal under ``pose``,
+        -1 when they lie there under its mirror image (turned 180 degrees about the centre mark: a two-goal
+        field looks the same from both halves), 0 without such a point or when neither fits within
+        ``goal_check_distance`` (m, mean)."""
+        f = self.field
+        g = f.goal_width / 2
+        here = there = 0.0
+        n = 0
+        for name, ry in (("goal_centre", 0.0), ("goal_post_left", g), ("goal_post_right", -g)):
+            sl = slots[name]
+            if not sl.visible:
+                continue
+            ax, ay = pose.point_to_parent(sl.x, sl.y)
+            here += math.hypot(ax - f.half_length, ay - ry)
+            there += math.hypot(-ax - f.half_length, -ay - ry)  # the point under the mirrored pose
+            n += 1
+        if n == 0:
+            return 0
+        here, there = here / n, there / n
+        if here <= self.params.goal_check_distance and here < there:
+            return 1
+        if there <= self.params.goal_check_distance and there < here:
+            return -1
+        return 0
+
+    def _update_pose(self, belief: PoseView | None, slots: dict[str, Slot], motion: Proprioception,
+                     dt: float) -> None:
+        """The pose from the belief. On a two-goal field the target goal's slots, when seen, tell the belief's
+        best hypothesis from its mirror image (``_target_goal_side``): the one that puts them at the target
+        goal is the pose, known or not; unseen, of two mirrored hypotheses trading places the one that
+        continues the last estimate is kept. While the belief is not known but sharp, the pose also counts
+        as known after ``hold_steps`` steps within ``hold_sigma`` that agree with the odometry, or when it (or
+        its mirror image) agrees with the last known pose carried by the odometry (``track_*``)."""
         p = self.params
         prev = self._pose_est
+        track = None if self._track is None else self._carried(self._track, motion, dt)
+        self._track_travel += (math.hypot(motion.vx, motion.vy) + 0.1 * abs(motion.omega)) * dt
+        if track is not None and self._track_travel > p.track_max_travel:
+            track = None  # dead reckoning too long: no longer a reference
+        self.held = False
+        self.flipped = False
+        self.switched = False
+        self.mirrored = False
         if belief is None or belief.position_sigma >= MAX_SIGMA:  # no hypothesis
             self._pose = self._pose_est = None
             self._pose_sigma = self._heading_sigma = math.inf
             self._known_time = 0.0
-            self.switched = False
+            self._track = track
             return
         est = Pose2D(belief.x, belief.y, belief.theta)
+        sharp = belief.position_sigma <= p.max_pose_sigma
+        known = belief.known and sharp
+        two = self.field.goals == 2
+        last = None if prev is None else self._carried(prev, motion, dt)
+        side = self._target_goal_side(est, slots) if sharp and two else 0
+        if side < 0:  # the goal seen as the target lies at the other end under this pose: its mirror is right
+            est = _mirror(est)
+            self.flipped = True
+        elif side == 0 and two and not known and last is not None and _near(_mirror(est), last, 0.3, 0.35) \
+                and not _near(est, last, 0.3, 0.35):
+            est = _mirror(est)  # two mirrored hypotheses whose weights trade places: stay with the same one
+            self.flipped = True
+        steady = last is not None and belief.position_sigma <= p.hold_sigma and _near(est, last, 0.15, 0.2)
+        self._steady = self._steady + 1 if steady else 0
+        if not known and sharp:
+            if side != 0 or self._steady >= p.hold_steps:
+                known = True
+            elif track is not None:
+                gate = p.track_gate + p.track_gate_per_m * self._track_travel
+                for q in ((est, _mirror(est)) if two else (est,)):
+                    if _near(q, track, gate, p.track_gate_angle):
+                        est, known = q, True
+                        break
+            self.held = known
         self._pose_est = est
         self._pose_sigma = belief.position_sigma
         self._heading_sigma = belief.heading_sigma
-        known = belief.known and belief.position_sigma <= p.max_pose_sigma
         self._pose = est if known else None
         self._known_time = self._known_time + dt if known else 0.0
-        self.switched = False
-        if prev is not None:
+        if known:
+            track, self._track_travel = est, 0.0
+        self._track = track
+        self.mirrored = two and last is not None and _near(_mirror(est), last, 0.3, 0.35) and not _near(est, last, 0.3, 0.35)
+        if last is not None:
             # The previous estimate carried by this step's odometry, against the new one.
-            mid = prev.theta + 0.5 * motion.omega * dt
-            c, s = math.cos(mid), math.sin(mid)
-            ex = prev.x + (c * motion.vx - s * motion.vy) * dt - est.x
-            ey = prev.y + (s * motion.vx + c * motion.vy) * dt - est.y
-            eth = wrap(prev.theta + motion.omega * dt - est.theta)
-            self.switched = math.hypot(ex, ey) > p.jump_distance or abs(eth) > p.jump_angle
+            self.switched = not _near(est, last, p.jump_distance, p.jump_angle)
 
     def _inside(self, x: float, y: float, margin: float) -> bool:
         """Whether (x, y), attack frame, lies within the field lines grown by ``margin`` (a half field: from
@@ -261,3 +342,12 @@ class Estimator:
 
 
 __all__ = ["NO_BALL", "Estimator"]
+
+
+def _mirror(q: Pose2D) -> Pose2D:
+    """``q`` turned 180 degrees about the centre mark (where a two-goal field looks the same)."""
+    return Pose2D(-q.x, -q.y, wrap(q.theta + math.pi))
+
+
+def _near(a: Pose2D, b: Pose2D, distance: float, angle: float) -> bool:
+    return math.hypot(a.x - b.x, a.y - b.y) <= distance and abs(wrap(a.theta - b.theta)) <= angle

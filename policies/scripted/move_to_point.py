@@ -1,17 +1,19 @@
 """The scripted policy of MoveToPoint (2022 stage 3 / 2020 stage 4): drive to the target the observation gives
-(attack frame) by the pose belief of the observation (``policies.scripted.estimator``), facing the target
-goal, watch at the target, stop.
+(attack frame) by the pose belief of the observation (``policies.scripted.estimator``), facing the field
+lines the target sees best, watch at the target, stop.
 
 States (``MoveState``)
 ----------------------
-look     the pose not known: turn in place (towards the goal once it is seen or estimated, from
-         ``look_min_distance`` to ``localise_distance`` away) until the localiser calls the pose known and
-         its std is at most ``look_sigma`` (at most ``look_budget`` s; then go with the pose there is);
+look     turn in place (towards the goal once it is seen or estimated, from ``look_min_distance`` to
+         ``localise_distance`` away, while the pose is not known) until the pose has been known for
+         ``look_known_time`` s with a std of at most ``look_sigma`` (at most ``look_budget`` s; then go with
+         the pose there is);
 explore  neither a known pose nor the goal after a full turn: drive a leg of a star around the start point
          (``SearchParams.star_legs``), turn again at its end;
-drive    to the target, facing the goal (the holonomic base drives in any direction, so the goal stays in
-         view and keeps correcting the pose), slowing to stop at it;
-settle   at the target by the pose (within ``arrive_distance``): stand still facing the goal and watch;
+drive    to the target, facing the heading from which the target sees the most field lines
+         (``view_heading``; the holonomic base drives in any direction), slowing to stop at it; held still
+         for ``blocked_time`` while driving on (a wall: the pose is wrong), look again;
+settle   at the target by the pose (within ``arrive_distance``): stand still facing that way and watch;
          after ``settle_time`` s (and until the std is at most ``settle_sigma``, at most ``settle_budget`` s),
          if the target by the pose averaged over the watch is farther than ``correct_distance``, drive
          there by the odometry (at most ``max_corrections`` times), then settle again; else done;
@@ -27,11 +29,49 @@ from typing import Any
 import numpy as np
 
 from policies.scripted.estimator import Estimator
-from policies.scripted.geometry import Pose2D, clip
+from perception.field import FieldGeometry
+from policies.scripted.geometry import Pose2D, clip, wrap
 from policies.scripted.params import ScriptedParams
 from policies.scripted.reading import read
 from perception.action import RobotCommand, command_to_action
 
+
+
+def _line_samples(field: FieldGeometry, spacing: float = 0.2) -> list[tuple[float, float, int]]:
+    """Points every ``spacing`` (m) of the field lines (attack frame) with their direction: 0 along x, 1
+    along y, 2 on the centre circle (both)."""
+    pts = []
+    for a, b in field.field_lines():
+        n = max(1, int(math.hypot(*(b - a)) / spacing))
+        kind = 0 if abs(b[1] - a[1]) < abs(b[0] - a[0]) else 1
+        pts += [(float(a[0] + (b[0] - a[0]) * k / n), float(a[1] + (b[1] - a[1]) * k / n), kind) for k in range(n + 1)]
+    r = field.centre_circle_radius
+    a0, a1 = field.centre_arc()
+    n = max(1, int(r * (a1 - a0) / spacing))
+    pts += [(r * math.cos(a0 + (a1 - a0) * k / n), r * math.sin(a0 + (a1 - a0) * k / n), 2) for k in range(n)]
+    return pts
+
+
+def view_heading(field: FieldGeometry, x: float, y: float, hfov: float, near: float = 0.5,
+                 far: float = 3.0) -> float:
+    """The heading (attack frame, rad; 24 candidates) from which a robot at (x, y) sees the most field-line
+    points between ``near`` and ``far`` (m) inside 0.8 of the camera's field of view ``hfov``, counting
+    lines of both directions: the localiser needs lines across each other to fix the position."""
+    pts = _line_samples(field)
+    best, best_score = 0.0, -1.0
+    half = 0.4 * hfov
+    for k in range(24):
+        h = k * math.pi / 12
+        counts = [0, 0, 0]
+        for px, py, kind in pts:
+            dx, dy = px - x, py - y
+            d = math.hypot(dx, dy)
+            if near <= d <= far and abs(wrap(math.atan2(dy, dx) - h)) <= half:
+                counts[kind] += 1
+        score = 2.0 * min(counts[0], counts[1]) + 2.0 * counts[2] + 0.3 * (counts[0] + counts[1])
+        if score > best_score:
+            best, best_score = wrap(h), score
+    return best
 
 
 class MoveState(str, Enum):
@@ -68,6 +108,8 @@ class MoveToPointPolicy:
         self._target: np.ndarray | None = None
         self._settle_sum = (0.0, 0.0, 0)  # the target in the odometry frame summed over the settle steps
         self._odom_target: tuple[float, float] | None = None  # a correction's target, odometry frame
+        self._view: float | None = None  # the heading to face at the target (attack frame)
+        self._commanded = 0.0  # the speed asked for in the last drive step (m/s)
 
     @property
     def state(self) -> MoveState:
@@ -97,7 +139,10 @@ class MoveToPointPolicy:
         est = self._est
         est.update(slots, proprio, belief, take_remembered_ball=False)
         self._turned += abs(est.motion.omega) * est.dt
-        self._target = None if proprio.target is None else np.array(proprio.target, dtype=float)
+        target = None if proprio.target is None else np.array(proprio.target, dtype=float)
+        if target is None or self._target is None or float(np.hypot(*(target - self._target))) > 1e-6:
+            self._view = None  # a new target: a new view
+        self._target = target
         cmd = self._step(slots)
         return command_to_action(cmd, self.params.limits)
 
@@ -118,7 +163,8 @@ class MoveToPointPolicy:
         s = self._state
         watched = est.time - self._since
         if s is MoveState.LOOK and (
-                est.pose is not None and (est.pose_sigma <= p.look_sigma or watched >= p.look_budget)
+                est.pose is not None and est.known_time >= p.look_known_time
+                and (est.pose_sigma <= p.look_sigma or watched >= p.look_budget)
                 or est.pose_estimate is not None and watched >= 2 * p.look_budget):
             self._go(MoveState.DRIVE)  # with the pose there is, however rough, rather than stand still
         elif s is MoveState.EXPLORE and est.pose is not None:
@@ -142,15 +188,24 @@ class MoveToPointPolicy:
             dist = float(np.hypot(*local))
             if dist <= p.arrive_distance:
                 self._go(MoveState.SETTLE)
-                return RobotCommand(omega=self._face_goal(pose))
-            return self._drive(local, dist, pose)
+                return RobotCommand(omega=self._face_view(pose))
+            m = est.motion
+            self._blocked = self._blocked + est.dt if self._commanded > 0.3 and math.hypot(m.vx, m.vy) < 0.05 else 0.0
+            if self._blocked > p.blocked_time:  # against a wall, so the pose is wrong: look again
+                self._blocked = 0.0
+                self._odom_target = None
+                self._go(MoveState.LOOK)
+                return RobotCommand(omega=p.look_omega)
+            cmd = self._drive(local, dist, pose)
+            self._commanded = math.hypot(cmd.vx, cmd.vy)
+            return cmd
         # settle: each step's pose puts the target somewhere in the odometry frame (the robot stands still,
         # so the odometry does not drift); their mean is the estimate the correction drives to.
         tx, ty = est.odom.point_to_parent(*pose.point_to_local(float(self._target[0]), float(self._target[1])))
         sx, sy, n = self._settle_sum
         self._settle_sum = (sx + tx, sy + ty, n + 1)
         if watched < p.settle_time or est.pose_sigma > p.settle_sigma and watched < p.settle_budget:
-            return RobotCommand(omega=self._face_goal(pose))
+            return RobotCommand(omega=self._face_view(pose))
         sx, sy, n = self._settle_sum
         mean = (sx / n, sy / n)
         local = np.array(est.odom.point_to_local(*mean))
@@ -163,11 +218,13 @@ class MoveToPointPolicy:
         self._go(MoveState.DONE)
         return RobotCommand()
 
-    def _face_goal(self, pose: Pose2D) -> float:
-        """Turn rate towards the target goal's centre (attack frame), small near alignment."""
-        f = self.params.field
-        goal = pose.to_local((f.half_length, 0.0))
-        err = math.atan2(goal[1], goal[0])
+    def _face_view(self, pose: Pose2D) -> float:
+        """Turn rate towards the heading that sees the most of the field lines from the target (attack
+        frame; ``view_heading``), small near alignment."""
+        if self._view is None:
+            self._view = view_heading(self.params.field, float(self._target[0]), float(self._target[1]),
+                                      self.params.estimator.camera_hfov)
+        err = wrap(self._view - pose.theta)
         m = self.params.motion
         om = clip(m.heading_gain * err, m.max_omega)
         return 0.0 if abs(err) < self.params.move.face_tolerance else om
@@ -176,13 +233,16 @@ class MoveToPointPolicy:
         p = self.params.move
         v = min(p.drive_speed, math.sqrt(2.0 * p.decel * dist), p.final_gain * dist + p.min_speed)
         ux, uy = local / dist
-        return RobotCommand(vx=v * ux, vy=v * uy, omega=self._face_goal(pose))
+        return RobotCommand(vx=v * ux, vy=v * uy, omega=self._face_view(pose))
 
     def _look(self, slots) -> RobotCommand:
-        """Turn until the goal is seen or estimated, then face it from ``look_min_distance`` to
+        """Known: turn on the spot (``look_known_time``). Otherwise turn until the goal is seen or estimated,
+        then face it from ``look_min_distance`` to
         ``localise_distance`` away; without a pose after ``2 look_budget`` s (or no goal in a full turn),
         explore."""
         est, p = self._est, self.params
+        if est.pose is not None:  # known: turn on the spot while the localiser confirms it
+            return RobotCommand(omega=p.move.look_omega)
         if self._turned > p.search.search_turn and est.raw_goal(slots) is None \
                 or est.time - self._since > 2 * p.move.look_budget:
             self._go(MoveState.EXPLORE)

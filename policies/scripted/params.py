@@ -38,6 +38,22 @@ class EstimatorParams:
     jump_angle: float = math.radians(20.0)
     """A belief that moved this much (m, rad) more than the odometry in one step has switched to another
     hypothesis: plans made on the old one are dropped."""
+    goal_check_distance: float = 1.0
+    """On a two-goal field, the goal slots seen decide between the belief's best hypothesis and its mirror
+    image when under one of them they lie within this mean distance (m) of the target goal's points."""
+    hold_sigma: float = 0.1
+    hold_steps: int = 10
+    """A belief not known but within ``hold_sigma`` (m) that moved with the odometry for ``hold_steps``
+    steps in a row counts as known (e.g. two sharp mirrored hypotheses of a two-goal field: the walls and
+    both defense areas are the same under either)."""
+    track_gate: float = 0.3
+    track_gate_per_m: float = 0.1
+    track_gate_angle: float = math.radians(20.0)
+    track_max_travel: float = 8.0
+    """A belief not known but sharp counts as the pose when its best hypothesis (or on a two-goal field its
+    mirror image) lies within ``track_gate`` + ``track_gate_per_m`` x the travel (m) and ``track_gate_angle``
+    (rad) of the last known pose carried by the odometry, for up to ``track_max_travel`` of travel (m; a
+    radian turned counts 0.1 m)."""
     ball_confirm_frames: int = 2
     """A newly seen ball is trusted after this many consecutive detections (false positives are single)."""
     known_ball_max_age: float = 0.5
@@ -247,6 +263,11 @@ class MoveParams:
     """... or after watching the goal this long (s)."""
     look_omega: float = 2.0
     """Turn rate (rad/s) while looking for the goal."""
+    look_known_time: float = 1.0
+    """Drive only once the pose has been known this long (s), turning on the spot meanwhile: a pose known at
+    once from a single view may be a wrong lock that more of the field's lines correct."""
+    blocked_time: float = 1.0
+    """Driving at more than 0.3 m/s while the odometry says under 0.05 m/s for this long (s): look again."""
     look_min_distance: float = 1.2
     """Nearer to the goal than this (m) the posts leave the image: back off while looking."""
     drive_speed: float = 1.5

@@ -86,6 +86,18 @@ class Coverage:
             self.seen[i * self.ny + j] = 1
             self.unseen -= 1
 
+    def mirror(self) -> None:
+        """The marks turned 180 degrees about the centre mark (the pose turned out to be the mirror image of
+        the one they were made with)."""
+        old = self.seen
+        self.seen = bytearray(self._excluded)
+        for i in range(self.nx):
+            for j in range(self.ny):
+                if old[i * self.ny + j] and not self._excluded[i * self.ny + j]:
+                    cx, cy = self.centre(i, j)
+                    self.mark_point(-cx, -cy)
+        self.unseen = self.seen.count(0)
+
     def is_seen(self, x: float, y: float) -> bool:
         i, j = int((x - self.x0) / self.cell), int((y - self.y0) / self.cell)
         return not (0 <= i < self.nx and 0 <= j < self.ny) or bool(self.seen[i * self.ny + j])
@@ -138,6 +150,10 @@ class Search:
         """Mark what the camera looks at now (every other step, whatever the state: a search turn sweeps
         less than the rays' spacing in two steps)."""
         self._steps += 1
+        if self._est.mirrored:
+            self.coverage.mirror()
+            if self._waypoint is not None and self._waypoint[0] == "attack":
+                self._waypoint = None
         pose = self._est.pose
         if pose is not None and self._steps % 2:
             self.coverage.mark(pose)
