@@ -19,6 +19,7 @@ from perception.pose_belief import PoseBelief, PoseHypothesis
 from policies.benchmark import ENV_IDS
 from policies.scripted import ScriptedParams, State, canonical_task, make_scripted_policy
 from policies.scripted.carry import Carry
+from policies.scripted.reading import read
 from policies.scripted.geometry import Pose2D, open_gaps
 from policies.scripted.params import ApproachParams, CarryParams, EstimatorParams, MotionParams, ShieldParams
 from policies.scripted.shield import Shield
@@ -56,6 +57,10 @@ def _goal_slots(pose: Pose2D, field=FIELD) -> dict[str, tuple[float, float]]:
     pts = {"goal_centre": (field.half_length, 0.0), "goal_post_left": (field.half_length, g),
            "goal_post_right": (field.half_length, -g)}
     return {k: tuple(pose.to_local(v)) for k, v in pts.items()}
+
+
+def decode_slots(obs: np.ndarray):
+    return read(obs)[0]
 
 
 def _run(policy, observations):
@@ -492,6 +497,20 @@ def test_the_target_goal_seen_tells_a_belief_from_its_mirror_image():
     policy.reset()
     policy(_obs(pose=truth, **_goal_slots(truth)))
     assert not policy.estimator.flipped and policy.estimator.pose.x == pytest.approx(truth.x, abs=1e-5)
+
+
+def test_a_belief_under_which_the_seen_target_goal_cannot_be_is_no_pose():
+    """The half field has one goal: a known belief 2 m off sideways puts the goal seen 1.5 m ahead far from
+    the target goal, so the policy drops the pose and steers by the goal slots."""
+    field = CHALLENGE_2021
+    truth = Pose2D(1.5, 0.0, 0.0)
+    policy = make_scripted_policy("empty_goal", ScriptedParams(field=field))
+    policy(_obs(pose=Pose2D(1.5, 2.0, 0.0), **_goal_slots(truth, field)))
+    est = policy.estimator
+    assert est.contradicted and est.pose is None and est.pose_estimate is None
+    np.testing.assert_allclose(est.raw_goal(decode_slots(_obs(**_goal_slots(truth, field)))), (1.5, 0.0), atol=1e-4)
+    policy(_obs(time_left=60 - 1 / 30, pose=truth, **_goal_slots(truth, field)))
+    assert not est.contradicted and est.pose is not None
 
 
 def test_of_two_mirrored_hypotheses_trading_places_the_same_one_is_kept():

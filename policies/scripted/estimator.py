@@ -11,7 +11,8 @@ robot too).
 * The pose in the attack frame is the self-localiser's (``perception.self_localiser``), read from the
   observation's pose group (``perception.observation.decode_pose``): ``pose`` while the localiser calls it
   known and its std is below ``max_pose_sigma``, ``pose_estimate`` (its best hypothesis however uncertain)
-  otherwise. A two-goal field looks the same from both halves, and the localiser's belief may hold two
+  otherwise. The target goal's slots, when seen, check it: a pose under which they lie far from the target
+  goal (``goal_check_*``) is no pose (``contradicted``). A two-goal field looks the same from both halves, and the localiser's belief may hold two
   mirrored hypotheses (or lock on the wrong one): the target goal's slots, when seen, tell which is right
   (the one that puts them at the target goal; known then, too). While the belief is not known but sharp,
   the best hypothesis or its mirror image also counts as the pose if it agrees with the last known pose
@@ -71,6 +72,7 @@ class Estimator:
         self.held = False  # whether the last update took the pose as known though the belief was not
         self.flipped = False  # whether the last update took the mirror image of the belief's best hypothesis
         self.mirrored = False  # whether the pose is now the mirror image of the last one (the half decided)
+        self.contradicted = False  # whether the goal seen in the last update contradicted the belief
         self._steady = 0  # consecutive sharp beliefs that agree with the odometry
 
     # ------------------------------------------------------------------ what it knows
@@ -185,31 +187,39 @@ class Estimator:
         return Pose2D(pose.x + (c * motion.vx - s * motion.vy) * dt, pose.y + (s * motion.vx + c * motion.vy) * dt,
                       wrap(pose.theta + motion.omega * dt))
 
-    def _target_goal_side(self, pose: Pose2D, slots: dict[str, Slot]) -> int:
-        """+1 when the target goal's points seen now (the goal slots) lie at the target goal under ``pose``,
-        -1 when they lie there under its mirror image (turned 180 degrees about the centre mark: a two-goal
-        field looks the same from both halves), 0 without such a point or when neither fits within
-        ``goal_check_distance`` (m, mean)."""
+    def _goal_fit(self, pose: Pose2D, slots: dict[str, Slot]) -> tuple[float, float] | None:
+        """How far (in their own stds, mean) the target goal's points seen now (the goal slots, within
+        ``goal_check_range``) lie from the target goal's points under ``pose`` and under its mirror image
+        (turned 180 degrees about the centre mark); None without such a point."""
         f = self.field
         g = f.goal_width / 2
         here = there = 0.0
         n = 0
         for name, ry in (("goal_centre", 0.0), ("goal_post_left", g), ("goal_post_right", -g)):
             sl = slots[name]
-            if not sl.visible:
+            if not sl.visible or math.hypot(sl.x, sl.y) > self.params.goal_check_range:
                 continue
             ax, ay = pose.point_to_parent(sl.x, sl.y)
-            here += math.hypot(ax - f.half_length, ay - ry)
-            there += math.hypot(-ax - f.half_length, -ay - ry)  # the point under the mirrored pose
+            sigma = max(sl.sigma, self.params.goal_check_sigma)
+            here += math.hypot(ax - f.half_length, ay - ry) / sigma
+            there += math.hypot(-ax - f.half_length, -ay - ry) / sigma  # the point under the mirrored pose
             n += 1
-        if n == 0:
+        return None if n == 0 else (here / n, there / n)
+
+    def _target_goal_side(self, pose: Pose2D, slots: dict[str, Slot]) -> int:
+        """+1 when the target goal's points seen now lie at the target goal under ``pose`` (within
+        ``goal_check_stds`` of their stds), -1 when they lie there under its mirror image only (a two-goal
+        field), -2 when they lie at neither (the pose is wrong), 0 without such a point."""
+        fit = self._goal_fit(pose, slots)
+        if fit is None:
             return 0
-        here, there = here / n, there / n
-        if here <= self.params.goal_check_distance and here < there:
+        here, there = fit
+        k = self.params.goal_check_stds
+        if here <= k and (here <= there or self.field.goals == 1):
             return 1
-        if there <= self.params.goal_check_distance and there < here:
+        if self.field.goals == 2 and there <= k:
             return -1
-        return 0
+        return -2
 
     def _update_pose(self, belief: PoseView | None, slots: dict[str, Slot], motion: Proprioception,
                      dt: float) -> None:
@@ -227,6 +237,7 @@ class Estimator:
             track = None  # dead reckoning too long: no longer a reference
         self.held = False
         self.flipped = False
+        self.contradicted = False
         self.switched = False
         self.mirrored = False
         if belief is None or belief.position_sigma >= MAX_SIGMA:  # no hypothesis
@@ -240,8 +251,11 @@ class Estimator:
         known = belief.known and sharp
         two = self.field.goals == 2
         last = None if prev is None else self._carried(prev, motion, dt)
-        side = self._target_goal_side(est, slots) if sharp and two else 0
-        if side < 0:  # the goal seen as the target lies at the other end under this pose: its mirror is right
+        side = self._target_goal_side(est, slots) if sharp else 0
+        if side == -2:  # the target goal is seen where this pose cannot be: the pose is wrong
+            known, sharp = False, False
+            self.contradicted = True
+        elif side == -1:  # the goal seen as the target lies at the other end under this pose: its mirror is right
             est = _mirror(est)
             self.flipped = True
         elif side == 0 and two and not known and last is not None and _near(_mirror(est), last, 0.3, 0.35) \
@@ -251,7 +265,7 @@ class Estimator:
         steady = last is not None and belief.position_sigma <= p.hold_sigma and _near(est, last, 0.15, 0.2)
         self._steady = self._steady + 1 if steady else 0
         if not known and sharp:
-            if side != 0 or self._steady >= p.hold_steps:
+            if side in (1, -1) and two or self._steady >= p.hold_steps:
                 known = True
             elif track is not None:
                 gate = p.track_gate + p.track_gate_per_m * self._track_travel
@@ -260,8 +274,8 @@ class Estimator:
                         est, known = q, True
                         break
             self.held = known
-        self._pose_est = est
-        self._pose_sigma = belief.position_sigma
+        self._pose_est = None if self.contradicted else est
+        self._pose_sigma = math.inf if self.contradicted else belief.position_sigma
         self._heading_sigma = belief.heading_sigma
         self._pose = est if known else None
         self._known_time = self._known_time + dt if known else 0.0

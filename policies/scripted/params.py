@@ -38,9 +38,13 @@ class EstimatorParams:
     jump_angle: float = math.radians(20.0)
     """A belief that moved this much (m, rad) more than the odometry in one step has switched to another
     hypothesis: plans made on the old one are dropped."""
-    goal_check_distance: float = 1.0
-    """On a two-goal field, the goal slots seen decide between the belief's best hypothesis and its mirror
-    image when under one of them they lie within this mean distance (m) of the target goal's points."""
+    goal_check_stds: float = 3.0
+    goal_check_sigma: float = 0.2
+    goal_check_range: float = 4.0
+    """The target goal's slots seen within ``goal_check_range`` (m) check the belief: they must lie within
+    ``goal_check_stds`` of their stds (at least ``goal_check_sigma`` m each, mean over the points) of the
+    target goal's points under the pose, else the pose counts as wrong; on a two-goal field, fitting under
+    its mirror image instead, the mirror image is the pose."""
     hold_sigma: float = 0.1
     hold_steps: int = 10
     """A belief not known but within ``hold_sigma`` (m) that moved with the odometry for ``hold_steps``
