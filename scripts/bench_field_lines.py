@@ -5,7 +5,10 @@
 Percept: renders ``--frames`` 640x480 frames at random poses (ssl_blackout_env.synthetic_frames.random_scene,
 domain randomisation on with the perception mode's pose jitter), runs the detector ``--repeats`` times over
 them with OpenCV and the BLAS pools at one thread, and prints the milliseconds per frame (median, p90) and
-the points per frame. Target (issue 19): <= 5 ms per frame.
+the points per frame. Target (issue 19): <= 5 ms per frame. Accuracy on the same scenes rendered without
+the pose jitter (colours, light, blur, noise, JPEG still randomised; the percept cannot know a per-frame
+camera jitter): distance of each point, moved to the field with the true pose, to the nearest true line
+(median, p90), the share within 3 of its sigmas + 1 cm, and the share farther than 10 cm.
 
 State mode (``--sensor-steps`` > 0): the ideal sensor on Division B with the shipped noise model at random
 poses with 0-5 other robots: microseconds per step of ``measure`` alone and of ``measure`` + ``landmarks``
@@ -51,7 +54,8 @@ def main(argv: list[str] | None = None) -> dict:
     field = get_field(args.field)
     rng = np.random.default_rng(args.seed)
     renderer = OnboardRenderer(DEFAULT_CAMERA, RenderConfig(randomization=scaled_pose_jitter(DomainRandomization(), 0.5)))
-    frames = [renderer.render(random_scene(rng, field), rng)[0] for _ in range(args.frames)]
+    scenes = [random_scene(rng, field) for _ in range(args.frames)]
+    frames = [renderer.render(s, rng)[0] for s in scenes]
     t0 = time.perf_counter()
     detector = FieldLineDetector(DEFAULT_CAMERA)
     setup_ms = (time.perf_counter() - t0) * 1e3
@@ -70,8 +74,36 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"field lines on {args.frames} rendered 640x480 frames x {args.repeats}, one thread: "
           f"median {out['median_ms']:.2f} ms, p90 {out['p90_ms']:.2f} ms, max {out['max_ms']:.2f} ms per frame; "
           f"{out['points_per_frame']:.1f} points per frame; detector setup {setup_ms:.0f} ms")
+    out.update(accuracy(detector, scenes, field, args.seed))
     if args.sensor_steps > 0:
         out.update(bench_sensor(field, args.sensor_steps, args.seed))
+    return out
+
+
+def accuracy(detector, scenes, field, seed: int) -> dict:
+    from dataclasses import replace
+
+    from perception.camera import DEFAULT_CAMERA, robot_to_field
+    from perception.field_lines import nearest_on_lines
+    from ssl_blackout_env.onboard import DomainRandomization, OnboardRenderer, RenderConfig
+
+    still = replace(DomainRandomization(), pitch_jitter_deg=0.0, roll_jitter_deg=0.0, yaw_jitter_deg=0.0,
+                    height_jitter=0.0)
+    renderer = OnboardRenderer(DEFAULT_CAMERA, RenderConfig(randomization=still))
+    rng = np.random.default_rng(seed + 1)
+    err, ok = [], []
+    for s in scenes:
+        pts = detector.detect(renderer.render(s, rng)[0])
+        if len(pts):
+            e = nearest_on_lines(field, robot_to_field(pts.xy, s.ego)[:, :2])[1]
+            err.append(e)
+            ok.append(e <= 3 * pts.sigma + 0.01)
+    e, k = np.concatenate(err), np.concatenate(ok)
+    out = {"error_median_m": float(np.median(e)), "error_p90_m": float(np.percentile(e, 90)),
+           "within_3_sigma": float(k.mean()), "beyond_10cm": float((e > 0.1).mean())}
+    print(f"accuracy (no pose jitter), {len(e)} points: error to the true line median {100 * out['error_median_m']:.2f} cm, "
+          f"p90 {100 * out['error_p90_m']:.2f} cm; {100 * out['within_3_sigma']:.1f} % within 3 sigma + 1 cm, "
+          f"{100 * out['beyond_10cm']:.2f} % beyond 10 cm")
     return out
 
 

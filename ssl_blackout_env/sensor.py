@@ -53,6 +53,7 @@ LINE_RANGE = FieldLineConfig().max_range
 """Line points farther than this (m) are not seen: the line percept's own range."""
 LINE_SAMPLE_SPACING = 0.04
 """Spacing (m) of the samples on the true lines that the line points are drawn from."""
+_CHUNK = 12  # samples per chunk of line for the visibility pre-check
 _KINDS = ("ball", "goal", "robot")
 _GOAL_SLOTS = ("goal_centre", "goal_post_left", "goal_post_right")
 
@@ -570,9 +571,12 @@ class _LineSampler:
         self._other_hit = True
         fov = sensor.fov
         self._planes = np.array(fov.half_planes(0.0))  # (5, 3) on the floor
+        self._perp = np.array([-1.0, 1.0])  # (ux, uy) reversed times this: the unit vector to the left
+        self._eye2 = np.eye(2)
         # expected line points per sample against the distance (m), tabulated every cm
         self._density_d = np.linspace(0.0, LINE_RANGE + 0.1, int(100 * (LINE_RANGE + 0.1)) + 1)
         self._density_p = sensor.noise.line_points_per_metre(self._density_d) * LINE_SAMPLE_SPACING
+        self._plane_scale = np.hypot(self._planes[:, 0], self._planes[:, 1])
         # robot-frame homogeneous (x, y, 1) -> (x, y, the half-plane values)
         self._xy_planes = np.column_stack([np.eye(3)[:, :2], self._planes.T])
         self._cam = np.array(fov.centre)
@@ -592,7 +596,8 @@ class _LineSampler:
 
     def samples(self, field: FieldGeometry) -> np.ndarray:
         """Samples on the field's true lines every ``LINE_SAMPLE_SPACING``: field-frame (x, y, 1, tx, ty) (M, 5)
-        with (tx, ty) the line's direction there times the sample spacing."""
+        with (tx, ty) the line's direction there times the sample spacing; in chunks of ``_CHUNK`` samples
+        (``self._chunks``: each chunk's centre (x, y, 1) (C, 3) and radius (C,))."""
         if self._samples is None or self._field is not field:
             pieces = []
             for a, b in field.field_lines():
@@ -608,7 +613,20 @@ class _LineSampler:
             step = r * (a1 - a0) / n
             pieces.append(np.column_stack([r * np.cos(ang), r * np.sin(ang), np.ones(n), -step * np.sin(ang),
                                            step * np.cos(ang)]))
-            self._samples = np.concatenate(pieces)
+            chunks, centres, radii, owner = [], [], [], []
+            for piece in pieces:
+                for k in range(0, len(piece), _CHUNK):
+                    part = piece[k:k + _CHUNK]
+                    c = part[:, :2].mean(axis=0)
+                    centres.append((c[0], c[1], 1.0))
+                    radii.append(float(np.hypot(*(part[:, :2] - c).T).max()) + 1e-6)
+                    owner.append(np.full(len(part), len(chunks)))
+                    chunks.append(part)
+            self._samples = np.concatenate(chunks)
+            self._owner = np.concatenate(owner)
+            self._chunks = (np.array(centres), np.array(radii))
+            self._goals = {side: (tuple(map(float, field.goal_centre(side))),
+                                  *(tuple(map(float, q)) for q in field.goal_posts(side))) for side in field.goal_sides}
             self._field = field
         return self._samples
 
@@ -619,11 +637,21 @@ class _LineSampler:
         samples = self.samples(field)
         px, py, th = pose
         c, s = math.cos(th), math.sin(th)
-        # (x, y, 1, tx, ty) -> (robot x, y, the five half-plane values, robot tx, ty): one product for all
+        # (x, y, 1) -> (robot x, y, the five half-plane values); (tx, ty) -> robot (tx, ty)
         m = np.zeros((5, 9))
         m[:3, :7] = np.array([[c, -s, 0.0], [s, c, 0.0], [-(c * px + s * py), s * px - c * py, 1.0]]) @ self._xy_planes
         m[3:, 7:] = ((c, -s), (s, c))
-        v = samples @ m
+        # whole chunks out of range or out of view first (a chunk's radius as margin), then their samples
+        centres, radii = self._chunks
+        w = centres @ m[:3, :7]
+        cx, cy = w[:, 0], w[:, 1]
+        reach = LINE_RANGE + radii
+        near = cx * cx + cy * cy <= reach * reach
+        for k in range(5):
+            near &= w[:, 2 + k] >= -radii * self._plane_scale[k]
+        if not near.any():
+            return np.zeros((0, 4 if tangents else 2))
+        v = samples[near[self._owner]] @ m
         x, y = v[:, 0], v[:, 1]
         keep = x * x + y * y <= LINE_RANGE * LINE_RANGE
         fov = self.sensor.fov
@@ -681,53 +709,43 @@ class _LineSampler:
     def _lines(self, samples: np.ndarray) -> LinePoints:
         """Noisy line points from the visible true samples (K, 4): x, y, tangent x, y (robot frame)."""
         nm = self.sensor.noise
-        h = float(self._cam[2])
         if not nm.enabled:
             xy = samples[:: max(1, int(round(0.1 / LINE_SAMPLE_SPACING))), :2]
-            cov = np.zeros((len(xy), 2, 2))
-            cov[:, 0, 0] = cov[:, 1, 1] = 1e-6
-            return LinePoints(xy, cov)
+            return LinePoints(xy, np.broadcast_to(np.eye(2) * 1e-6, (len(xy), 2, 2)))
         rng = self.rng
-        x, y = samples[:, 0], samples[:, 1]
-        d = np.sqrt(x * x + y * y)
+        m = len(samples)
+        d = np.hypot(samples[:, 0], samples[:, 1])
         # expected points per sample; near lines give several, spread along the line over the sample's span
-        m = len(d)
         u = rng.random(2 * m)
         count = (np.interp(d, self._density_d, self._density_p) + u[:m]).astype(np.int64)
         idx = np.repeat(np.arange(m), count) if count.max(initial=0) > 1 else np.flatnonzero(count)
         sub = samples[idx]
         off = (u[m: m + len(idx)] if len(idx) <= m else rng.random(len(idx))) - 0.5
-        x = sub[:, 0] + off * sub[:, 2]
-        y = sub[:, 1] + off * sub[:, 3]
+        xy = sub[:, :2] + off[:, None] * sub[:, 2:]
         d = d[idx]
         n_false = int(rng.poisson(nm.line_false_rate)) if nm.line_false_rate > 0 else 0
         if n_false:
             fd = 0.3 + (LINE_RANGE - 0.3) * rng.random(n_false)
             fb = (2.0 * rng.random(n_false) - 1.0) * self.sensor._half_fov
-            x = np.concatenate([x, fd * np.cos(fb)])
-            y = np.concatenate([y, fd * np.sin(fb)])
+            xy = np.concatenate([xy, np.stack([fd * np.cos(fb), fd * np.sin(fb)], axis=1)])
             d = np.concatenate([d, fd])
         n = len(d)
         if not n:
             return LinePoints.empty()
-        rx, ry = x - self._cam[0], y - self._cam[1]
-        rd = np.maximum(np.sqrt(rx * rx + ry * ry), 1e-9)
-        ux, uy = rx / rd, ry / rd
+        h = float(self._cam[2])
+        ray = xy - self._cam[:2]
+        rd2 = ray[:, 0] * ray[:, 0] + ray[:, 1] * ray[:, 1]
+        ur = ray / np.sqrt(np.maximum(rd2, 1e-18))[:, None]  # unit, along the line of sight
         sr = nm.line_radial_base + (nm.line_radial_per_m + nm.line_radial_per_m2 * d) * d
         sl = nm.line_lateral_base + nm.line_lateral_per_m * d
-        k = (rd * rd + h * h) * (nm.line_pitch_sigma / h)  # floor shift along the ray per pitch std
-        z = rng.standard_normal(2 * n + 1)
-        nr = sr * z[1:n + 1] + k * z[0]
-        nl = sl * z[n + 1:]
-        out = np.empty((n, 2))
-        out[:, 0] = x + ux * nr - uy * nl
-        out[:, 1] = y + uy * nr + ux * nl
-        vr = sr * sr + k * k
+        k = (rd2 + h * h) * (nm.line_pitch_sigma / h)  # floor shift along the ray per pitch std
+        z = rng.standard_normal((3, n))
+        nr = sr * z[0] + k * z[2, 0]  # one pitch error for the whole frame
+        nl = sl * z[1]
+        out = xy + ur * nr[:, None] + ur[:, ::-1] * (nl[:, None] * self._perp)
         vl = sl * sl
-        cov = np.empty((n, 2, 2))
-        cov[:, 0, 0] = ux * ux * vr + uy * uy * vl
-        cov[:, 0, 1] = cov[:, 1, 0] = ux * uy * (vr - vl)
-        cov[:, 1, 1] = uy * uy * vr + ux * ux * vl
+        uu = ur[:, :, None] * ur[:, None, :]
+        cov = vl[:, None, None] * self._eye2 + (sr * sr + k * k - vl)[:, None, None] * uu
         return LinePoints(out, cov)
 
     def _target_goal(self) -> GoalMeasurement | None:
@@ -746,10 +764,10 @@ class _LineSampler:
         sensor = self.sensor
         px, py, th = pose
         c, s = math.cos(th), math.sin(th)
-        centre = field.goal_centre(side)
+        self.samples(field)
         names = ("goal_centre", "goal_post_left", "goal_post_right")
         pts = {}
-        for name, (gx, gy) in zip(names, (centre, *field.goal_posts(side))):
+        for name, (gx, gy) in zip(names, self._goals[side]):
             dx, dy = gx - px, gy - py
             x, y = c * dx + s * dy, -s * dx + c * dy
             if sensor.fov.in_fov(x, y, 0.0) and not sensor._occluded(x, y, 0.0, occ, -1):

@@ -259,3 +259,51 @@ def test_bad_exclude_and_camera(detector):
         detector.detect(frame, exclude=["nonsense"])
     with pytest.raises(ValueError, match="CameraModel"):
         FieldLineDetector("camera.yaml")
+
+
+# --- the scripts -----------------------------------------------------------------------------------------------
+
+ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
+
+
+def _script(name: str):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_bench_script_runs_as_documented():
+    out = _script("bench_field_lines").main(["--frames", "3", "--repeats", "1", "--sensor-steps", "20"])
+    assert out["median_ms"] > 0 and out["points_per_frame"] > 0 and out["sensor_landmarks_us"] > 0
+    assert out["within_3_sigma"] > 0.9
+
+
+def test_fit_script_writes_a_loadable_noise_model(tmp_path):
+    import json
+
+    from ssl_blackout_env.sensor import FITTED_PATH, NoiseModel
+
+    out = tmp_path / "nm.json"
+    out.write_text(FITTED_PATH.read_text())
+    res = _script("fit_line_noise").main(["--frames", "40", "--out", str(out), "--plot", str(tmp_path / "p.png")])
+    data = json.loads(out.read_text())
+    nm = NoiseModel.from_dict(data)
+    assert nm.line_density == pytest.approx(res["values"]["line_density"]) and nm.line_density > 1
+    # the frame's pitch error is recovered near the renderer's jitter (0.29 deg std at pose jitter 0.5)
+    assert 0.5 < nm.line_pitch_sigma / data["_line_fit"]["rendered_pitch_jitter_std"] < 1.5
+    assert data["goal"] == json.loads(FITTED_PATH.read_text())["goal"]  # the rest is left alone
+    assert (tmp_path / "p.png").stat().st_size > 10_000
+
+
+DATASET = ROOT.parent / "shared" / "ssl-dataset" / "train" / "images"
+if not DATASET.is_dir():
+    DATASET = ROOT.parents[1] / "shared" / "ssl-dataset" / "train" / "images"  # a worktree beside main
+
+
+@pytest.mark.skipif(not DATASET.is_dir(), reason="the SSL dataset (../shared/ssl-dataset) is not here")
+def test_real_frames_figure_script(tmp_path):
+    out = _script("field_lines_figure").main(["--dataset", str(DATASET), "--count", "2", "--out", str(tmp_path / "f.png")])
+    assert out.is_file() and out.stat().st_size > 10_000
