@@ -5,7 +5,12 @@ faces the same start states) run in worker processes; each trial records success
 (the env's ``info["elapsed"]``, s), the rules' points and their maximum, and why it ended. The summary per
 task holds the mean points (of the maximum), the success rate with its Wilson 95 % interval, the median and
 90th-percentile time to success, and the failure reasons; move_to_point trials also record the final distance
-to the target, summarised as ``median_distance_m``, ``p90_distance_m`` and ``mean_distance_m``. ``rank``
+to the target, summarised as ``median_distance_m``, ``p90_distance_m`` and ``mean_distance_m``. Pose quality:
+at every observation of a trial (the reset's and each step's) the observation mode's self-localiser belief
+(``observation_type.belief``) is compared with the simulator's truth (``env.true_pose_attack()``, attack
+frame); the summary's ``pose_error_m`` and ``heading_error_deg`` (each ``{"median", "p90"}``, None without
+a known step) pool the steps where the belief is ``known`` over all trials of the task, and
+``pose_known_share`` is the share of steps that are known (0 where the mode has no localiser). ``rank``
 orders policies by the challenge's rule: more points first, then the shorter time (move_to_point: the
 shorter final distance first). ``run_scenarios`` runs the starts of a scenario file instead
 (``ssl_blackout_env.scenarios``), each ``repeats`` times.
@@ -122,6 +127,12 @@ class TrialResult:
     max_points: float | None = None
     scenario: str | None = None
     distance_m: float | None = None
+    pose_steps: int = 0
+    """Observations of the trial (the reset's and each step's)."""
+    pose_errors_m: tuple[float, ...] = ()
+    """Position error (m) of the known belief's best hypothesis at each observation where it was known."""
+    heading_errors_deg: tuple[float, ...] = ()
+    """Its heading error (degrees, absolute), at the same observations."""
 
 
 def _failure_reason(info: dict[str, Any], terminated: bool, truncated: bool) -> str:
@@ -176,17 +187,38 @@ def make_env(task: str, obs_mode: str, field_name: str, noise: bool | None = Non
     return gym.make(ENV_IDS[task], **kwargs)
 
 
+def pose_error(belief, truth: Sequence[float]) -> tuple[float, float] | None:
+    """(position error m, absolute heading error deg) of ``belief``'s best hypothesis (a
+    ``perception.pose_belief.PoseBelief``) against the true pose ``truth`` (x, y, theta; the same attack
+    frame); None when there is no belief or it is not ``known``."""
+    if belief is None or not belief.known:
+        return None
+    best = belief.best
+    d = best.theta - truth[2]
+    return math.hypot(best.x - truth[0], best.y - truth[1]), abs(math.degrees(math.atan2(math.sin(d), math.cos(d))))
+
+
 def run_trial(env, policy: Policy, task: str, seed: int, scenario: dict | None = None) -> TrialResult:
     """Run one trial of ``policy`` in ``env`` reset with ``seed`` (and from ``scenario``, a scenario file's
     entry, if given)."""
     obs, info = env.reset(seed=seed, options=None if scenario is None else {"scenario": scenario})
     policy.reset()
+    base = env.unwrapped
+    errors: list[tuple[float, float]] = []
+
+    def record() -> None:
+        e = pose_error(getattr(base.observation_type, "belief", None), base.true_pose_attack())
+        if e is not None:
+            errors.append(e)
+
+    record()
     steps = 0
     terminated = truncated = False
     while True:
         action = policy(obs)
         obs, _, terminated, truncated, info = env.step(action)
         steps += 1
+        record()
         if terminated or truncated:
             break
     success = bool(info.get("success", False))
@@ -202,6 +234,9 @@ def run_trial(env, policy: Policy, task: str, seed: int, scenario: dict | None =
         max_points=info.get("max_points"),
         scenario=None if scenario is None else scenario.get("name"),
         distance_m=None if info.get("distance") is None else float(info["distance"]),
+        pose_steps=steps + 1,
+        pose_errors_m=tuple(round(e[0], 5) for e in errors),
+        heading_errors_deg=tuple(round(e[1], 4) for e in errors),
     )
 
 
@@ -266,7 +301,33 @@ def summarise(results: Sequence[TrialResult]) -> dict[str, Any]:
         "failure_reasons": dict(sorted(reasons.items(), key=lambda kv: (-kv[1], kv[0]))),
         "seeds": [r.seed for r in results],
         **_distance_summary(results),
+        **_pose_summary(results),
     }
+
+
+def _median_p90(values: np.ndarray) -> dict[str, float | None]:
+    if not values.size:
+        return {"median": None, "p90": None}
+    return {"median": float(np.median(values)), "p90": float(np.percentile(values, 90))}
+
+
+def _pose_summary(results: Sequence[TrialResult]) -> dict[str, Any]:
+    """The pose quality of a task's trials: errors pooled over all known steps, and the share known."""
+    pos = np.array([e for r in results for e in r.pose_errors_m], dtype=float)
+    head = np.array([e for r in results for e in r.heading_errors_deg], dtype=float)
+    steps = sum(r.pose_steps for r in results)
+    return {"pose_error_m": _median_p90(pos), "heading_error_deg": _median_p90(head),
+            "pose_known_share": pos.size / steps if steps else 0.0}
+
+
+def trial_record(r: TrialResult) -> dict[str, Any]:
+    """A trial as the report's JSON keeps it: the per-step pose errors give way to their count and median."""
+    d = asdict(r)
+    pos, head = d.pop("pose_errors_m"), d.pop("heading_errors_deg")
+    d["pose_known_steps"] = len(pos)
+    d["pose_error_median_m"] = float(np.median(pos)) if pos else None
+    d["heading_error_median_deg"] = float(np.median(head)) if head else None
+    return d
 
 
 def _distance_summary(results: Sequence[TrialResult]) -> dict[str, Any]:
@@ -409,7 +470,7 @@ def build_report(config: BenchmarkConfig, results: dict[tuple[str, str], list[Tr
         for task in config.tasks:
             trials = sorted(results.get((spec, task), []), key=lambda r: r.seed)
             report["results"][label][task] = summarise(trials)
-            report["trials"][label][task] = [asdict(r) for r in trials]
+            report["trials"][label][task] = [trial_record(r) for r in trials]
     for task in config.tasks:
         entries = [{"policy": label, **report["results"][label][task]} for label in report["results"]]
         report["ranking"][task] = [e["policy"] for e in rank(entries)]
@@ -524,14 +585,24 @@ def _fmt(v: float | None, digits: int = 1) -> str:
     return "-" if v is None else f"{v:.{digits}f}"
 
 
+def pose_cells(s: dict[str, Any]) -> str:
+    """The three pose-quality cells of a task summary: position error, heading error (median / p90) and the
+    share of steps known ("-" for an error without a known step)."""
+    pos, head = s.get("pose_error_m") or {}, s.get("heading_error_deg") or {}
+    cell = lambda e, d: "-" if e.get("median") is None else f"{e['median']:.{d}f} / {e['p90']:.{d}f}"  # noqa: E731
+    return f"{cell(pos, 3)} | {cell(head, 1)} | {100 * s.get('pose_known_share', 0.0):.0f} %"
+
+
 def markdown_table(report: dict[str, Any]) -> str:
     """One row per policy x task: mean points (of the maximum), success rate (95 % CI), median / p90 time,
-    median / p90 final distance to the target (move_to_point), failures."""
+    median / p90 final distance to the target (move_to_point), pose error, heading error (median / p90 over
+    the known steps) and the share known, failures."""
     mode = report["config"]["obs_mode"]
     lines = [
         "| policy | task | rules | obs mode | mean points (of max) | success | 95 % CI | median time (s) | p90 time (s) "
-        "| final distance median / p90 (m) | failures |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| final distance median / p90 (m) | pose error median / p90 (m) | heading error median / p90 (deg) "
+        "| pose known | failures |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for task in report["config"]["tasks"]:
         for label in report["ranking"][task]:
@@ -546,7 +617,7 @@ def markdown_table(report: dict[str, Any]) -> str:
                 f"| {label} | {task} | {rules} | {mode} | {_points(s['mean_points'], s.get('max_points'))} "
                 f"| {100 * s['success_rate']:.0f} % ({s['successes']}/{s['episodes']}) "
                 f"| {100 * lo:.0f}-{100 * hi:.0f} % | {_fmt(s['median_time_s'])} | {_fmt(s['p90_time_s'])} "
-                f"| {distance} | {failures} |"
+                f"| {distance} | {pose_cells(s)} | {failures} |"
             )
     return "\n".join(lines) + "\n"
 

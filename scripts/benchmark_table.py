@@ -11,7 +11,9 @@ runs the detector every step, so it gets fewer episodes (``--perception-episodes
 limited to some setups and policies (``--perception-setups``, ``--perception-policies``); ``--learned-setups``
 likewise limits the learned rows, ``--other-episodes`` the state trials of the setups after the first and
 ``--mlp-episodes`` those of the learned MLPs (failed trials run the whole 60 s under the rules). Rows
-lead with the mean points per trial (of the maximum), then success and time. Writes ``table.md`` and
+lead with the mean points per trial (of the maximum), then success and time, then the pose quality
+(``policies.benchmark``: the self-localiser's position and heading error over the steps its belief is known,
+median / p90, and the share of steps known). Writes ``table.md`` and
 ``table.json`` in ``--out`` (plus each run's benchmark files in sub-folders) and prints the table.
 """
 
@@ -26,7 +28,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from policies.benchmark import BenchmarkConfig, expand_tasks, run_benchmark, write_report  # noqa: E402
+from policies.benchmark import BenchmarkConfig, expand_tasks, pose_cells, run_benchmark, write_report  # noqa: E402
 
 DEFAULT_SETUPS = ("challenge_2021:2021", "division_b:2020", "division_b:2022")
 
@@ -112,8 +114,9 @@ def main(argv: list[str] | None = None) -> int:
         f"CI), times over successful trials; {total_wall / 60:.0f} min in all.",
         "",
         "| field / rules | task | obs mode | policy | trials | mean points (of max) | success | 95 % CI "
-        "| median / p90 time (s) | failures |",
-        "|---|---|---|---|---:|---:|---:|---|---|---|",
+        "| median / p90 time (s) | pose error median / p90 (m) | heading error median / p90 (deg) | pose known "
+        "| failures |",
+        "|---|---|---|---|---:|---:|---:|---|---|---|---|---:|---|",
     ]
     fmt = lambda v: "-" if v is None else f"{v:.1f}"  # noqa: E731
     for field, edition in args.setups:
@@ -129,7 +132,7 @@ def main(argv: list[str] | None = None) -> int:
                     lines.append(
                         f"| {field} / {edition} | {task} | {mode} | {r['policy']} | {r['episodes']} | {points} | "
                         f"{100 * r['success_rate']:.1f} % | {100 * lo:.0f}-{100 * hi:.0f} % | "
-                        f"{fmt(r['median_time_s'])} / {fmt(r['p90_time_s'])} | {failures} |"
+                        f"{fmt(r['median_time_s'])} / {fmt(r['p90_time_s'])} | {pose_cells(r)} | {failures} |"
                     )
     table = "\n".join(lines) + "\n"
     (out / "table.md").write_text(table)

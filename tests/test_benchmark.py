@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import json
+import math
 
+import numpy as np
 import pytest
 
 from policies.benchmark import (
@@ -11,12 +13,15 @@ from policies.benchmark import (
     TrialResult,
     expand_tasks,
     markdown_table,
+    pose_error,
     rank,
     run_benchmark,
+    run_trial,
     summarise,
     wilson_interval,
     write_report,
 )
+from perception.pose_belief import UNKNOWN_POSE, PoseBelief, PoseHypothesis
 from ssl_blackout.cli import main
 
 
@@ -89,6 +94,9 @@ def test_run_benchmark_report_and_files(tmp_path):
     assert report["config"]["rules"] == {"grab_ball": "2021"}  # the half field's edition
     assert paths["plot"].stat().st_size > 1000
     assert markdown_table(report).count("\n") == 3
+    assert set(s["pose_error_m"]) == {"median", "p90"} and set(s["heading_error_deg"]) == {"median", "p90"}
+    trial = loaded["trials"]["scripted"]["grab_ball"][0]
+    assert "pose_errors_m" not in trial and trial["pose_steps"] == trial["steps"] + 1
 
 
 def test_parallel_trials_match_serial_ones():
@@ -166,3 +174,50 @@ def test_rules_choose_the_tasks_and_score_the_trials():
     report = run_benchmark(BenchmarkConfig(tasks=("empty_goal",), episodes=1, field_name="division_b", rules="2020",
                                            workers=1), progress=False)
     assert report["config"]["rules"] == {"empty_goal": "2020"}
+
+
+def _belief(x, y, theta, known=True):
+    return PoseBelief((PoseHypothesis(x, y, theta, np.eye(3) * 0.01),), known=known)
+
+
+def test_pose_error_of_a_constructed_case():
+    # 0.3 m and 0.4 m apart: 0.5 m; headings 170 and -170 degrees: 20 degrees across the wrap.
+    truth = (1.3, 2.4, math.radians(-170))
+    dist, head = pose_error(_belief(1.0, 2.0, math.radians(170)), truth)
+    assert dist == pytest.approx(0.5) and head == pytest.approx(20.0)
+    assert pose_error(_belief(1.0, 2.0, 0.0, known=False), truth) is None
+    assert pose_error(UNKNOWN_POSE, truth) is None and pose_error(None, truth) is None
+
+
+def test_pose_summary_pools_the_known_steps_of_all_trials():
+    def trial(seed, pos, head, steps):
+        return TrialResult("grab_ball", seed, True, 1.0, 3.0, "success", steps - 1, 3,
+                           pose_steps=steps, pose_errors_m=pos, heading_errors_deg=head)
+
+    results = [trial(0, (0.1, 0.2, 0.3), (1.0, 2.0, 3.0), 4), trial(1, tuple(0.01 * k for k in range(7)),
+                                                                     (0.5,) * 7, 16)]
+    s = summarise(results)
+    pooled = np.array([0.1, 0.2, 0.3, *(0.01 * k for k in range(7))])
+    assert s["pose_error_m"] == {"median": pytest.approx(np.median(pooled)), "p90": pytest.approx(np.percentile(pooled, 90))}
+    assert s["heading_error_deg"]["median"] == pytest.approx(0.5) and s["pose_known_share"] == pytest.approx(10 / 20)
+    none = summarise([trial(0, (), (), 5)])
+    assert none["pose_error_m"] == {"median": None, "p90": None} and none["pose_known_share"] == 0.0
+    report = {"config": {"obs_mode": "state", "tasks": ["grab_ball"]}, "ranking": {"grab_ball": ["p"]},
+              "results": {"p": {"grab_ball": s}}}
+    row = markdown_table(report).splitlines()[-1]
+    assert f"| {np.median(pooled):.3f} / {np.percentile(pooled, 90):.3f} | 0.5 / 2.1 | 50 % |" in row
+
+
+def test_the_truth_oracle_has_no_pose_error_and_the_report_keeps_counts():
+    import gymnasium as gym
+
+    from policies.benchmark import load_policy
+
+    env = gym.make("SSLBlackout/GrabBall-v0", field="challenge_2021", obs_options={"pose": "truth"})
+    r = run_trial(env, load_policy("scripted", "grab_ball", "challenge_2021"), "grab_ball", seed=0)
+    assert r.pose_steps == r.steps + 1 and len(r.pose_errors_m) == r.pose_steps
+    assert max(r.pose_errors_m) < 1e-4 and max(r.heading_errors_deg) < 1e-3
+    # No localiser: nothing known (the state mode's default until one is built for it).
+    plain = run_trial(gym.make("SSLBlackout/GrabBall-v0", field="challenge_2021"),
+                      load_policy("scripted", "grab_ball", "challenge_2021"), "grab_ball", seed=0)
+    assert plain.pose_steps == r.pose_steps and plain.pose_errors_m == ()
