@@ -220,4 +220,4 @@ def test_the_truth_oracle_has_no_pose_error_and_the_report_keeps_counts():
     # No localiser: nothing known (the state mode's default until one is built for it).
     plain = run_trial(gym.make("SSLBlackout/GrabBall-v0", field="challenge_2021"),
                       load_policy("scripted", "grab_ball", "challenge_2021"), "grab_ball", seed=0)
-    assert plain.pose_steps == r.pose_steps and plain.pose_errors_m == ()
+    assert plain.pose_steps == plain.steps + 1 and plain.pose_errors_m == ()
