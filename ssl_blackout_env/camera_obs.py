@@ -105,7 +105,7 @@ class CameraObservation:
         self.last_boxes: list = []
         self.pose = PoseSource(env, cfg.pose)
         self.localiser = self.pose.localiser
-        self.belief = None
+        self.belief = self.landmarks = None
         self._pose_step = -1
 
     def space(self) -> spaces.Space:
@@ -114,7 +114,7 @@ class CameraObservation:
     def reset(self) -> None:
         self.last_boxes = []
         self.pose.reset()
-        self.belief = self.pose.belief
+        self.belief, self.landmarks = self.pose.belief, self.pose.landmarks
         self._pose_step = self.env.unwrapped.step_count
 
     def observe(self):
@@ -122,7 +122,7 @@ class CameraObservation:
         if env.step_count != self._pose_step:
             self._pose_step = env.step_count
             self.pose.update()
-            self.belief = self.pose.belief
+            self.belief, self.landmarks = self.pose.belief, self.pose.landmarks
         rng = env.np_random if self.config.randomize else None
         frame, self.last_boxes = self.renderer.render(env.scene(), rng)
         if self.config.channel_order == "rgb":

@@ -130,8 +130,9 @@ class SSLBlackoutEnv(gym.Env):
         self.rules = self.task.rules
         self.task.trial_time = self.trial_time
         self.world = World(self.field, self.physics, robot_spec, ball_spec)
-        self.sensor = IdealSensor(self.camera, noise, sensor_range, robot_spec, ball_spec)
+        self.sensor = IdealSensor(self.camera, noise, sensor_range, robot_spec, ball_spec, field=self.field)
         self._normals = NormalStream(np.random.default_rng(0))
+        self.pose_rng: np.random.Generator | None = None
 
         self.action_space = spaces.Box(-1.0, 1.0, shape=(ACTION_SIZE,), dtype=np.float32)
         if obs_options is not None and not isinstance(obs_options, dict):
@@ -159,6 +160,11 @@ class SSLBlackoutEnv(gym.Env):
         (``ssl_blackout_env.scenarios``: field-frame positions, validated against this env's field)."""
         options = _reset_options(options)
         super().reset(seed=seed)
+        if seed is not None or self.pose_rng is None:
+            # The self-localiser's prior and seed: a stream of its own (from the env's seed), so that the
+            # start, the noise and the perception mode's draws stay as they were without it.
+            base = self.np_random_seed
+            self.pose_rng = np.random.default_rng((base, 19) if base >= 0 else None)
         self._normals.reset(self.np_random)
         start = options.get("start")
         scenario = options.get("scenario")
@@ -445,9 +451,13 @@ _DOC = """
     other robot. Positions are relative to the robot: x forward, y left. Unknown slots read x = y = 0,
     age = 60, sigma = 5. Then three task elements: MoveToPoint's target in the attack frame (the field
     frame turned so that x points at the target goal), 0 without a target. The last seven are the robot's
-    own pose in the attack frame from the self-localiser (``ssl_blackout_env.pose_source.make_localiser``;
-    none yet in this version, so they read unknown): its most probable hypothesis, the stds, and ``known``;
-    no hypothesis reads x = y = 0, heading 0, sigma 5 m and pi, known 0. Option
+    own pose in the attack frame from the self-localiser (``perception.self_localiser``, on the ideal
+    sensor's field-line points and goals and the noisy odometry; ``ssl_blackout_env.pose_source``): its most
+    probable hypothesis, the stds, and ``known``; no hypothesis reads x = y = 0, heading 0, sigma 5 m and pi,
+    known 0. At reset it starts from what the robot is told: a goal hint (the target goal's centre in the
+    robot frame, +-0.5 m per axis), in MoveToPoint under the 2022 rules the start seed (within 0.5 m, any
+    heading); hint, seed and the localiser's random seed come from ``pose_rng``, a generator of their own
+    seeded from the reset's seed (the other random streams stay as they were). Option
     ``obs_options={"pose": "truth"}`` puts the true pose there instead (known, sigma 1 cm / 0.5 deg): an
     oracle for ablations, not what the rules allow. A model trained on layout 1 or 2 (the first 35 or 38
     elements) gets that prefix (``policies.onnx_policy``). Modes ``"camera"`` and ``"perception"`` come from

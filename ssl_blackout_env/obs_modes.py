@@ -98,8 +98,11 @@ class StateObservation:
         if env.step_count == self._updated_at:
             return
         self._updated_at = env.step_count
-        self.pose.update(first)
-        self.belief = self.pose.belief
+        if first:
+            self.pose.reset()
+        else:
+            self.pose.update()
+        self.belief, self.landmarks = self.pose.belief, self.pose.landmarks
         if self.reference:
             from perception.memory import OdometryDelta
 

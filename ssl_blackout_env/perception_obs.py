@@ -29,7 +29,10 @@ Options (``gymnasium.make(..., obs_mode="perception", obs_options={...})`` or ho
   plus Gaussian noise of ``hint_sigma`` (default 0.5 m) per axis, drawn from ``env.np_random`` -- like an
   operator saying "the goal is about there". It is only used to tell the target goal from the other one
   and to pick the reading of an obliquely seen goal, never shown in the observation. False gives the
-  behaviour without a hint (the first goal seen from in front becomes the target goal).
+  behaviour without a hint (the first goal seen from in front becomes the target goal). The self-localiser
+  starts from the same hint (``perception.self_localiser.PosePrior.from_goal_hint(hint, hint_sigma)``;
+  without one from no prior), or, in MoveToPoint under the 2022 rules, from the start seed
+  (``ssl_blackout_env.pose_source.start_prior``); its seed comes from ``env.pose_rng``.
 
 ``last_output`` keeps the latest ``PipelineOutput`` (detections, rejected detections, timings) and
 ``last_frame`` the latest rendered frame, for debugging and videos.
@@ -47,7 +50,7 @@ from perception import observation
 from perception.onboard_step import OnboardStep
 from perception.pipeline import PerceptionPipeline, PipelineConfig, PipelineOutput, tracker_config_for_field
 from perception.tracker import Tracker, TrackerConfig
-from ssl_blackout_env.pose_source import make_localiser
+from ssl_blackout_env.pose_source import localiser_seed, make_localiser, start_prior
 
 GROUND_TRUTH = "ground_truth"
 _DETECTORS: dict[tuple[str, int | None], Any] = {}
@@ -207,7 +210,12 @@ class PerceptionObservation:
             hint = field_to_robot(scene.field.goal_centre(scene.target_side), scene.ego)[:2]
             if self.hint_sigma > 0:
                 hint = hint + self.env.np_random.normal(0.0, self.hint_sigma, 2)
-        self.onboard.reset(goal_hint=hint)
+        prior = seed = None
+        if self.localiser is not None:
+            rng = self.env.unwrapped.pose_rng
+            prior = start_prior(self.env.unwrapped, rng, hint, self.hint_sigma, draw_hint=False)
+            seed = localiser_seed(rng)
+        self.onboard.reset(goal_hint=hint, prior=prior, seed=seed)
         self.last_output = None
         self.belief = self.landmarks = None
 

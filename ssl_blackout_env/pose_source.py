@@ -13,6 +13,7 @@ import math
 import numpy as np
 
 from perception import observation as layout
+from perception.memory import OdometryDelta
 from perception.pose_belief import PoseBelief, PoseHypothesis
 
 POSE_SOURCES: tuple[str, ...] = ("localiser", "truth")
@@ -23,10 +24,54 @@ TRUTH_SIGMA: tuple[float, float] = (0.01, math.radians(0.5))
 """Position (m) and heading (rad) std that the ``"truth"`` oracle reports."""
 
 
+HINT_SIGMA = 0.5
+"""Per-axis std (m) of the goal hint behind the state mode's prior (as the perception mode's ``hint_sigma``)."""
+
+
 def make_localiser(env):
-    """The self-localiser of the state, camera and perception modes for ``env`` (None: none, the pose group
-    reads unknown -- until ``perception.self_localiser`` is there)."""
-    return None
+    """The self-localiser of the state, camera and perception modes for ``env``: a
+    ``perception.self_localiser.SelfLocaliser`` on the env's field. The attack frame puts the target goal on
+    side +1: a two-goal field is point-symmetric, so it is the field itself turned by 180 degrees when the
+    target is on side -1, and a half field's one goal is on side +1."""
+    from perception.self_localiser import SelfLocaliser
+
+    return SelfLocaliser(env.field)
+
+
+def start_prior(env, rng: np.random.Generator, hint=None, hint_sigma: float = HINT_SIGMA, draw_hint: bool = True):
+    """The localiser's ``PosePrior`` at a reset of ``env`` (after the task placed everything).
+
+    MoveToPoint under the 2022 rules: the rules place the robot within the task's ``seed_radius`` (0.5 m) of a
+    start seed the team is told, heading free: ``PosePrior.around(seed, seed_radius)``, the seed drawn
+    uniformly within ``seed_radius`` of the true start from ``rng`` (the same distribution as the task's, which
+    does not keep its seed). Otherwise, with a goal ``hint`` (the target goal centre in the robot frame, as the
+    perception mode gives the tracker): ``PosePrior.from_goal_hint(hint, hint_sigma)``; ``hint`` None and
+    ``draw_hint``: the hint drawn here as the perception mode draws it (true centre + N(0, hint_sigma) per
+    axis, from ``rng``); neither: ``PosePrior.unknown()``."""
+    from perception.camera import field_to_robot
+    from perception.self_localiser import PosePrior
+
+    task = env.task
+    if task.name == "move_to_point" and task.rules.edition == "2022":
+        x, y, _ = env.true_pose_attack()
+        radius = float(task.seed_radius)
+        if radius > 0:
+            r, a = radius * math.sqrt(float(rng.random())), float(rng.uniform(-math.pi, math.pi))
+            x, y = x + r * math.cos(a), y + r * math.sin(a)
+        return PosePrior.around(x, y, radius)
+    if hint is None and draw_hint:
+        scene = env.scene()
+        hint = field_to_robot(scene.field.goal_centre(scene.target_side), scene.ego)[:2]
+        if hint_sigma > 0:
+            hint = hint + rng.normal(0.0, hint_sigma, 2)
+    if hint is None:
+        return PosePrior.unknown()
+    return PosePrior.from_goal_hint(hint, hint_sigma)
+
+
+def localiser_seed(rng: np.random.Generator) -> int:
+    """A seed for the localiser's own generator, from the env's ``pose_rng``."""
+    return int(rng.integers(0, 2**31 - 1))
 
 
 def truth_belief(env) -> PoseBelief:
@@ -40,8 +85,8 @@ def truth_belief(env) -> PoseBelief:
 class PoseSource:
     """The pose belief of the state and camera modes, updated once per env step (see ``POSE_SOURCES``).
 
-    ``belief`` is the latest ``PoseBelief`` (None while there is no localiser: the pose group reads unknown);
-    ``localiser`` the self-localiser (None for the oracle), for drawing."""
+    ``belief`` is the latest ``PoseBelief``, ``localiser`` the self-localiser (None for the oracle) and
+    ``landmarks`` the ``FrameLandmarks`` it got last (``env.sensor.landmarks()``), for drawing."""
 
     def __init__(self, env, pose: str = "localiser") -> None:
         if pose not in POSE_SOURCES:
@@ -50,15 +95,27 @@ class PoseSource:
         self._env = env.unwrapped
         self.localiser = make_localiser(self._env) if pose == "localiser" else None
         self.belief: PoseBelief | None = None
+        self.landmarks = None
         self._values: tuple[float, ...] = layout.UNKNOWN_POSE_VALUES
 
     def reset(self) -> None:
+        """Restart from the env's new start: the localiser from ``start_prior`` (its goal hint and seed drawn
+        from ``env.pose_rng``, which leaves the env's other random streams as they were)."""
+        if self.localiser is not None:
+            rng = self._env.pose_rng
+            prior = start_prior(self._env, rng)
+            self.localiser.reset(prior, seed=localiser_seed(rng))
         self.update(first=True)
 
     def update(self, first: bool = False) -> None:
         """Advance by the env's latest step (``first``: the frame after reset, no odometry)."""
+        env = self._env
         if self.mode == "truth":
-            self.belief = truth_belief(self._env)
+            self.belief = truth_belief(env)
+        elif self.localiser is not None:
+            self.landmarks = env.sensor.landmarks()
+            odom = OdometryDelta() if first else env.last_odometry
+            self.belief = self.localiser.step(self.landmarks, odom, 0.0 if first else env.dt)
         self._values = layout.pose_values(self.belief)
 
     @property
@@ -67,4 +124,5 @@ class PoseSource:
         return self._values
 
 
-__all__ = ["POSE_SOURCES", "PoseSource", "TRUTH_SIGMA", "make_localiser", "truth_belief"]
+__all__ = ["HINT_SIGMA", "POSE_SOURCES", "PoseSource", "TRUTH_SIGMA", "localiser_seed", "make_localiser", "start_prior",
+           "truth_belief"]

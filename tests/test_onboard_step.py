@@ -80,9 +80,13 @@ def test_simulator_and_robot_loop_give_bit_identical_observations():
                    field="challenge_2021", noise=False, control_hz=32.0)
     u = env.unwrapped
     mode = u.observation_type
+    # The robot loop below runs without a self-localiser (the Runner of this version has none), so the
+    # simulator's perception mode does too: the pose group then reads unknown on both sides.
+    mode.localiser = mode.onboard.localiser = None
     hints = []
     reset = mode.onboard.reset
-    mode.onboard.reset = lambda goal_hint=None: (hints.append(goal_hint), reset(goal_hint=goal_hint))[1]
+    mode.onboard.reset = lambda goal_hint=None, prior=None, seed=None: (
+        hints.append(goal_hint), reset(goal_hint=goal_hint, prior=prior, seed=seed))[1]
 
     def robot_reply(k: int) -> RobotState:
         vx, vy, om, ball, _ = u.proprio_floats

@@ -71,6 +71,61 @@ def test_truth_oracle_changes_only_the_pose_group():
         gym.make("SSLBlackout/GrabBall-v0", obs_options={"pose": "gps"})
 
 
+def test_state_mode_localises_from_the_ideal_sensor_and_odometry():
+    """The half field, facing the goal from 1.5 m: the localiser gets the sensor's landmarks (lines and the
+    goal) and the odometry each step and ends up known near the true pose while the robot turns and drives."""
+    env = gym.make("SSLBlackout/GrabBall-v0", field="challenge_2021")
+    obs, _ = _reset(env, (1.5, 0.3, 0.1), side=1, ball=(-2.0, 1.5))
+    mode = env.unwrapped.observation_type
+    assert mode.localiser is not None and mode.landmarks is not None and len(mode.landmarks.lines) > 0
+    action = np.array([0.2, 0.0, 0.15, -1.0, -1.0], np.float32)
+    for _ in range(45):
+        obs, *_ = env.step(action)
+    view, (x, y, theta) = layout.decode_pose(obs), env.unwrapped.true_pose_attack()
+    assert view.known and math.hypot(view.x - x, view.y - y) < 0.15
+    assert math.cos(view.theta - theta) > math.cos(math.radians(5))
+    assert mode.belief is mode.pose.belief and mode.belief.known
+
+
+def test_the_localiser_seed_and_prior_come_from_the_env_seed():
+    def run(seed):
+        env = gym.make("SSLBlackout/GrabBall-v0")
+        obs, _ = env.reset(seed=seed)
+        seq = [obs]
+        for a in np.random.default_rng(1).uniform(-1, 1, (10, 5)).astype(np.float32):
+            seq.append(env.step(a)[0])
+        return np.stack(seq)
+
+    a, b, c = run(4), run(4), run(5)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a[:, POSE], c[:, POSE])
+
+
+@pytest.mark.parametrize("rules", ["2020", "2022"])
+def test_start_prior_by_the_rules(rules):
+    from ssl_blackout_env.pose_source import HINT_SIGMA, start_prior
+
+    env = gym.make("SSLBlackout/MoveToPoint-v0", rules=rules)
+    env.reset(seed=3)
+    u = env.unwrapped
+    x, y, _ = u.true_pose_attack()
+    priors = [start_prior(u, np.random.default_rng(k)) for k in range(200)]
+    if rules == "2022":  # around a start seed within 0.5 m of the robot, any heading
+        assert all(p.kind == "around" and p.theta is None and p.sigma_xy == 0.5 for p in priors)
+        d = np.array([math.hypot(p.x - x, p.y - y) for p in priors])
+        assert d.max() <= 0.5 and d.mean() > 0.25
+    else:  # the goal hint: the target goal's centre in the robot frame, +- HINT_SIGMA per axis
+        scene = u.scene()
+        from perception.camera import field_to_robot
+
+        true = field_to_robot(scene.field.goal_centre(scene.target_side), scene.ego)[:2]
+        hints = np.array([(p.x, p.y) for p in priors])
+        assert all(p.kind == "goal_hint" and p.sigma_xy == HINT_SIGMA for p in priors)
+        np.testing.assert_allclose(hints.mean(axis=0), true, atol=0.15)
+        np.testing.assert_allclose(hints.std(axis=0), HINT_SIGMA, rtol=0.2)
+        assert start_prior(u, np.random.default_rng(0), draw_hint=False).kind == "unknown"
+
+
 class _Pipeline:
     def __init__(self) -> None:
         self.landmarks = object()
@@ -117,3 +172,24 @@ def test_onboard_step_runs_the_localiser_and_encodes_its_belief():
     plain.reset()
     obs, _ = plain.step(frame, moved, 1 / 30, Proprioception())
     assert list(obs[POSE]) == pytest.approx(layout.UNKNOWN_POSE_VALUES)
+
+
+def test_perception_mode_localises_from_the_frames():
+    """The perception mode's OnboardStep runs the localiser on the pipeline's landmarks (field-line points of
+    the rendered frame, the goals), from the tracker's goal hint as its prior."""
+    pytest.importorskip("onnxruntime")
+    env = gym.make("SSLBlackout/GrabBall-v0", field="challenge_2021", obs_mode="perception",
+                   obs_options={"model": "ground_truth"})
+    mode = env.unwrapped.observation_type
+    priors = []
+    reset = mode.onboard.localiser.reset
+    mode.onboard.localiser.reset = lambda prior, seed=None: (priors.append((prior, seed)), reset(prior, seed))[1]
+    obs, _ = _reset(env, (1.5, 0.3, 0.1), side=1, ball=(-2.0, 1.5))
+    assert priors[-1][0].kind == "goal_hint" and isinstance(priors[-1][1], int)
+    action = np.array([0.2, 0.0, 0.15, -1.0, -1.0], np.float32)
+    for _ in range(45):
+        obs, *_ = env.step(action)
+    view, (x, y, theta) = layout.decode_pose(obs), env.unwrapped.true_pose_attack()
+    assert view.known and math.hypot(view.x - x, view.y - y) < 0.15
+    assert math.cos(view.theta - theta) > math.cos(math.radians(5))
+    assert mode.belief is mode.onboard.belief and len(mode.landmarks.lines) > 0
