@@ -217,7 +217,8 @@ def test_the_truth_oracle_has_no_pose_error_and_the_report_keeps_counts():
     r = run_trial(env, load_policy("scripted", "grab_ball", "challenge_2021"), "grab_ball", seed=0)
     assert r.pose_steps == r.steps + 1 and len(r.pose_errors_m) == r.pose_steps
     assert max(r.pose_errors_m) < 1e-4 and max(r.heading_errors_deg) < 1e-3
-    # No localiser: nothing known (the state mode's default until one is built for it).
+    # The self-localiser (the default): errors where it is known, and steps where it is not yet.
     plain = run_trial(gym.make("SSLBlackout/GrabBall-v0", field="challenge_2021"),
                       load_policy("scripted", "grab_ball", "challenge_2021"), "grab_ball", seed=0)
-    assert plain.pose_steps == plain.steps + 1 and plain.pose_errors_m == ()
+    assert plain.pose_steps == plain.steps + 1 and 0 < len(plain.pose_errors_m) < plain.pose_steps
+    assert len(plain.heading_errors_deg) == len(plain.pose_errors_m) and min(plain.pose_errors_m) >= 0
