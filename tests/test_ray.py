@@ -88,14 +88,14 @@ class TestLocalRay:
         """Two trials in turn: a warm start from 20 scripted demonstrations (1 of 4 evaluation starts
         succeeds before RL) and one from scratch (none does); ASHA stops the second at its first rung (2048
         steps, still the initial networks), the first runs to the end and is the sweep's ONNX. The seed picks
-        initial networks for which this holds: seed 0 with the 45-float observation of layout 3 (seed 1, used
-        with the 38-float one, gives the warm start no success at the first rung now)."""
+        initial networks for which this holds: seed 1 with the self-localiser's pose in the observation (seed 0
+        gives the warm start no success at the first rung then; seeds 1 and 2 do)."""
         from policies.onnx_policy import OnnxPolicy
         from policies.ray_train import SweepConfig, run_sweep
         from policies.train import TrainConfig
 
         base = TrainConfig(task="grab_ball", timesteps=4096, n_envs=2, eval_freq=2048, eval_episodes=4,
-                           checkpoint_freq=100_000, bc_epochs=30, seed=0, out=str(tmp_path / "sweep"))
+                           checkpoint_freq=100_000, bc_epochs=30, seed=1, out=str(tmp_path / "sweep"))
         sweep = SweepConfig(base, bc_episodes=(20, 0), grace=2048, max_concurrent=1)
         summary = run_sweep(sweep, verbose=0)
         warm, cold = summary["trials"]
