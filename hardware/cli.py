@@ -153,6 +153,8 @@ def _config_from_recording(directory: Path):
         "trial": {k: v for k, v in summary["trial"].items() if v is not None},
         "limits": summary["limits"],
     }
+    if "localiser" in summary:  # recorded by versions that run the self-localiser
+        data["localiser"] = {k: v for k, v in summary["localiser"].items() if v is not None}
     if "field" in summary:  # recorded by versions that know the field
         rec = summary["field"]
         name = str(rec.get("name", "division_b")).removesuffix("_custom")
@@ -168,6 +170,27 @@ def build_policy(cfg):
     from policies.loader import load_onnx_policy
 
     return load_onnx_policy(cfg.policy.onnx_path, field=cfg.field, task=cfg.trial.task)
+
+
+def build_localiser(cfg, goal_hint=None):
+    """(the ``SelfLocaliser`` on the config's field, its ``PosePrior``) as ``[localiser]`` says (see
+    ``hardware.config.LocaliserSetup``; ``goal_hint``: the trial's, robot frame); (None, None) when disabled."""
+    import math
+
+    setup = cfg.localiser
+    if not setup.enabled:
+        return None, None
+    from perception.self_localiser import PosePrior, SelfLocaliser
+
+    if setup.start is not None:
+        x, y, *theta = setup.start
+        prior = PosePrior.around(x, y, setup.start_sigma, theta=theta[0] if theta else None,
+                                 sigma_theta=setup.heading_sigma if theta else math.pi)
+    elif goal_hint is not None:
+        prior = PosePrior.from_goal_hint(tuple(float(v) for v in goal_hint), setup.hint_sigma)
+    else:
+        prior = PosePrior.unknown()
+    return SelfLocaliser(cfg.field), prior
 
 
 def build_link(cfg, host: str | None = None, port: int | None = None):
@@ -319,12 +342,16 @@ def run(args: argparse.Namespace, log=_log):
         pipeline.process(np.zeros((pipeline.camera.height, pipeline.camera.width, 3), np.uint8), OdometryDelta(), 1.0 / 30)
         pipeline.reset()
 
+        localiser, prior = build_localiser(cfg, goal_hint)
+        if localiser is not None:
+            log(f"self-localiser on {cfg.field.name}: prior {_describe_prior(cfg, goal_hint)}, seed {cfg.localiser.seed}")
         runner = Runner(
             source, pipeline, policy, link, wd, start,
             task=cfg.trial.task, time_limit=cfg.trial.time_limit, success_hold=cfg.trial.success_hold,
             stopped_speed=cfg.trial.stopped_speed, stopped_omega=cfg.trial.stopped_omega,
             recorder=recorder, on_frame=on_frame, nominal_fps=nominal_fps, log=log,
             max_frames=args.max_frames, goal_hint=goal_hint, target=target,
+            localiser=localiser, prior=prior, localiser_seed=cfg.localiser.seed,
         )
         result = runner.run()
         sim_success = None
@@ -350,6 +377,15 @@ def run(args: argparse.Namespace, log=_log):
                 log(f"replay diverges from the recording {recording_dir} at {problem}")
             return result, problem is None
         return result, sim_success
+
+
+def _describe_prior(cfg, goal_hint) -> str:
+    setup = cfg.localiser
+    if setup.start is not None:
+        return f"start {list(setup.start)} +-{setup.start_sigma} m"
+    if goal_hint is not None:
+        return f"goal hint {[round(float(v), 2) for v in goal_hint]} +-{setup.hint_sigma} m"
+    return "none (starts lost)"
 
 
 def _recorded_run(directory: Path, link, start, read_log, RobotState) -> tuple[Any, Any]:

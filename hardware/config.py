@@ -148,6 +148,25 @@ class TrialConfig:
 
 
 @dataclass(frozen=True)
+class LocaliserSetup:
+    """``[localiser]``: how the self-localiser (``perception.self_localiser``) starts each trial.
+
+    The prior: ``start`` = [x, y] or [x, y, theta] (attack frame: x towards the target goal, origin at the
+    centre mark; m, rad) within ``start_sigma`` m and, with a theta, ``heading_sigma`` rad (without one: any
+    heading); else the ``[trial] goal_hint`` (the rough target-goal centre in the robot frame) within
+    ``hint_sigma`` m; else no prior (the localiser starts lost). ``seed``: its random numbers (recorded, so a
+    replay draws the same). ``enabled = false`` runs no localiser (the observation's pose slots say unknown)."""
+
+    enabled: bool = True
+    start: tuple[float, ...] | None = None
+    """Read by ``parse_config``."""
+    start_sigma: float = _key(0.5, lo=0.0, hi=20.0, lo_open=True)
+    heading_sigma: float = _key(0.3, lo=0.0, hi=math.pi, lo_open=True)
+    hint_sigma: float = _key(0.5, lo=0.0, hi=20.0, lo_open=True)
+    seed: int = _key(0, lo=0, hi=2**31 - 1)
+
+
+@dataclass(frozen=True)
 class RecordingConfig:
     """``dir``: where each run writes ``frames.avi`` and ``log.jsonl`` (None: no recording)."""
 
@@ -168,6 +187,7 @@ class RobotConfig:
     start: StartConfig = field(default_factory=StartConfig)
     trial: TrialConfig = field(default_factory=TrialConfig)
     recording: RecordingConfig = field(default_factory=RecordingConfig)
+    localiser: LocaliserSetup = field(default_factory=LocaliserSetup)
     ball: BallModel = field(default_factory=BallModel)
     """The ball on this carpet: the model of ``[perception] ball_model``, else TIGERs' measured defaults
     (the simulated world of ``--sim`` uses it)."""
@@ -182,7 +202,8 @@ the defaults are the dataclass's."""
 
 
 # --- parsing ------------------------------------------------------------------------------------------
-_SECTIONS = ("camera", "perception", "policy", "link", "limits", "safety", "start", "trial", "recording", "field")
+_SECTIONS = ("camera", "perception", "policy", "link", "limits", "safety", "start", "trial", "recording", "localiser",
+             "field")
 
 
 class _Section:
@@ -375,13 +396,24 @@ def parse_config(data: Mapping[str, Any], base_dir: Path, where: str = "config",
     if recording.dir is not None and recording.dir.exists() and not recording.dir.is_dir():
         raise r._err("dir", f"exists and is not a directory: {recording.dir}")
 
+    loc = sec["localiser"]
+    start_pose = loc.table.get("start")
+    if start_pose is not None:
+        ok = isinstance(start_pose, list) and len(start_pose) in (2, 3) and all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in start_pose)
+        if not ok:
+            raise loc._err("start", f"must be [x, y] or [x, y, theta] (m, rad; attack frame), got {start_pose!r}")
+        start_pose = tuple(float(v) for v in start_pose)
+    localiser = loc.read(LocaliserSetup, base_dir, check_files, given={"start": start_pose})
+
     try:
         field_geometry = field_from_table(sec["field"].table, f"{where}: [field]")
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
 
     return RobotConfig(camera=camera, perception=perception, policy=policy, field=field_geometry, link=link,
-                       limits=limits, safety=safety, start=start, trial=trial, recording=recording, ball=ball)
+                       limits=limits, safety=safety, start=start, trial=trial, recording=recording, localiser=localiser,
+                       ball=ball)
 
 
 def load_config(path: str | Path, check_files: bool = True) -> RobotConfig:

@@ -26,6 +26,13 @@ ignored; e.g. ``echo -n START | nc -u -w0 ROBOT_IP 10010``):
 
 Clocks: the trial clock (time limit, ``time_left``, ``dt``) runs on the frame timestamps, so a replay or
 the lock-stepped simulator behave like the live robot; the watchdog runs on ``time.monotonic()``.
+
+Self-localisation: with a ``localiser`` (``perception.self_localiser.SelfLocaliser``) the onboard step runs it
+on each frame's landmarks and the odometry, from ``prior`` (reset with the random ``localiser_seed`` at the
+program's start and again at START, so a replay draws the same numbers); each frame record carries its
+belief (``belief_record``: the best hypothesis's x, y, theta, sigmas and weight, ``known``, the number of
+hypotheses), and a replay must reproduce it (``REPLAYED_KEYS``). An exception in the localiser stops the
+robot like one in the pipeline.
 """
 
 from __future__ import annotations
@@ -290,8 +297,22 @@ def new_run_dir(root: str | Path, stamp: str | None = None) -> Path:
             n += 1
 
 
-REPLAYED_KEYS: tuple[str, ...] = ("running", "observation", "action")
+REPLAYED_KEYS: tuple[str, ...] = ("running", "observation", "belief", "action")
 """What a replay of a recorded run must reproduce exactly, frame by frame."""
+
+
+def belief_record(belief) -> dict[str, Any] | None:
+    """A frame record's ``belief``: ``known``, ``hypotheses`` (count) and the best hypothesis's ``x``, ``y``,
+    ``theta`` (attack frame, m and rad), ``sigma_xy`` (position std, m), ``sigma_theta`` (rad) and ``weight``
+    (those None without a hypothesis); None without a localiser."""
+    if belief is None:
+        return None
+    best = belief.best
+    rec: dict[str, Any] = {"known": bool(belief.known), "hypotheses": len(belief.hypotheses)}
+    for key, value in (("x", "x"), ("y", "y"), ("theta", "theta"), ("sigma_xy", "position_sigma"),
+                       ("sigma_theta", "heading_sigma"), ("weight", "weight")):
+        rec[key] = None if best is None else float(getattr(best, value))
+    return rec
 
 
 def first_divergence(recorded: list[dict[str, Any]], replayed: list[dict[str, Any]],
@@ -309,6 +330,9 @@ def first_divergence(recorded: list[dict[str, Any]], replayed: list[dict[str, An
             x, y = a.get(key), b.get(key)
             if x == y:
                 continue
+            if isinstance(x, dict) and isinstance(y, dict):
+                k = next(k for k in sorted(set(x) | set(y)) if x.get(k) != y.get(k))
+                return f"frame {a.get('index')}: {key}.{k} recorded {x.get(k)!r}, replayed {y.get(k)!r}"
             if isinstance(x, list) and isinstance(y, list) and len(x) == len(y):
                 k = next(i for i, (u, v) in enumerate(zip(x, y)) if u != v)
                 name = f" ({names[k]})" if key == "observation" and k < len(names) else ""
@@ -358,6 +382,15 @@ class TrialResult:
         return self.outcome == "success"
 
 
+def _belief_text(rec: dict[str, Any] | None) -> str:
+    if rec is None:
+        return ""
+    if rec["x"] is None:
+        return "; pose: no hypothesis"
+    return (f"; pose x={rec['x']:.2f} y={rec['y']:.2f} theta={math.degrees(rec['theta']):.0f} deg "
+            f"+-{rec['sigma_xy']:.2f} m, {'known' if rec['known'] else 'not known'}, {rec['hypotheses']} hyp.")
+
+
 def _percept_record(p) -> dict[str, Any]:
     return {"x": p.x, "y": p.y, "sigma": p.sigma, "visible": p.visible, "age": p.age, "confidence": p.confidence}
 
@@ -380,7 +413,9 @@ class Runner:
     limits); ``watchdog``: the gate in front of ``link``; ``start``: a ``StartSignal``.
     ``action_limits``: the scaling of actions into commands (the simulator's, so a policy behaves as it was
     trained; the link then clamps to the configured limits). ``on_frame``: called with each new frame
-    before processing (replay of a recorded run feeds the recorded odometry there).
+    before processing (replay of a recorded run feeds the recorded odometry there). ``localiser``: a
+    ``SelfLocaliser`` run in the onboard step from ``prior`` (a ``PosePrior``) with ``localiser_seed`` (see the
+    module docstring); None: no pose belief.
     """
 
     def __init__(
@@ -406,13 +441,19 @@ class Runner:
         goal_hint: np.ndarray | None = None,
         target: tuple[float, float] | None = None,
         still_time: float = 10.0,
+        localiser: Any = None,
+        prior: Any = None,
+        localiser_seed: int = 0,
     ) -> None:
         if not (math.isfinite(time_limit) and time_limit > 0):
             raise ValueError(f"time_limit must be a positive number of seconds, got {time_limit!r}")
         if task == "move_to_point" and target is None:
             raise ValueError("task move_to_point needs a target: [trial] target = [x, y] in the robot config")
         self.source, self.pipeline, self.policy, self.link = source, pipeline, policy, link
-        self.onboard = OnboardStep(pipeline)
+        if localiser is not None and prior is None:
+            raise ValueError("a localiser needs a prior (perception.self_localiser.PosePrior)")
+        self.localiser, self.prior, self.localiser_seed = localiser, prior, int(localiser_seed)
+        self.onboard = OnboardStep(pipeline) if localiser is None else OnboardStep(pipeline, localiser=localiser)
         self.watchdog, self.start = watchdog, start
         self.task = task
         self.time_limit = float(time_limit)
@@ -434,6 +475,21 @@ class Runner:
         self.commands: list[dict[str, Any]] = []
 
     # ------------------------------------------------------------------------------------------------
+    def _reset_onboard(self) -> str | None:
+        """Reset the onboard step (tracker, localiser); on an exception the watchdog stops the robot and the
+        reason is returned."""
+        try:
+            if self.localiser is None:
+                self.onboard.reset(goal_hint=self.goal_hint)
+            else:
+                self.onboard.reset(goal_hint=self.goal_hint, prior=self.prior, seed=self.localiser_seed)
+        except Exception as exc:  # as in the loop: never leave the robot moving
+            reason = f"{type(exc).__name__} resetting the onboard step: {exc}"
+            self.watchdog.trip(reason)
+            self._event("error", message=reason)
+            return reason
+        return None
+
     def _event(self, what: str, **data: Any) -> None:
         if self.recorder is not None:
             self.recorder.write({"type": "event", "what": what, "wall": time.time(), **data})
@@ -455,7 +511,11 @@ class Runner:
         wd.send_stop()
         wd.watch_source(self.source)
         wd.arm()
-        while True:
+        # The tracker's goal hint and the localiser's prior hold while waiting, too.
+        failed = self._reset_onboard()
+        if failed is not None:
+            outcome, reason = "error", failed
+        while failed is None:
             trip = wd.tripped
             if trip is not None:
                 outcome = "interrupted" if trip.reason.startswith("signal") else "watchdog"
@@ -471,7 +531,10 @@ class Runner:
                 t_start = None  # set on the next frame's timestamp
                 if hasattr(self.policy, "reset"):
                     self.policy.reset()
-                self.onboard.reset(goal_hint=self.goal_hint)  # a fresh tracker from the start pose
+                failed = self._reset_onboard()  # a fresh tracker and localiser from the start pose
+                if failed is not None:
+                    outcome, reason = "error", failed
+                    break
                 self._event("start")
                 self.log("START: trial running")
             if self.max_frames is not None and frames >= self.max_frames:
@@ -514,6 +577,7 @@ class Runner:
                 ball = bool(state.ball_on_dribbler) if state is not None else False
                 obs, out = self.onboard.step(frame.image, odom, dt,
                                              Proprioception(vel[0], vel[1], vel[2], ball, time_left, self.target))
+                belief = belief_record(self.onboard.belief) if self.localiser is not None else None
                 t2 = time.perf_counter()
                 wd.feed_percept()
                 action = None
@@ -537,15 +601,15 @@ class Runner:
                 self.timer.add(k, v)
             for k, v in getattr(out, "timings", {}).items():
                 self.timer.add(f"pipe.{k}", v)
-            self._record(frame, started, elapsed, state, self.onboard.odometry, self.onboard.dt, out, obs, action, sent,
-                         stages)
+            self._record(frame, started, elapsed, state, self.onboard.odometry, self.onboard.dt, out, obs, belief, action,
+                         sent, stages)
 
             now = time.monotonic()
             if now - last_report >= self.report_every:
                 last_report = now
                 loop = self.timer.summary().get("loop", {})
                 self.log(f"frame {frame.index}: {'running' if started else 'waiting'}, t={elapsed:.1f} s, "
-                         f"loop mean {loop.get('mean', 0):.1f} ms, p95 {loop.get('p95', 0):.1f} ms")
+                         f"loop mean {loop.get('mean', 0):.1f} ms, p95 {loop.get('p95', 0):.1f} ms{_belief_text(belief)}")
 
             if started:
                 if self.task == "grab_ball" and state is not None:
@@ -597,7 +661,8 @@ class Runner:
                 return "failure", "the referee reported failure"
         return None
 
-    def _record(self, frame, started, elapsed, state: RobotState | None, odom, dt, out, obs, action, sent, stages) -> None:
+    def _record(self, frame, started, elapsed, state: RobotState | None, odom, dt, out, obs, belief, action, sent,
+                stages) -> None:
         cmd_rec = None
         if sent is not None:
             m = sent.message
@@ -624,6 +689,7 @@ class Runner:
             "rejected": [{**_detection_record(d), "reason": why} for d, why in getattr(out, "rejected", ())],
             "percepts": {k: _percept_record(p) for k, p in out.percepts_by_slot.items()},
             "observation": obs,
+            "belief": belief,
             "action": action,
             "command": cmd_rec,
             "timings": stages,

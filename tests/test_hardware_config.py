@@ -100,6 +100,13 @@ EXTRA_REFUSED = [
     ("[field]\ngoal_width = 7.0", ConfigError, "[field]: FieldGeometry.goal_width"),
     ("[field]\ngoals = 3", ConfigError, "[field]: goals: must be 1 (a half field) or 2"),
     ("[field]\nlines = 2", ConfigError, "[field]: unknown key(s) 'lines'"),
+    ("[localiser]\nstart = [1.0]", ConfigError, "[localiser] start: must be [x, y] or [x, y, theta]"),
+    ("[localiser]\nstart = [1.0, \"a\"]", ConfigError, "[localiser] start: must be [x, y] or [x, y, theta]"),
+    ("[localiser]\nstart_sigma = 0", ConfigError, "[localiser] start_sigma: must be in (0.0"),
+    ("[localiser]\nheading_sigma = 4", ConfigError, "[localiser] heading_sigma"),
+    ("[localiser]\nseed = -1", ConfigError, "[localiser] seed"),
+    ("[localiser]\nenabled = 1", ConfigError, "[localiser] enabled: must be true or false"),
+    ("[localiser]\nparticles = 100", ConfigError, "unknown key(s) 'particles' in [localiser]"),
 ]
 
 
@@ -117,6 +124,15 @@ def test_refused_sections(tmp_path, extra, exc, fragment):
     with pytest.raises(exc) as info:
         load_config(write(tmp_path, body))
     assert fragment in str(info.value)
+
+
+def test_localiser_section(tmp_path):
+    cfg = load_config(write(tmp_path, BASE))
+    assert cfg.localiser.enabled and cfg.localiser.start is None and cfg.localiser.seed == 0
+    cfg = load_config(write(tmp_path, BASE + "[localiser]\nstart = [-1, 0.5, 0.2]\nstart_sigma = 0.2\nseed = 7\n"))
+    assert cfg.localiser.start == (-1.0, 0.5, 0.2) and cfg.localiser.start_sigma == 0.2 and cfg.localiser.seed == 7
+    example = load_config(EXAMPLE, check_files=False).localiser
+    assert example.enabled and example.hint_sigma == 0.5
 
 
 def test_missing_required_section(tmp_path):

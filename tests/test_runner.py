@@ -1,6 +1,6 @@
 """The robot loop: start gating, trial ends, safety on exceptions, replay of rendered frames through the
 real pipeline and policy (a recorded run replays identically), and the simulator in the loop over the real
-UDP link and TCP camera stream."""
+UDP link and TCP camera stream; the self-localiser's belief logged in the recording and reproduced by a replay."""
 
 from __future__ import annotations
 
@@ -17,11 +17,14 @@ import numpy as np
 import pytest
 
 from hardware.camera_source import Frame, FrameSource, EndOfStream
+from hardware.cli import build_localiser
 from hardware.cli import run as cli_run
+from hardware.config import parse_config
 from hardware.links import DryRunLink, RobotState
 from hardware.runner import (
     KeyboardSignal,
     QueueSignal,
+    Recorder,
     Runner,
     StageTimer,
     UdpRefereeSignal,
@@ -35,6 +38,7 @@ from perception.camera import DEFAULT_CAMERA, save_camera
 from perception.field import BALL
 from perception.percept import Percept
 from perception.pipeline import PipelineOutput
+from perception.pose_belief import PoseBelief, PoseHypothesis
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED_MODEL = ROOT / "models" / "detector.onnx"
@@ -457,3 +461,123 @@ def test_robot_path_runs_without_simulator_packages(rendered_folder, tmp_path):
     proc = subprocess.run([sys.executable, "-c", BLOCK_SIMULATOR, "--sim", "--task", "grab_ball"],
                           capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert proc.returncode == 2 and "gymnasium" in proc.stderr  # only --sim needs the simulator
+
+
+def test_first_divergence_names_the_belief_field():
+    from hardware.runner import belief_record, first_divergence
+    from perception.pose_belief import PoseBelief, PoseHypothesis
+
+    rec = belief_record(PoseBelief((PoseHypothesis(1.0, -0.5, 0.25, np.diag([0.01, 0.04, 0.09])),), known=True))
+    assert rec == {"known": True, "hypotheses": 1, "x": 1.0, "y": -0.5, "theta": 0.25,
+                   "sigma_xy": pytest.approx(0.05 ** 0.5),
+                   "sigma_theta": pytest.approx(0.3), "weight": 1.0}
+    assert belief_record(None) is None
+    assert belief_record(PoseBelief())["x"] is None
+    frame = {"type": "frame", "index": 3, "running": True, "observation": [0.0], "action": None}
+    other = {**rec, "theta": 0.5}
+    problem = first_divergence([{**frame, "belief": rec}], [{**frame, "belief": other}])
+    assert problem == "frame 3: belief.theta recorded 0.25, replayed 0.5"
+    assert first_divergence([{**frame, "belief": rec}], [{**frame, "belief": dict(rec)}]) is None
+
+
+# --- the self-localiser ---------------------------------------------------------------------------------
+class FakeLocaliser:
+    """A localiser whose best x grows by 0.1 m per step; raises on step ``fail_at`` or in ``reset``."""
+
+    particles = None
+
+    def __init__(self, fail_at: int | None = None, fail_reset: bool = False) -> None:
+        self.fail_at, self.fail_reset = fail_at, fail_reset
+        self.steps, self.resets = 0, []
+        self._belief = PoseBelief()
+
+    def reset(self, prior, seed=None):
+        if self.fail_reset:
+            raise RuntimeError("no prior")
+        self.resets.append((prior, seed))
+        self.steps = 0
+        self._belief = PoseBelief()
+        return self._belief
+
+    def step(self, landmarks, odometry, dt):
+        self.steps += 1
+        if self.steps == self.fail_at:
+            raise RuntimeError("localiser diverged")
+        self._belief = PoseBelief((PoseHypothesis(0.1 * self.steps, 0.0, 0.0, np.eye(3) * 0.01),), known=True)
+        return self._belief
+
+    @property
+    def belief(self):
+        return self._belief
+
+
+def run_with(localiser, tmp_path=None, start_at=3, n=10):
+    link = DryRunLink(LIMITS)
+    start = QueueSignal()
+    wd = Watchdog(link, timeout=5.0, reply_timeout=None)
+    recorder = None if tmp_path is None else Recorder(tmp_path / "rec", video=False)
+    r = Runner(ListSource(n), BallPipeline(), forward_policy, link, wd, start, task="empty_goal", time_limit=60.0,
+               log=lambda m: None, recorder=recorder, localiser=localiser, prior="the prior", localiser_seed=5,
+               on_frame=lambda f: start.push("START") if f.index == start_at else None)
+    try:
+        res = r.run()
+    finally:
+        wd.close()
+        if recorder is not None:
+            recorder.close()
+    return res, link, wd, recorder
+
+
+def test_belief_logged_each_frame_and_reset_with_the_prior_and_seed(tmp_path):
+    loc = FakeLocaliser()
+    res, _, _, recorder = run_with(loc, tmp_path)
+    assert res.outcome == "end_of_stream" and res.frames == 10
+    assert loc.resets == [("the prior", 5), ("the prior", 5)]  # at the program's start and at START
+    frames = [r for r in read_log(recorder.log_path) if r["type"] == "frame"]
+    beliefs = [f["belief"] for f in frames]
+    assert all(b["known"] and b["hypotheses"] == 1 for b in beliefs)
+    # Waiting frames 0-3 (the reset comes with the START seen before frame 4), then a fresh count from START.
+    assert [round(b["x"], 6) for b in beliefs] == [0.1, 0.2, 0.3, 0.4, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6]
+    assert beliefs[0]["sigma_xy"] == pytest.approx(0.02 ** 0.5) and beliefs[0]["weight"] == 1.0
+
+
+@pytest.mark.parametrize("where", ["step", "reset"])
+def test_localiser_failure_stops_the_robot(where):
+    loc = FakeLocaliser(fail_at=6 if where == "step" else None, fail_reset=where == "reset")
+    res, link, wd, _ = run_with(loc)
+    assert res.outcome == "error" and wd.tripped is not None and link.sent and link.sent[-1].halt
+    assert all(s.halt for s in link.sent) if where == "reset" else any(not s.halt for s in link.sent)
+    assert ("localiser diverged" if where == "step" else "no prior") in res.reason
+
+
+def test_localiser_prior_from_the_config(tmp_path):
+    from perception.self_localiser import PosePrior, SelfLocaliser
+
+    cfg = parse_config({"localiser": {"start": [-1.0, 0.5, 0.2], "start_sigma": 0.3}}, tmp_path, check_files=False)
+    loc, prior = build_localiser(cfg, goal_hint=(3.0, 0.0))
+    assert isinstance(loc, SelfLocaliser) and prior == PosePrior.around(-1.0, 0.5, 0.3, theta=0.2, sigma_theta=0.3)
+    cfg = parse_config({"localiser": {"hint_sigma": 0.4}}, tmp_path, check_files=False)
+    assert build_localiser(cfg, goal_hint=(3.0, 0.0))[1] == PosePrior.from_goal_hint((3.0, 0.0), 0.4)
+    assert build_localiser(cfg)[1] == PosePrior.unknown()
+    cfg = parse_config({"localiser": {"enabled": False}}, tmp_path, check_files=False)
+    assert build_localiser(cfg, goal_hint=(3.0, 0.0)) == (None, None)
+
+
+def test_sim_run_replays_with_the_same_beliefs(tmp_path):
+    """Record a short --sim run (the real pipeline with field lines, the real localiser; a detector that always
+    sees a ball keeps it fast), replay the recording: the replay reproduces every frame's belief."""
+    model = constant_detector(tmp_path / "ball.onnx", ball_box(BALL_XY))
+    result, _ = cli_run(args(sim=True, task="grab_ball", detector=model, time_limit=1.0, record=tmp_path / "rec"),
+                        log=lambda m: None)
+    assert result.started
+    (run_dir,) = (tmp_path / "rec").iterdir()
+    records = read_log(run_dir / "log.jsonl")
+    assert records[0]["config"]["localiser"]["enabled"]
+    frames = [r for r in records if r["type"] == "frame"]
+    beliefs = [f["belief"] for f in frames]
+    assert all(b is not None for b in beliefs) and any(b["hypotheses"] > 0 for b in beliefs)
+    logs = []
+    again, reproduced = cli_run(args(replay=run_dir, record=tmp_path / "rec2"), log=logs.append)
+    assert reproduced, [m for m in logs if "diverges" in m]
+    (run2,) = (tmp_path / "rec2").iterdir()
+    assert [f["belief"] for f in read_log(run2 / "log.jsonl") if f["type"] == "frame"] == beliefs
