@@ -354,7 +354,7 @@ def run(args: argparse.Namespace, log=_log):
             localiser=localiser, prior=prior, localiser_seed=cfg.localiser.seed,
         )
         result = runner.run()
-        sim_success = None
+        sim_success = quality = None
         if peer is not None:
             # Let the peer see the last commands before reading its verdict.
             deadline = time.monotonic() + 0.5
@@ -362,11 +362,14 @@ def run(args: argparse.Namespace, log=_log):
                 time.sleep(0.02)
             sim_success = peer.outcome.success
             log(f"simulator: {json.dumps(peer.outcome.__dict__)}")
+            quality = peer.pose_quality(runner.beliefs) if localiser is not None else None
+            if quality is not None:
+                log(f"self-localiser vs the simulator's truth: {json.dumps(quality)}")
             if peer.error is not None:
                 log(f"simulator peer failed: {peer.error!r}")
         if recorder is not None:
             recorder.write({"type": "summary", "sim": None if peer is None else peer.outcome.__dict__,
-                            "stops_sent": wd.stops_sent})
+                            "pose_quality": quality, "stops_sent": wd.stops_sent})
         if check:
             recorder.flush()
             problem = first_divergence(read_log(recording_dir / "log.jsonl"), read_log(recorder.log_path),

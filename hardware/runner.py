@@ -473,6 +473,8 @@ class Runner:
         self._start_requested = False
         self.timer = StageTimer()
         self.commands: list[dict[str, Any]] = []
+        self.beliefs: list[tuple[int, dict[str, Any] | None]] = []
+        """(frame index, ``belief_record``) of each frame processed (with a localiser)."""
 
     # ------------------------------------------------------------------------------------------------
     def _reset_onboard(self) -> str | None:
@@ -601,6 +603,8 @@ class Runner:
                 self.timer.add(k, v)
             for k, v in getattr(out, "timings", {}).items():
                 self.timer.add(f"pipe.{k}", v)
+            if self.localiser is not None:
+                self.beliefs.append((frame.index, belief))
             self._record(frame, started, elapsed, state, self.onboard.odometry, self.onboard.dt, out, obs, belief, action,
                          sent, stages)
 

@@ -173,6 +173,9 @@ class SimPeer:
         self.pose = np.zeros(3)
         """Odometry pose integrated from the env's noisy per-step odometry (odometry frame = start pose)."""
         self.frame_index = 0
+        self.truth: dict[int, tuple[float, float, float]] = {}
+        """The true pose of each frame sent, by frame index: attack frame (x towards the target goal), as the
+        robot's self-localiser estimates it."""
         self.error: BaseException | None = None
         self._halts = 0
 
@@ -186,6 +189,24 @@ class SimPeer:
         self._sender = _FrameSender()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+
+    def pose_quality(self, beliefs: list[tuple[int, dict | None]]) -> dict:
+        """The belief's error against ``truth`` over the frames where it is known: ``beliefs`` are (frame
+        index, ``hardware.runner.belief_record``) pairs; returns ``frames`` (known ones compared) and
+        ``pose_error_m`` / ``heading_error_deg`` as {"median", "p90"} (None without a known frame)."""
+        dist, head = [], []
+        for index, rec in beliefs:
+            truth = self.truth.get(index)
+            if truth is None or rec is None or not rec["known"] or rec["x"] is None:
+                continue
+            dist.append(math.hypot(rec["x"] - truth[0], rec["y"] - truth[1]))
+            d = rec["theta"] - truth[2]
+            head.append(abs(math.degrees(math.atan2(math.sin(d), math.cos(d)))))
+
+        def stats(v):
+            return None if not v else {"median": float(np.median(v)), "p90": float(np.percentile(v, 90))}
+
+        return {"frames": len(dist), "pose_error_m": stats(dist), "heading_error_deg": stats(head)}
 
     @property
     def link_port(self) -> int:
@@ -284,8 +305,13 @@ class SimPeer:
     def _send_frame(self) -> None:
         if not self._sender.connected:
             return
-        frame, _ = self.renderer.render(self.env.scene())
+        scene = self.env.scene()
+        frame, _ = self.renderer.render(scene)
         self._sender.post(encode_sim_frame(frame, self.clock, self.frame_index))
+        x, y, th = (float(v) for v in scene.ego)
+        if scene.target_side < 0:
+            x, y, th = -x, -y, math.atan2(-math.sin(th), -math.cos(th))
+        self.truth[self.frame_index] = (x, y, th)
         self.frame_index += 1
 
     def _referee_say(self, word: str) -> None:

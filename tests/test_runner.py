@@ -581,3 +581,18 @@ def test_sim_run_replays_with_the_same_beliefs(tmp_path):
     assert reproduced, [m for m in logs if "diverges" in m]
     (run2,) = (tmp_path / "rec2").iterdir()
     assert [f["belief"] for f in read_log(run2 / "log.jsonl") if f["type"] == "frame"] == beliefs
+    quality = records[-1]["pose_quality"]
+    assert records[-1]["type"] == "summary" and 0 <= quality["frames"] <= len(frames)
+
+
+def test_sim_peer_pose_quality_against_its_truth():
+    from hardware.sim_peer import SimPeer
+
+    with SimPeer("grab_ball", seed=3) as peer:
+        peer.truth = {0: (1.0, 0.0, 0.0), 1: (1.0, 0.0, 0.0), 2: (0.0, 0.0, 3.0)}
+        rec = {"known": True, "hypotheses": 1, "x": 1.3, "y": 0.4, "theta": 0.1, "sigma_xy": 0.1,
+               "sigma_theta": 0.1, "weight": 1.0}
+        q = peer.pose_quality([(0, rec), (1, {**rec, "known": False}), (2, None), (7, rec)])
+    assert q["frames"] == 1 and q["pose_error_m"]["median"] == pytest.approx(0.5)
+    assert q["heading_error_deg"]["p90"] == pytest.approx(5.729578, rel=1e-5)
+    assert peer.pose_quality([]) == {"frames": 0, "pose_error_m": None, "heading_error_deg": None}
