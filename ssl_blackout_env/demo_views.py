@@ -49,8 +49,12 @@ def _attr(obs_type, name: str):
 
 
 def localisation_of(obs_type) -> tuple:
-    """(belief, localiser, landmarks) of an observation mode; None for each it does not have."""
-    return _attr(obs_type, "belief"), _attr(obs_type, "localiser"), _attr(obs_type, "landmarks")
+    """(belief, localiser, landmarks) of an observation mode; None for each it does not have (the belief
+    also where it is the empty one of a mode without a localiser; the ``truth`` oracle's is kept)."""
+    belief, localiser = _attr(obs_type, "belief"), _attr(obs_type, "localiser")
+    if localiser is None and belief is not None and not belief.hypotheses:
+        belief = None
+    return belief, localiser, _attr(obs_type, "landmarks")
 
 
 def _particles(localiser):
