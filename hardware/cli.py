@@ -155,6 +155,8 @@ def _config_from_recording(directory: Path):
     }
     if "localiser" in summary:  # recorded by versions that run the self-localiser
         data["localiser"] = {k: v for k, v in summary["localiser"].items() if v is not None}
+    else:  # recorded without one: replayed without one
+        data["localiser"] = {"enabled": False}
     if "field" in summary:  # recorded by versions that know the field
         rec = summary["field"]
         name = str(rec.get("name", "division_b")).removesuffix("_custom")
@@ -375,7 +377,8 @@ def run(args: argparse.Namespace, log=_log):
             problem = first_divergence(read_log(recording_dir / "log.jsonl"), read_log(recorder.log_path),
                                        complete=args.max_frames is None)
             if problem is None:
-                log(f"replay reproduces {recording_dir}: {result.frames} frames, observations and actions identical")
+                beliefs = ", the localiser's beliefs too" if localiser is not None else ""
+                log(f"replay reproduces {recording_dir}: {result.frames} frames, observations and actions identical{beliefs}")
             else:
                 log(f"replay diverges from the recording {recording_dir} at {problem}")
             return result, problem is None

@@ -382,6 +382,31 @@ class TrialResult:
         return self.outcome == "success"
 
 
+class _TimedLocaliser:
+    """A localiser that keeps the duration of its latest ``step`` (ms) in ``last_ms``."""
+
+    def __init__(self, inner: Any) -> None:
+        self.inner = inner
+        self.last_ms = 0.0
+
+    def reset(self, prior: Any, seed: int | None = None) -> Any:
+        return self.inner.reset(prior, seed=seed)
+
+    def step(self, landmarks: Any, odometry: OdometryDelta, dt: float) -> Any:
+        t = time.perf_counter()
+        belief = self.inner.step(landmarks, odometry, dt)
+        self.last_ms = (time.perf_counter() - t) * 1e3
+        return belief
+
+    @property
+    def belief(self) -> Any:
+        return self.inner.belief
+
+    @property
+    def particles(self) -> Any:
+        return self.inner.particles
+
+
 def _belief_text(rec: dict[str, Any] | None) -> str:
     if rec is None:
         return ""
@@ -452,8 +477,9 @@ class Runner:
         self.source, self.pipeline, self.policy, self.link = source, pipeline, policy, link
         if localiser is not None and prior is None:
             raise ValueError("a localiser needs a prior (perception.self_localiser.PosePrior)")
-        self.localiser, self.prior, self.localiser_seed = localiser, prior, int(localiser_seed)
-        self.onboard = OnboardStep(pipeline) if localiser is None else OnboardStep(pipeline, localiser=localiser)
+        self.localiser = None if localiser is None else _TimedLocaliser(localiser)
+        self.prior, self.localiser_seed = prior, int(localiser_seed)
+        self.onboard = OnboardStep(pipeline, localiser=self.localiser)
         self.watchdog, self.start = watchdog, start
         self.task = task
         self.time_limit = float(time_limit)
@@ -481,10 +507,7 @@ class Runner:
         """Reset the onboard step (tracker, localiser); on an exception the watchdog stops the robot and the
         reason is returned."""
         try:
-            if self.localiser is None:
-                self.onboard.reset(goal_hint=self.goal_hint)
-            else:
-                self.onboard.reset(goal_hint=self.goal_hint, prior=self.prior, seed=self.localiser_seed)
+            self.onboard.reset(goal_hint=self.goal_hint, prior=self.prior, seed=self.localiser_seed)
         except Exception as exc:  # as in the loop: never leave the robot moving
             reason = f"{type(exc).__name__} resetting the onboard step: {exc}"
             self.watchdog.trip(reason)
@@ -599,6 +622,8 @@ class Runner:
             running_frames += int(started)
             stages = {"capture": t_capture, "pipeline": (t2 - t1) * 1e3, "policy": (t3 - t2) * 1e3,
                       "send": (t4 - t3) * 1e3, "loop": (t4 - t0) * 1e3}
+            if self.localiser is not None:
+                stages["localiser"] = self.localiser.last_ms  # a part of "pipeline"
             for k, v in stages.items():
                 self.timer.add(k, v)
             for k, v in getattr(out, "timings", {}).items():
