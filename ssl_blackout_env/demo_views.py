@@ -54,7 +54,10 @@ def localisation_of(obs_type) -> tuple:
     belief, localiser = _attr(obs_type, "belief"), _attr(obs_type, "localiser")
     if localiser is None and belief is not None and not belief.hypotheses:
         belief = None
-    return belief, localiser, _attr(obs_type, "landmarks")
+    landmarks = _attr(obs_type, "landmarks")
+    if landmarks is None:  # the perception pipeline's output has them too
+        landmarks = getattr(getattr(obs_type, "last_output", None), "landmarks", None)
+    return belief, localiser, landmarks
 
 
 def _particles(localiser):

@@ -181,3 +181,17 @@ def test_demo_view_both_in_perception_mode(tmp_path):
     (s,) = demo("grab_ball", str(tmp_path), fmt="png", max_steps=2, view="both", obs_mode="perception",
                 detector="ground_truth")
     assert (tmp_path / "grab_ball.png").stat().st_size > 0 and s["steps"] == 2
+
+
+def test_perception_mode_line_points_reach_both_views():
+    env = gym.make("SSLBlackout/ScoreEmptyGoal-v0", obs_mode="perception", obs_options={"model": "ground_truth"})
+    try:
+        env.reset(seed=0)
+        env.step(np.zeros(5, np.float32))
+        u = env.unwrapped
+        landmarks = localisation_of(u.observation_type)[2]
+        assert landmarks is not None and len(landmarks.lines) > 10  # seed 0 looks at field lines
+        onboard = DemoViews(env, "onboard").onboard_view()
+        assert np.all(onboard == np.array(LINE_POINT_COLOR, np.uint8), axis=2).sum() > 10
+    finally:
+        env.close()
