@@ -122,7 +122,10 @@ def test_a_worker_node_killed_mid_benchmark(monkeypatch):
     trial is counted once, with the serial run's result."""
     from ray.cluster_utils import Cluster
 
-    config = BenchmarkConfig(tasks=("grab_ball",), episodes=24, workers=1)
+    # Enough trials that the worker node, slow to start its worker process on a loaded machine, still
+    # delivers one while trials are left (with 24, the head node ran 23 before the worker's first result).
+    n = 72
+    config = BenchmarkConfig(tasks=("grab_ball",), episodes=n, workers=1)
     serial = run_benchmark(config, progress=False)
 
     cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 1, "include_dashboard": False})
@@ -150,9 +153,9 @@ def test_a_worker_node_killed_mid_benchmark(monkeypatch):
     finally:
         ray.shutdown()
         cluster.shutdown()
-    assert killed_at and killed_at[0] < 24 and not worker.any_processes_alive()
+    assert killed_at and killed_at[0] < n and not worker.any_processes_alive()
     print("trials per node before the kill / in all:", killed_at, [nodes.count(n) for n in set(nodes)])
-    assert len(nodes) == 24
-    assert report["results"]["scripted"]["grab_ball"]["seeds"] == list(range(24))
-    assert report["results"]["scripted"]["grab_ball"]["episodes"] == 24
+    assert len(nodes) == n
+    assert report["results"]["scripted"]["grab_ball"]["seeds"] == list(range(n))
+    assert report["results"]["scripted"]["grab_ball"]["episodes"] == n
     assert report["trials"] == serial["trials"]
