@@ -21,25 +21,33 @@ Method (argued with measurements in docs/self_localisation.md):
      weight.
    Low-variance (systematic) resampling when the effective sample size drops below ``resample_ess`` of
    the particle count. **Augmented MCL** (Thrun et al., Probabilistic Robotics 8.3.5): a short and a long
-   average of the per-observation likelihood; when the short one falls below the long one (a kidnapped
-   robot, a wrong lock) a share of the resampled particles is drawn afresh -- half uniformly inside the
-   walls, half from the poses that the frame's two-post goals give directly (every goal of the field, every
-   reading). While the particles are spread (``known`` false) the filter runs ``n_particles_global``
-   particles on at most ``max_line_points_global`` points, otherwise ``n_particles`` on
-   ``max_line_points``.
+   average of the per-observation likelihood; when the short one falls below ``inject_ratio`` of the long
+   one (a kidnapped robot, a wrong lock) a share of the resampled particles is drawn afresh -- half uniformly
+   inside the walls, half from the poses that the frame's two-post goals give (every goal of the field,
+   every reading, each refined by Gauss-Newton on the whole frame). Goal poses are also drawn
+   (``goal_inject``) while the pose is not known and whenever the pose tracker finds a two-post goal
+   inconsistent, and ``track_inject`` of the particles are drawn around the tracker's estimate while the
+   pose is known. While the particles are spread the filter runs ``n_particles_global`` particles on at
+   most ``max_line_points_global`` points with a smoother likelihood (``line_sigma_global``,
+   ``line_effective_points_global``); once the heaviest cluster has been tight for ``settle_frames`` frames,
+   ``n_particles`` on ``max_line_points``, every ``particle_every``-th frame (odometry summed in between).
 2. **Hypotheses** by clustering: the heaviest cell of a coarse (x, y, heading) grid seeds a cluster, the
    particles within ``cluster_radius`` and ``cluster_heading`` of its mean join it; repeated up to
    ``max_hypotheses``. Each has the weighted mean, covariance and its share of the weight.
-3. **Refinement** (``refine``): an iterated extended Kalman filter on one pose, attached to the hypothesis
-   it agrees with: predicted by the odometry, updated by Gauss-Newton steps of the line points against the
-   exact field lines (point-to-line distances, each point's covariance, a robust weight) and the goal posts.
-   It replaces that hypothesis's mean and covariance, giving centimetre precision that the particles' spread
-   cannot. It restarts from the best hypothesis when no hypothesis agrees with it.
+3. **Refinement** (``refine``): an iterated extended Kalman filter on one pose, attached to the cluster it
+   agrees with: predicted by the odometry every frame, updated by Gauss-Newton steps of the line points
+   (point-to-line residuals from the grid's nearest line, each point's covariance, Huber weights) and the
+   goal posts, jointly with the frame's camera pitch error (``pitch_sigma``: it moves all floor points of a
+   frame along their lines of sight together). It replaces that cluster's mean and covariance, giving
+   centimetre precision that the particles' spread cannot. It restarts from the best cluster when no
+   cluster holding ``refine_min_share`` agrees with it.
 
 ``known``: the best hypothesis holds at least ``known_weight`` of the particles' weight and its position and
 heading standard deviations are below ``known_position_sigma`` and ``known_heading_sigma``. On a field that
 looks the same from both halves (Division B) lines and goals cannot tell the halves apart: the two mirrored
-hypotheses keep about half each until the prior (``PosePrior.from_goal_hint``, the start's half) decides.
+hypotheses keep about half each until the prior (``PosePrior.from_goal_hint``, the start's half) decides:
+each particle carries the log-odds of its pose against its mirror image, set by the prior (for particles
+drawn afresh: by the last known pose, broadened to ``anchor_sigma``) and never changed by a measurement.
 
 Deterministic given ``reset``'s seed (its own ``np.random.Generator``).
 """
@@ -149,6 +157,11 @@ class LocaliserConfig:
     goal_inject: float = 0.05
     """Share of the particles drawn afresh from the poses a two-post goal gives, whenever one is seen (a wrong
     lock a goal-width off, say, has no particle near the true pose otherwise)."""
+    quality_floor: float = 0.0
+    """The long average of the per-observation likelihood counts as at least this much (of at most 1; 0: off).
+    A filter that locked onto a wrong pose at the start has a low long average too and never draws fresh
+    particles; a floor of 0.45 cured that in the half field's defended_goal but let mirror-image poses win on
+    Division B (docs/self_localisation.md), so it is off."""
     inject_ratio: float = 0.85
     """Particles are drawn afresh only while the short average is below this share of the long one (the
     share ``1 - short / (inject_ratio * long)``, at most ``inject_max``): what the camera sees changes the
@@ -169,7 +182,7 @@ class LocaliserConfig:
     known_weight: float = 0.7
     known_position_sigma: float = 0.25
     known_heading_sigma: float = 0.25
-    pull_clusters: int = 3
+    pull_clusters: int = 0
     """While the pose is not known, the heaviest this many clusters are moved onto their best fit to the
     frame each step (0: never)."""
     particle_every: int = 5
@@ -181,6 +194,12 @@ class LocaliserConfig:
     refine_iterations: int = 2
     refine_sigma_floor: float = 0.01
     """Floor on a line point's std (m) in the refinement."""
+    track_inject: float = 0.1
+    """While the pose is known, this share of the particles is drawn from the pose tracker's estimate at every
+    particle-filter step, so that the particles follow the tracker where the lines leave a direction open
+    (one line in view) instead of drifting off it."""
+    refine_min_share: float = 0.3
+    """The tracker stays attached only to a cluster holding at least this share of the weight."""
     refine_gate: float = 0.4
     """The pose tracker agrees with a hypothesis whose mean is this close (m; heading: ``cluster_heading``)."""
     camera_height: float = 0.17
@@ -205,7 +224,7 @@ class LocaliserConfig:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise ValueError(f"LocaliserConfig.{f.name} must be a finite number >= 0, got {v!r}")
         for name in ("line_outlier", "goal_outlier", "outside_weight", "resample_ess", "alpha_slow",
-                     "alpha_fast", "inject_max", "inject_ratio", "goal_inject", "min_hypothesis_weight", "known_weight"):
+                     "alpha_fast", "inject_max", "inject_ratio", "quality_floor", "goal_inject", "track_inject", "refine_min_share", "min_hypothesis_weight", "known_weight"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"LocaliserConfig.{name} must be in [0, 1], got {getattr(self, name)!r}")
         for name in ("camera_height", "line_sigma_floor", "line_sigma_global", "goal_sigma_floor", "grid_cell", "cluster_radius", "cluster_heading",
@@ -524,7 +543,7 @@ class SelfLocaliser:
             else:
                 self._w_slow += c.alpha_slow * (quality - self._w_slow)
                 self._w_fast += c.alpha_fast * (quality - self._w_fast)
-            ratio = self._w_fast / max(self._w_slow, 1e-12)
+            ratio = self._w_fast / max(self._w_slow, c.quality_floor, 1e-12)
             inject = min(c.inject_max, max(0.0, 1.0 - ratio / c.inject_ratio))
         self._w = w
         target = c.n_particles if tracking and inject == 0.0 else c.n_particles_global
@@ -532,8 +551,9 @@ class SelfLocaliser:
         two_posts = any(len(which) == 2 for r in readings for which, _, _ in r)
         goal_share = c.goal_inject if two_posts and (self._goal_rejected or not tracking) else 0.0
         self._goal_rejected = False
-        if ess < c.resample_ess * len(w) or inject > 0.01 or goal_share > 0 or target != len(w):
-            self._resample(target, inject, goal_share, (pts, cov, readings))
+        track_share = c.track_inject if tracking and self._track is not None else 0.0
+        if ess < c.resample_ess * len(w) or inject > 0.01 or goal_share > 0 or track_share > 0 or target != len(w):
+            self._resample(target, inject, goal_share, (pts, cov, readings), track_share)
         self._belief = self._make_belief((pts, cov, readings))
         return self._belief
 
@@ -772,23 +792,35 @@ class SelfLocaliser:
             flipped += w * np.exp(-((mirror[:, 0] - a[0]) ** 2 + (mirror[:, 1] - a[1]) ** 2) / s2)
         return np.clip(np.log(direct + 1e-300) - np.log(flipped + 1e-300), -30.0, 30.0)
 
-    def _resample(self, target: int, inject: float, goal_share: float, frame) -> None:
-        n_new = int(round(inject * target))
-        n_goal = max(int(round(goal_share * target)), n_new // 2)
-        n_keep = target - n_new - n_goal + n_new // 2
+    def _resample(self, target: int, inject: float, goal_share: float, frame, track_share: float = 0.0) -> None:
+        """Low-variance resampling to ``target`` particles, of which ``inject`` are drawn afresh (half uniformly,
+        half from the goals' poses), ``goal_share`` from the goals' poses and ``track_share`` around the pose
+        tracker's estimate."""
+        n_uniform = int(round(inject * target)) - int(round(inject * target)) // 2
+        n_goal = max(int(round(goal_share * target)), int(round(inject * target)) // 2)
+        n_track = int(round(track_share * target)) if self._track is not None else 0
+        n_keep = max(1, target - n_uniform - n_goal - n_track)
         w = self._w
         cum = np.cumsum(w)
         cum[-1] = 1.0
-        u = (self._rng.random() + np.arange(n_keep)) / max(n_keep, 1)
+        u = (self._rng.random() + np.arange(n_keep)) / n_keep
         pick = np.searchsorted(cum, u)
-        kept, lam = self._p[pick], self._lam[pick]
-        if n_new or n_goal:
-            from_goals = self._goal_poses(frame, n_goal)
-            fresh = np.concatenate([from_goals, self._uniform(target - n_keep - len(from_goals))])
-            kept = np.concatenate([kept, fresh])
-            lam = np.concatenate([lam, self._anchor_odds(fresh)])
-        self._p = kept
-        self._lam = lam
+        parts, odds = [self._p[pick]], [self._lam[pick]]
+        fresh = [self._goal_poses(frame, n_goal) if n_goal else np.zeros((0, 3))]
+        if n_track:
+            mu, P = self._track
+            near = mu + self._rng.standard_normal((n_track, 3)) @ np.linalg.cholesky(P + np.eye(3) * 1e-8).T
+            near[:, 2] = _wrap(near[:, 2])
+            fresh.append(near)
+        n_rest = target - n_keep - sum(len(f) for f in fresh)
+        if n_rest > 0:
+            fresh.append(self._uniform(n_rest))
+        fresh = np.concatenate(fresh)
+        if len(fresh):
+            parts.append(fresh)
+            odds.append(self._anchor_odds(fresh))
+        self._p = np.concatenate(parts)[:target]
+        self._lam = np.concatenate(odds)[:target]
         self._w = np.full(target, 1.0 / target)
 
     # ---- hypotheses ------------------------------------------------------------------------------------
@@ -927,7 +959,9 @@ class SelfLocaliser:
         for k in range(min(c.pull_clusters, len(clusters))):
             share, mean, ccov, on_mean = clusters[k]
             member, flip = self._members_of[k]
-            best, _ = self._update(mean, ccov + grow, pts, cov, readings)
+            # Without the pitch nuisance: with a loose prior it would trade off against the distance to the
+            # lines ahead and let the cluster wander.
+            best, _ = self._update(mean, ccov + grow, pts, cov, readings, pitch=False)
             d = _wrap(best[2] - mean[2])
             if abs(d) > 0.3 or math.hypot(best[0] - mean[0], best[1] - mean[1]) > 0.5:
                 continue
@@ -960,6 +994,8 @@ class SelfLocaliser:
         if self._track is not None:
             mu = self._track[0]
             for i, cl in enumerate(clusters):
+                if cl[0] < c.refine_min_share:
+                    continue
                 if agrees(cl[1], mu):
                     match = i
                     break
@@ -985,7 +1021,7 @@ class SelfLocaliser:
         clusters[match][1], clusters[match][2] = mu, P
 
     def _update(self, mu0: np.ndarray, P0: np.ndarray, pts: np.ndarray, cov: np.ndarray,
-                readings: list) -> tuple[np.ndarray, np.ndarray]:
+                readings: list, pitch: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """Gauss-Newton iterations of the pose prior (mu0, P0) with the frame's line points (point-to-line
         residuals from the grid's nearest line, Huber weights) and goal posts (the best association within a
         chi-square gate), jointly with the frame's camera pitch error (``pitch_sigma``: it moves every floor
@@ -995,7 +1031,7 @@ class SelfLocaliser:
         m = self._model
         info0 = np.zeros((4, 4))
         info0[:3, :3] = _inv3(P0)
-        use_pitch = c.pitch_sigma > 0
+        use_pitch = pitch and c.pitch_sigma > 0
         info0[3, 3] = 1.0 / c.pitch_sigma ** 2 if use_pitch else 1.0
         mu = np.append(mu0, 0.0)
         scale = min(1.0, c.line_effective_points / len(pts)) if len(pts) else 1.0
