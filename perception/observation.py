@@ -38,18 +38,21 @@ Pose (the self-localiser's belief, ``perception.pose_belief.PoseBelief``: its mo
   heading_sigma      heading std (rad), clipped to pi
   known              1 if the localiser says the pose can be acted on, else 0
   No hypothesis reads 0, 0, 1, 0, MAX_SIGMA, pi, 0; hypotheses but not known: the best one's values,
-  known 0. ``decode_pose(obs)`` reads the group back (``PoseView``).
+  known 0.
+
+``decode(obs)`` reads a vector back for policies, as plain Python values: per-slot ``SlotView``, the
+``Proprioception`` and the pose group's ``PoseView`` (``decode_pose(obs)``: that alone).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Mapping
+from typing import Mapping, NamedTuple
 
 import numpy as np
 
-from perception.percept import Percept
+from perception.percept import Percept, Polar
 from perception.pose_belief import PoseBelief
 
 SLOTS: tuple[str, ...] = ("ball", "goal_centre", "goal_post_left", "goal_post_right", "robot")
@@ -268,8 +271,7 @@ def encode(percepts: Mapping[str, Percept | None], proprio: Proprioception,
     return obs
 
 
-@dataclass(frozen=True)
-class SlotView:
+class _SlotFields(NamedTuple):
     visible: bool
     known: bool
     x: float
@@ -277,35 +279,14 @@ class SlotView:
     age: float
     sigma: float
 
-    @property
-    def distance(self) -> float:
-        return float(np.hypot(self.x, self.y))
 
-    @property
-    def bearing(self) -> float:
-        return float(np.arctan2(self.y, self.x))
+class SlotView(_SlotFields, Polar):
+    """One slot read back (``SLOT_FIELDS``; robot frame, m, s), as plain Python values."""
+
+    __slots__ = ()
 
 
-def decode(obs: np.ndarray) -> tuple[dict[str, SlotView], Proprioception]:
-    """Inverse of ``encode`` for policies: per-slot views and the proprioception."""
-    obs = np.asarray(obs, dtype=np.float64)
-    if obs.shape != (OBS_SIZE,):
-        raise ValueError(f"observation must have shape ({OBS_SIZE},), got {obs.shape}")
-    if not np.all(np.isfinite(obs)):
-        raise ValueError("observation contains non-finite values")
-    n = len(SLOT_FIELDS)
-    slots = {}
-    for i, slot in enumerate(SLOTS):
-        v = obs[i * n : (i + 1) * n]
-        slots[slot] = SlotView(bool(v[0] > 0.5), bool(v[1] > 0.5), float(v[2]), float(v[3]), float(v[4]), float(v[5]))
-    p = obs[len(SLOTS) * n :]
-    t = obs[_TASK_BASE:]
-    target = (float(t[1]), float(t[2])) if t[0] > 0.5 else None
-    return slots, Proprioception(float(p[0]), float(p[1]), float(p[2]), bool(p[3] > 0.5), float(p[4]), target)
-
-
-@dataclass(frozen=True)
-class PoseView:
+class PoseView(NamedTuple):
     """The pose group read back: position (m) and heading (rad, from cos/sin) in the attack frame, their
     stds and ``known``."""
 
@@ -317,13 +298,34 @@ class PoseView:
     known: bool
 
 
-def decode_pose(obs: np.ndarray) -> PoseView:
-    """The pose group of a current-layout observation (see the module docstring)."""
-    obs = np.asarray(obs, dtype=np.float64)
+_N = len(SLOT_FIELDS)
+_SLOT_BASES = tuple((slot, i * _N) for i, slot in enumerate(SLOTS))
+_PROPRIO_BASE = len(SLOTS) * _N
+
+
+def decode(obs) -> tuple[dict[str, SlotView], Proprioception, PoseView]:
+    """Inverse of ``encode`` for policies: (per-slot views, the proprioception, the pose group) of a
+    current-layout observation (a float array or a sequence of numbers). ``ValueError`` for a wrong shape
+    or a non-finite element.
+
+    Plain Python floats throughout: policies call this every step, and numpy calls on single numbers cost
+    microseconds each (the scripted policies' whole step is tens of microseconds)."""
+    if not (isinstance(obs, np.ndarray) and obs.dtype.kind == "f"):
+        obs = np.asarray(obs, dtype=np.float64)
     if obs.shape != (OBS_SIZE,):
         raise ValueError(f"observation must have shape ({OBS_SIZE},), got {obs.shape}")
-    v = obs[_POSE_BASE:]
-    if not np.all(np.isfinite(v)):
-        raise ValueError("observation's pose group contains non-finite values")
-    return PoseView(float(v[0]), float(v[1]), math.atan2(float(v[3]), float(v[2])), float(v[4]), float(v[5]),
-                    bool(v[6] > 0.5))
+    v = obs.tolist()
+    if not math.isfinite(sum(v)) and not all(map(math.isfinite, v)):  # the sum is the cheap test
+        raise ValueError("observation contains non-finite values")
+    slots = {slot: SlotView(v[b] > 0.5, v[b + 1] > 0.5, v[b + 2], v[b + 3], v[b + 4], v[b + 5])
+             for slot, b in _SLOT_BASES}
+    p, t, q = _PROPRIO_BASE, _TASK_BASE, _POSE_BASE
+    proprio = Proprioception(v[p], v[p + 1], v[p + 2], v[p + 3] > 0.5, v[p + 4],
+                             (v[t + 1], v[t + 2]) if v[t] > 0.5 else None)
+    pose = PoseView(v[q], v[q + 1], math.atan2(v[q + 3], v[q + 2]), v[q + 4], v[q + 5], v[q + 6] > 0.5)
+    return slots, proprio, pose
+
+
+def decode_pose(obs) -> PoseView:
+    """The pose group of a current-layout observation (``decode``'s third part)."""
+    return decode(obs)[2]

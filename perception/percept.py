@@ -18,8 +18,25 @@ class ObjectClass(IntEnum):
     GOAL = 2
 
 
+class Polar:
+    """``distance`` and ``bearing`` of anything with ``x`` and ``y`` in the robot frame (m)."""
+
+    __slots__ = ()
+    x: float
+    y: float
+
+    @property
+    def distance(self) -> float:
+        return math.hypot(self.x, self.y)
+
+    @property
+    def bearing(self) -> float:
+        """Angle from the robot's forward axis, radians, positive to the left."""
+        return math.atan2(self.y, self.x)
+
+
 @dataclass(frozen=True)
-class Percept:
+class Percept(Polar):
     """An object relative to the robot: x forward, y left (metres), with a 2x2 position covariance.
 
     ``visible`` is True when the object was measured in the current frame; otherwise the position is an
@@ -44,15 +61,6 @@ class Percept:
     @property
     def xy(self) -> np.ndarray:
         return np.array([self.x, self.y])
-
-    @property
-    def distance(self) -> float:
-        return math.hypot(self.x, self.y)
-
-    @property
-    def bearing(self) -> float:
-        """Angle from the robot's forward axis, radians, positive to the left."""
-        return math.atan2(self.y, self.x)
 
     @property
     def sigma(self) -> float:

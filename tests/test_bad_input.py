@@ -261,7 +261,7 @@ def test_encoder_gives_a_bounded_vector_that_decodes_or_refuses(percepts, propri
     low, high = ob.bounds()
     assert obs.dtype == np.float32 and obs.shape == (ob.OBS_SIZE,)
     assert np.all(obs >= low) and np.all(obs <= high), obs
-    slots, p = ob.decode(obs)
+    slots, p, _ = ob.decode(obs)
     for slot in ob.SLOTS:
         view, percept = slots[slot], percepts.get(slot)
         assert view.known == (percept is not None)

@@ -1,5 +1,5 @@
 """The scripted policy's estimator, driven directly: clock, dead reckoning, ball memory, the pose from the
-observation's belief, and the fast observation reader against ``decode``."""
+observation's belief."""
 
 from __future__ import annotations
 
@@ -9,11 +9,9 @@ import numpy as np
 import pytest
 
 from perception.field import CHALLENGE_2021, ROBOT
-from perception.observation import OBS_SIZE, PoseView, Proprioception, decode, decode_pose, encode
+from perception.observation import PoseView, Proprioception, decode, encode
 from perception.percept import Percept
-from perception.pose_belief import PoseBelief, PoseHypothesis
 from policies.scripted.estimator import NO_BALL, Estimator
-from policies.scripted.reading import read
 from policies.scripted.geometry import Pose2D
 from policies.scripted.params import EstimatorParams
 
@@ -31,7 +29,7 @@ def _slots(time_left: float, vx: float = 0.0, vy: float = 0.0, omega: float = 0.
     for name, v in seen.items():
         percepts[name] = Percept(v[0], v[1], cov=np.eye(2) * 1e-4, visible=v[2] if len(v) > 2 else True,
                                  age=v[3] if len(v) > 3 else 0.0)
-    return decode(encode(percepts, Proprioception(vx=vx, vy=vy, omega=omega, time_left=time_left)))
+    return decode(encode(percepts, Proprioception(vx=vx, vy=vy, omega=omega, time_left=time_left)))[:2]
 
 
 def _feed(est: Estimator, steps: int, t0: float = 60.0, take_remembered_ball: bool = False, **kw):
@@ -136,25 +134,3 @@ def test_a_ball_outside_the_walls_by_the_pose_is_rejected():
     slots, proprio = _slots(60.0 - 4 * DT, ball=(0.4, 0.0))
     est.update(slots, proprio, pose, False)
     assert slots["ball"].visible
-
-
-def test_read_agrees_with_decode_and_decode_pose():
-    rng = np.random.default_rng(3)
-    percepts = {name: Percept(float(rng.uniform(-5, 5)), float(rng.uniform(-5, 5)), cov=np.eye(2) * 0.01,
-                              visible=bool(k % 2), age=float(k)) for k, name in enumerate(("ball", "goal_centre", "robot"))}
-    belief = PoseBelief((PoseHypothesis(1.5, -0.5, 2.0, np.diag([0.01, 0.02, 0.003])),), known=True)
-    for target, b in (((1.0, -2.0), belief), (None, None)):
-        obs = encode(percepts, Proprioception(0.3, -0.2, 1.1, True, 42.0, target), b)
-        slots, proprio, pose = read(obs)
-        ref_slots, ref_proprio = decode(obs)
-        assert proprio == ref_proprio and pose == decode_pose(obs)
-        for name, ref in ref_slots.items():
-            got = slots[name]
-            assert tuple(got) == (ref.visible, ref.known, ref.x, ref.y, ref.age, ref.sigma)
-            assert got.distance == pytest.approx(ref.distance) and got.bearing == pytest.approx(ref.bearing)
-    with pytest.raises(ValueError, match="shape"):
-        read(np.zeros(OBS_SIZE - 1, np.float32))
-    bad = obs.copy()
-    bad[3] = np.nan
-    with pytest.raises(ValueError, match="non-finite"):
-        read(bad)

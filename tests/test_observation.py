@@ -35,7 +35,7 @@ def test_encode_decode_round_trip_and_bounds():
     proprio = ob.Proprioception(0.5, -0.1, 1.0, True, 42.0)
     obs = ob.encode(percepts, proprio)
     assert obs.dtype == np.float32 and obs.shape == (ob.OBS_SIZE,)
-    slots, p = ob.decode(obs)
+    slots, p, _ = ob.decode(obs)
     assert slots["ball"].visible and slots["ball"].known
     assert math.isclose(slots["ball"].x, 1.2, rel_tol=1e-6) and math.isclose(slots["ball"].sigma, 0.1, rel_tol=1e-5)
     assert not slots["goal_centre"].visible and slots["goal_centre"].known and slots["goal_centre"].age == 2.5
@@ -157,3 +157,36 @@ def test_memory_carries_unseen_objects_and_grows_uncertainty():
     assert "goal_centre" not in out
     mem.reset()
     assert mem.update({}, OdometryDelta(), 0.1) == {}
+
+
+def test_decode_gives_the_elements_as_plain_python_values():
+    """``decode`` reads every element exactly (the float32 value as a Python float, flags as bools), from an
+    array or a list, and the pose group's heading from cos/sin."""
+    rng = np.random.default_rng(3)
+    percepts = {name: Percept(float(rng.uniform(-5, 5)), float(rng.uniform(-5, 5)), cov=np.eye(2) * 0.01,
+                              visible=bool(k % 2), age=float(k)) for k, name in enumerate(("ball", "goal_centre", "robot"))}
+    for target, belief in (((1.0, -2.0), _belief(1.5, -0.5, 2.0)), (None, None)):
+        obs = ob.encode(percepts, ob.Proprioception(0.3, -0.2, 1.1, True, 42.0, target), belief)
+        slots, proprio, pose = ob.decode(obs)
+        assert ob.decode(obs.tolist()) == ob.decode(obs.astype(np.float64)) == (slots, proprio, pose)
+        assert ob.decode_pose(obs) == pose
+        for slot, view in slots.items():
+            i = ob.index(slot, "visible")
+            assert tuple(view) == (bool(obs[i] > 0.5), bool(obs[i + 1] > 0.5), *(float(obs[i + k]) for k in range(2, 6)))
+            assert all(type(f) is bool for f in view[:2]) and all(type(f) is float for f in view[2:])
+            assert view.distance == math.hypot(view.x, view.y) and view.bearing == math.atan2(view.y, view.x)
+        p = ob.index("proprio", "odom_vx")
+        assert proprio == ob.Proprioception(*(float(obs[p + k]) for k in range(3)), True, 42.0,
+                                            None if target is None else (1.0, -2.0))
+        q = ob.index("pose", "x")
+        assert pose == (float(obs[q]), float(obs[q + 1]), math.atan2(float(obs[q + 3]), float(obs[q + 2])),
+                        float(obs[q + 4]), float(obs[q + 5]), belief is not None)
+        assert type(pose.known) is bool
+    for k in (3, ob.OBS_SIZE - 1):
+        for value in (np.nan, np.inf):
+            bad = obs.copy()
+            bad[k] = value
+            with pytest.raises(ValueError, match="non-finite"):
+                ob.decode(bad)
+    with pytest.raises(ValueError, match="shape"):
+        ob.decode(obs[:-1])

@@ -83,8 +83,8 @@ def _agreement(obs_options: dict, seeds, steps: int) -> tuple[int, list[str]]:
             a = np.array([rng.uniform(-0.3, 0.6), rng.uniform(-0.3, 0.3), rng.uniform(-0.4, 0.4), 0, 0], np.float32)
             o_s, _, ended, _, _ = state.step(a)
             o_p = perc.step(a)[0]
-            s_slots, s_prop = decode(o_s)
-            p_slots, p_prop = decode(o_p)
+            s_slots, s_prop, _ = decode(o_s)
+            p_slots, p_prop, _ = decode(o_p)
             assert s_prop.time_left == pytest.approx(p_prop.time_left)
             for name in ("ball", "goal_centre", "robot"):
                 s, p = s_slots[name], p_slots[name]

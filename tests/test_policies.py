@@ -13,13 +13,12 @@ import pytest
 import ssl_blackout_env  # noqa: F401  (registers the env ids)
 from perception.action import RobotCommand
 from perception.field import CHALLENGE_2021, DIVISION_B, FieldGeometry
-from perception.observation import OBS_SIZE, Proprioception, encode
+from perception.observation import OBS_SIZE, Proprioception, decode, encode
 from perception.percept import Percept
 from perception.pose_belief import PoseBelief, PoseHypothesis
 from policies.benchmark import ENV_IDS
 from policies.scripted import ScriptedParams, State, canonical_task, make_scripted_policy
 from policies.scripted.carry import Carry
-from policies.scripted.reading import read
 from policies.scripted.geometry import Pose2D, open_gaps
 from policies.scripted.params import ApproachParams, CarryParams, EstimatorParams, MotionParams, ShieldParams
 from policies.scripted.shield import Shield
@@ -60,7 +59,7 @@ def _goal_slots(pose: Pose2D, field=FIELD) -> dict[str, tuple[float, float]]:
 
 
 def decode_slots(obs: np.ndarray):
-    return read(obs)[0]
+    return decode(obs)[0]
 
 
 def _run(policy, observations):

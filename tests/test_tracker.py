@@ -182,7 +182,7 @@ def test_output_encodes_into_observation_layout():
     out = tr.step(FrameMeasurements(balls=(meas([1.0, 0.2]),)), OdometryDelta(), DT)
     obs = encode(out, Proprioception(time_left=10.0))
     assert obs.shape == (OBS_SIZE,)
-    slots, _ = decode(obs)
+    slots = decode(obs)[0]
     assert slots["ball"].known and slots["ball"].visible and slots["ball"].x == pytest.approx(1.0)
     assert not slots["goal_centre"].known and not slots["robot"].known
 

@@ -15,7 +15,7 @@ from typing import Callable
 import numpy as np
 
 from perception.action import RobotCommand
-from policies.scripted.reading import Slot
+from perception.observation import SlotView
 from policies.scripted.estimator import Estimator
 from policies.scripted.geometry import clip, wall_clearance
 from policies.scripted.motion import Motion
@@ -53,7 +53,7 @@ class Approach:
         self._approach_plan: dict | None = None
         self._side_plan: np.ndarray | None = None  # start-frame point of a sidestep round a blocked ball
 
-    def localise(self, slots: dict[str, Slot]) -> RobotCommand:
+    def localise(self, slots: dict[str, SlotView]) -> RobotCommand:
         """Face the target goal (by the pose estimate, else as last seen) and watch it while the localiser
         settles; farther than ``localise_distance``, drive towards it."""
         m, lp = self.params.motion, self.params.localise
@@ -67,7 +67,7 @@ class Approach:
         v *= max(0.0, math.cos(bearing)) ** 2
         return RobotCommand(vx=v * goal[0] / dist, vy=v * goal[1] / dist, omega=omega)
 
-    def _approach_direction(self, slots: dict[str, Slot]) -> tuple[np.ndarray, float] | None:
+    def _approach_direction(self, slots: dict[str, SlotView]) -> tuple[np.ndarray, float] | None:
         """Localised: (unit approach direction in the robot frame, standoff distance) for which the capture
         spot and the standoff point behind the ball are allowed (by the barriers) and reachable (clear of
         the walls), nearest to the direct approach (longest standoff first); None for the direct approach.
@@ -107,7 +107,7 @@ class Approach:
             return None
         return pose.vector_to_local(best[2]), 0.3 * a_p.standoff
 
-    def _standoff_target(self, slots: dict[str, Slot]) -> np.ndarray | None:
+    def _standoff_target(self, slots: dict[str, SlotView]) -> np.ndarray | None:
         """The standoff point (robot frame) to reach before the final approach, or None to approach the ball
         directly. A plan (attack frame) is kept until it is reached or the ball moves, so that the choice
         does not flip from step to step."""
@@ -138,7 +138,7 @@ class Approach:
             return None
         return target
 
-    def _goal_side_target(self, slots: dict[str, Slot]) -> tuple[bool, np.ndarray | None]:
+    def _goal_side_target(self, slots: dict[str, SlotView]) -> tuple[bool, np.ndarray | None]:
         """(whether the ball is far from the target goal, the point (robot frame) to reach before the final
         approach or None to approach directly). Scoring tasks, a ball at least ``far_ball_distance`` from
         the goal (by the pose estimate): the robot takes the ball from the goal side, so that its footprint
@@ -181,7 +181,7 @@ class Approach:
             return True, b + n * side * (p.ball_offset + p.approach.standoff)  # round the ball first
         return True, b + u * (p.ball_offset + p.approach.standoff)
 
-    def _sidestep(self, ball: Slot) -> np.ndarray:
+    def _sidestep(self, ball: SlotView) -> np.ndarray:
         """A ball the robot makes no progress to, lying off its centre line: the robot's side is against
         a wall that the ball touches (the robot centre cannot come as near the wall as the ball). The point
         (start frame) from which the final approach comes at ``sidestep_angle`` to the direct one, turned
@@ -193,7 +193,7 @@ class Approach:
         q = np.array([ball.x, ball.y]) - u * (p.ball_offset + p.approach.standoff)
         return self._est.odom.to_parent(q)
 
-    def approach(self, slots: dict[str, Slot], state: State) -> RobotCommand:
+    def approach(self, slots: dict[str, SlotView], state: State) -> RobotCommand:
         """One step of ``state`` (approach or capture)."""
         p, a_p, m = self.params, self.params.approach, self.params.motion
         ball = slots["ball"]

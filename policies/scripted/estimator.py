@@ -27,12 +27,11 @@ from __future__ import annotations
 import math
 
 from perception.field import FieldGeometry, RobotSpec
-from perception.observation import MAX_SIGMA, PoseView, Proprioception
+from perception.observation import MAX_SIGMA, PoseView, Proprioception, SlotView
 from policies.scripted.geometry import Pose2D, wrap
 from policies.scripted.params import EstimatorParams
-from policies.scripted.reading import Slot
 
-NO_BALL = Slot(False, False, 0.0, 0.0, 60.0, 5.0)
+NO_BALL = SlotView(False, False, 0.0, 0.0, 60.0, 5.0)
 """The ball slot when the estimator has no ball."""
 
 _GOAL_SLOTS = ("goal_centre", "goal_post_left", "goal_post_right")
@@ -112,7 +111,7 @@ class Estimator:
         est = self._pose_est
         return None if est is None else est.point_to_local(self.field.half_length, 0.0)
 
-    def raw_goal(self, slots: dict[str, Slot]) -> tuple[float, float] | None:
+    def raw_goal(self, slots: dict[str, SlotView]) -> tuple[float, float] | None:
         """The target goal centre in the robot frame: by the pose estimate, else from the goal slots
         themselves (the centre if known, else the mean of the known posts); None if none is known or all are
         older than ``raw_goal_max_age``."""
@@ -130,7 +129,7 @@ class Estimator:
         return sum(q[0] for q in pts) / len(pts), sum(q[1] for q in pts) / len(pts)
 
     @staticmethod
-    def goal_in_view(slots: dict[str, Slot]) -> bool:
+    def goal_in_view(slots: dict[str, SlotView]) -> bool:
         return any(slots[n].visible for n in _GOAL_SLOTS)
 
     # ------------------------------------------------------------------ what the policy tells it
@@ -139,10 +138,10 @@ class Estimator:
         self._ball_track = None
 
     # ------------------------------------------------------------------ the update
-    def update(self, slots: dict[str, Slot], proprio: Proprioception, belief: PoseView | None,
+    def update(self, slots: dict[str, SlotView], proprio: Proprioception, belief: PoseView | None,
                take_remembered_ball: bool) -> None:
         """Advance the clock, the odometry, the pose and the ball by one observation (``slots``,
-        ``proprio`` and ``belief`` as ``policies.scripted.reading.read`` gives them; ``belief`` None: no
+        ``proprio`` and ``belief`` as ``perception.observation.decode`` gives them; ``belief`` None: no
         localiser); ``slots["ball"]`` becomes the estimator's ball. ``take_remembered_ball``: with no ball of
         its own, take the observation's remembered (not now visible) ball up to ``known_ball_max_age`` old
         (the policy is searching)."""
@@ -187,7 +186,7 @@ class Estimator:
         return Pose2D(pose.x + (c * motion.vx - s * motion.vy) * dt, pose.y + (s * motion.vx + c * motion.vy) * dt,
                       wrap(pose.theta + motion.omega * dt))
 
-    def _goal_fit(self, pose: Pose2D, slots: dict[str, Slot]) -> tuple[float, float] | None:
+    def _goal_fit(self, pose: Pose2D, slots: dict[str, SlotView]) -> tuple[float, float] | None:
         """How far (in their own stds, mean) the target goal's points seen now (the goal slots, within
         ``goal_check_range``) lie from the target goal's points under ``pose`` and under its mirror image
         (turned 180 degrees about the centre mark); None without such a point."""
@@ -206,7 +205,7 @@ class Estimator:
             n += 1
         return None if n == 0 else (here / n, there / n)
 
-    def _target_goal_side(self, pose: Pose2D, slots: dict[str, Slot]) -> int:
+    def _target_goal_side(self, pose: Pose2D, slots: dict[str, SlotView]) -> int:
         """+1 when the target goal's points seen now lie at the target goal under ``pose`` (within
         ``goal_check_stds`` of their stds), -1 when they lie there under its mirror image only (a two-goal
         field), -2 when they lie at neither (the pose is wrong), 0 without such a point."""
@@ -221,7 +220,7 @@ class Estimator:
             return -1
         return -2
 
-    def _update_pose(self, belief: PoseView | None, slots: dict[str, Slot], motion: Proprioception,
+    def _update_pose(self, belief: PoseView | None, slots: dict[str, SlotView], motion: Proprioception,
                      dt: float) -> None:
         """The pose from the belief. On a two-goal field the target goal's slots, when seen, tell the belief's
         best hypothesis from its mirror image (``_target_goal_side``): the one that puts them at the target
@@ -293,7 +292,7 @@ class Estimator:
         f = self.field
         return f.x_min - margin <= x <= f.x_max + margin and abs(y) <= f.half_width + margin
 
-    def _update_ball_memory(self, slots: dict[str, Slot], proprio: Proprioception, dt: float,
+    def _update_ball_memory(self, slots: dict[str, SlotView], proprio: Proprioception, dt: float,
                             take_remembered_ball: bool) -> None:
         """Keep the estimate of the ball (robot frame, carried by odometry) and put it in ``slots["ball"]``.
         A detection is accepted when it agrees with the current estimate, or after ``ball_confirm_frames``
@@ -352,7 +351,7 @@ class Estimator:
         if track is None:
             slots["ball"] = NO_BALL
         else:
-            slots["ball"] = Slot(visible_now, True, track[0], track[1], self._ball_age, ball.sigma)
+            slots["ball"] = SlotView(visible_now, True, track[0], track[1], self._ball_age, ball.sigma)
 
 
 __all__ = ["NO_BALL", "Estimator"]

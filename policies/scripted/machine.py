@@ -15,7 +15,7 @@ counter-clockwise; the clock is the observation's ``time_left`` (s). Two more fr
   known and its std is below ``max_pose_sigma``); then it knows where the walls and both defense areas
   are. Without it the policy falls back on what it sees (the goal slots) and a blind exploration.
 
-The package splits the policy by job: ``reading`` (the observation as plain floats), ``geometry`` (poses,
+The package splits the policy by job (the observation is read with ``perception.observation.decode``): ``geometry`` (poses,
 defense areas, open gaps, detours), ``estimator`` (clock, odometry, the policy's own ball, the pose from the
 belief), ``shield`` (velocity barriers), the behaviours
 ``search`` (search / explore), ``approach`` (localise / approach / capture) and ``carry`` (carry / kick) on
@@ -63,14 +63,13 @@ from typing import Any
 import numpy as np
 
 from perception.action import RobotCommand, command_to_action
-from perception.observation import Proprioception
+from perception.observation import Proprioception, SlotView, decode
 from policies.scripted.approach import Approach
 from policies.scripted.carry import Aim, Carry
 from policies.scripted.estimator import NO_BALL, Estimator
 from policies.scripted.geometry import Pose2D, defense_rects, point_rect_distance
 from policies.scripted.motion import Motion
 from policies.scripted.params import ScriptedParams
-from policies.scripted.reading import Slot, read
 from policies.scripted.search import Search
 from policies.scripted.shield import Shield
 from policies.scripted.states import BALL_TASKS, State, canonical_task
@@ -205,7 +204,7 @@ class ScriptedPolicy:
         return self.act(observation)
 
     def act(self, observation: np.ndarray) -> np.ndarray:
-        slots, proprio, belief = read(observation)  # raises ValueError for a wrong shape or non-finite values
+        slots, proprio, belief = decode(observation)  # raises ValueError for a wrong shape or non-finite values
         est = self._est
         est.update(slots, proprio, belief, take_remembered_ball=self._state in (State.SEARCH, State.EXPLORE))
         if est.switched:
@@ -245,10 +244,10 @@ class ScriptedPolicy:
         if state is not State.CARRY:
             self._carry.forget_aim()
 
-    def _goal_known(self, slots: dict[str, Slot]) -> bool:
+    def _goal_known(self, slots: dict[str, SlotView]) -> bool:
         return self._est.pose is not None or self._est.raw_goal(slots) is not None
 
-    def _ball_near_defense_area(self, slots: dict[str, Slot], distance: float | None = None,
+    def _ball_near_defense_area(self, slots: dict[str, SlotView], distance: float | None = None,
                                 own_only: bool = False) -> bool:
         """Scoring tasks: whether the known ball is within ``distance`` (default ``precise_ball_distance``)
         of a defense area (``own_only``: of the own one), by the pose estimate (used however uncertain;
@@ -272,7 +271,7 @@ class ScriptedPolicy:
         return self._search_with_ball and self._state in (State.SEARCH, State.EXPLORE)
 
     # ------------------------------------------------------------------ the machine
-    def _step(self, slots: dict[str, Slot], proprio: Proprioception) -> RobotCommand:
+    def _step(self, slots: dict[str, SlotView], proprio: Proprioception) -> RobotCommand:
         p = self.params
         est = self._est
         holding = proprio.ball_sensor

@@ -28,13 +28,12 @@ from typing import Any
 
 import numpy as np
 
-from policies.scripted.estimator import Estimator
+from perception.action import RobotCommand, command_to_action
 from perception.field import FieldGeometry
+from perception.observation import decode
+from policies.scripted.estimator import Estimator
 from policies.scripted.geometry import Pose2D, clip, wrap
 from policies.scripted.params import ScriptedParams
-from policies.scripted.reading import read
-from perception.action import RobotCommand, command_to_action
-
 
 
 def _line_samples(field: FieldGeometry, spacing: float = 0.2) -> list[tuple[float, float, int]]:
@@ -135,7 +134,7 @@ class MoveToPointPolicy:
         return self.act(observation)
 
     def act(self, observation: np.ndarray) -> np.ndarray:
-        slots, proprio, belief = read(observation)  # raises ValueError for a wrong shape or non-finite values
+        slots, proprio, belief = decode(observation)  # raises ValueError for a wrong shape or non-finite values
         est = self._est
         est.update(slots, proprio, belief, take_remembered_ball=False)
         self._turned += abs(est.motion.omega) * est.dt

@@ -22,11 +22,11 @@ import numpy as np
 
 from perception.action import RobotCommand
 from perception.field import FieldGeometry
+from perception.observation import SlotView
 from policies.scripted.estimator import Estimator
 from policies.scripted.geometry import Pose2D, defense_rects, point_rect_distance
 from policies.scripted.motion import Motion
 from policies.scripted.params import ScriptedParams
-from policies.scripted.reading import Slot
 from policies.scripted.states import State
 
 
@@ -158,7 +158,7 @@ class Search:
         if pose is not None and self._steps % 2:
             self.coverage.mark(pose)
 
-    def search(self, slots: dict[str, Slot], with_ball: bool, turned: float) -> RobotCommand:
+    def search(self, slots: dict[str, SlotView], with_ball: bool, turned: float) -> RobotCommand:
         """Turn in place (``turned``: rad turned in this state so far); after a full turn, explore. Localised
         and with no ball in hand, the turn ends as soon as nothing within reach is left unlooked at."""
         p = self.params
@@ -226,7 +226,7 @@ class Search:
                     x, y = min(exits, key=lambda e: math.hypot(e[0] - x, e[1] - y))
         return x, y
 
-    def explore(self, slots: dict[str, Slot], with_ball: bool) -> RobotCommand:
+    def explore(self, slots: dict[str, SlotView], with_ball: bool) -> RobotCommand:
         """Drive to the next exploration waypoint; there (not localised), search again."""
         p = self.params
         pose = self._est.pose
