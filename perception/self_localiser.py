@@ -162,6 +162,16 @@ class LocaliserConfig:
     A filter that locked onto a wrong pose at the start has a low long average too and never draws fresh
     particles; a floor of 0.45 cured that in the half field's defended_goal but let mirror-image poses win on
     Division B (docs/self_localisation.md), so it is off."""
+    prior_inject: float = 0.5
+    """Share of the particles drawn afresh by augmented MCL that come from the start prior (``reset``'s
+    ``PosePrior``) carried to now by the odometry since the reset (its noise grown by the travel and turn), the
+    rest uniformly inside the walls; with ``PosePrior.unknown()`` all uniformly. A wrong lock near a start the
+    rules fix to within 0.5 m has its true pose in that small set, not in the whole field."""
+    rebase_on_lock: bool = True
+    """When the pose becomes known, the long average of the observation likelihood starts again from the short
+    one: a filter that locked onto a look-alike pose from a spread start has a long average of the spread
+    particles' poor likelihood, so without this a later drop of the locked pose's likelihood draws no fresh
+    particles."""
     inject_ratio: float = 0.85
     """Particles are drawn afresh only while the short average is below this share of the long one (the
     share ``1 - short / (inject_ratio * long)``, at most ``inject_max``): what the camera sees changes the
@@ -212,7 +222,7 @@ class LocaliserConfig:
     def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
-            if f.type == "bool" or f.name == "refine":
+            if f.type == "bool" or f.name in ("refine", "rebase_on_lock"):
                 if not isinstance(v, bool):
                     raise ValueError(f"LocaliserConfig.{f.name} must be a bool, got {v!r}")
                 continue
@@ -224,7 +234,7 @@ class LocaliserConfig:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise ValueError(f"LocaliserConfig.{f.name} must be a finite number >= 0, got {v!r}")
         for name in ("line_outlier", "goal_outlier", "outside_weight", "resample_ess", "alpha_slow",
-                     "alpha_fast", "inject_max", "inject_ratio", "quality_floor", "goal_inject", "track_inject", "refine_min_share", "min_hypothesis_weight", "known_weight"):
+                     "alpha_fast", "inject_max", "inject_ratio", "quality_floor", "goal_inject", "prior_inject", "track_inject", "refine_min_share", "min_hypothesis_weight", "known_weight"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"LocaliserConfig.{name} must be in [0, 1], got {getattr(self, name)!r}")
         for name in ("camera_height", "line_sigma_floor", "line_sigma_global", "goal_sigma_floor", "grid_cell", "cluster_radius", "cluster_heading",
@@ -237,7 +247,9 @@ class LocaliserConfig:
             raise ValueError("LocaliserConfig.alpha_slow must be smaller than alpha_fast")
 
 
-_PRIOR_KINDS = ("unknown", "goal_hint", "around")
+_PRIOR_KINDS = ("unknown", "goal_hint", "around", "within")
+_WITHIN_EDGE = 0.05
+"""Std (m) of the soft edge of a ``PosePrior.within`` disk in the prior's density (placement and odometry errors)."""
 
 
 @dataclass(frozen=True)
@@ -287,6 +299,15 @@ class PosePrior:
         """Position (attack frame, m) +- ``sigma_xy`` each axis; heading ``theta`` +- ``sigma_theta``, or any
         heading when ``theta`` is None."""
         return PosePrior("around", float(x), float(y), float(sigma_xy),
+                         None if theta is None else float(theta), float(sigma_theta))
+
+    @staticmethod
+    def within(x: float, y: float, radius: float, theta: float | None = None,
+               sigma_theta: float = math.pi) -> "PosePrior":
+        """Uniformly within ``radius`` (m) of the position (attack frame), as the 2022 MoveToPoint rules place the
+        robot round the start seed they tell the team; heading ``theta`` +- ``sigma_theta``, or any heading when
+        ``theta`` is None. (``sigma_xy`` holds the radius.)"""
+        return PosePrior("within", float(x), float(y), float(radius),
                          None if theta is None else float(theta), float(sigma_theta))
 
 
@@ -455,6 +476,8 @@ class SelfLocaliser:
         self._tight_frames = 0  # consecutive particle-filter steps with a tight heaviest cluster
         self._goal_rejected = False  # the pose tracker found a two-post goal inconsistent since the last step
         self._anchor: np.ndarray | None = None  # the last known pose, moved on by the odometry since
+        self._prior = PosePrior.unknown()
+        self._carry = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         self._clusters_last: list = []
         self._track_idx = 0
 
@@ -481,7 +504,8 @@ class SelfLocaliser:
         if not isinstance(prior, PosePrior):
             raise ValueError(f"SelfLocaliser.reset: prior must be a PosePrior, got {type(prior).__name__}")
         self._rng = np.random.default_rng(seed)
-        n = self.config.n_particles if prior.kind == "around" else self.config.n_particles_global
+        n = (self.config.n_particles if prior.kind in ("around", "within") and prior.theta is not None
+             else self.config.n_particles_global)
         self._p = self._sample_prior(prior, n)
         self._w = np.full(n, 1.0 / n)
         self._lam = np.clip(self._prior_log_density(prior, self._p)
@@ -492,6 +516,8 @@ class SelfLocaliser:
         self._acc, self._acc_dt, self._since_pf = (0.0, 0.0, 0.0), 0.0, 0
         self._tight_frames = 0
         self._anchor = None
+        self._prior = prior
+        self._carry = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # odometry since the reset: x, y, theta, travel, turn, time
         self._belief = self._make_belief(None)
         return self._belief
 
@@ -510,6 +536,10 @@ class SelfLocaliser:
         self._acc_dt += dt
         self._since_pf += 1
         self._predict_track(odo, dt)
+        cx, cy, cth, ctr, ctu, ct = self._carry
+        cs, sn = math.cos(cth), math.sin(cth)
+        self._carry = (cx + cs * odo[0] - sn * odo[1], cy + sn * odo[0] + cs * odo[1], cth + odo[2],
+                       ctr + math.hypot(odo[0], odo[1]), ctu + abs(odo[2]), ct + dt)
         if self._anchor is not None:
             x, y, th = self._anchor.tolist()
             cs, sn = math.cos(th), math.sin(th)
@@ -690,6 +720,21 @@ class SelfLocaliser:
         out[:, 2] = (u[:, 2] * 2.0 - 1.0) * math.pi
         return out
 
+    def _from_prior(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """``n`` poses drawn from the start prior carried to now by the odometry since the reset (with the
+        motion noise of the whole way), and their log-odds against their mirror images (from the prior)."""
+        p0 = self._sample_prior(self._prior, n)
+        lam = np.clip(self._prior_log_density(self._prior, p0) - self._prior_log_density(self._prior, _mirror(p0)),
+                      -30.0, 30.0)
+        cx, cy, cth, travel, turn, t = self._carry
+        s_xy, s_th = self._motion_sigmas((travel, 0.0, turn), t)
+        noise = self._rng.standard_normal((n, 3))
+        dx, dy = cx + s_xy * noise[:, 0], cy + s_xy * noise[:, 1]
+        cs, sn = np.cos(p0[:, 2]), np.sin(p0[:, 2])
+        out = np.stack([p0[:, 0] + cs * dx - sn * dy, p0[:, 1] + sn * dx + cs * dy,
+                        _wrap(p0[:, 2] + cth + s_th * noise[:, 2])], axis=1)
+        return out, lam
+
     def _inside(self, xy: np.ndarray) -> np.ndarray:
         m = self._model
         return np.all((xy >= m.wall_lo) & (xy <= m.wall_hi), axis=-1)
@@ -701,10 +746,16 @@ class SelfLocaliser:
         out = np.empty((0, 3))
         for _ in range(50):
             k = 2 * n
-            if prior.kind == "around":
+            if prior.kind in ("around", "within"):
                 cand = np.empty((k, 3))
-                cand[:, 0] = prior.x + prior.sigma_xy * rng.standard_normal(k)
-                cand[:, 1] = prior.y + prior.sigma_xy * rng.standard_normal(k)
+                if prior.kind == "around":
+                    cand[:, 0] = prior.x + prior.sigma_xy * rng.standard_normal(k)
+                    cand[:, 1] = prior.y + prior.sigma_xy * rng.standard_normal(k)
+                else:
+                    r = prior.sigma_xy * np.sqrt(rng.random(k))
+                    a = rng.uniform(-math.pi, math.pi, k)
+                    cand[:, 0] = prior.x + r * np.cos(a)
+                    cand[:, 1] = prior.y + r * np.sin(a)
                 if prior.theta is None:
                     cand[:, 2] = rng.uniform(-math.pi, math.pi, k)
                 else:
@@ -732,8 +783,12 @@ class SelfLocaliser:
         if prior.kind == "unknown":
             return np.zeros(len(p))
         s2 = max(prior.sigma_xy, 1e-3) ** 2
-        if prior.kind == "around":
-            out = -0.5 * ((p[:, 0] - prior.x) ** 2 + (p[:, 1] - prior.y) ** 2) / s2
+        if prior.kind in ("around", "within"):
+            if prior.kind == "around":
+                out = -0.5 * ((p[:, 0] - prior.x) ** 2 + (p[:, 1] - prior.y) ** 2) / s2
+            else:
+                out = np.hypot(p[:, 0] - prior.x, p[:, 1] - prior.y) - prior.sigma_xy
+                out = -0.5 * (np.maximum(out, 0.0) / _WITHIN_EDGE) ** 2
             if prior.theta is not None:
                 out -= 0.5 * _wrap(p[:, 2] - prior.theta) ** 2 / max(prior.sigma_theta, 1e-3) ** 2
             return out
@@ -813,12 +868,17 @@ class SelfLocaliser:
             near[:, 2] = _wrap(near[:, 2])
             fresh.append(near)
         n_rest = target - n_keep - sum(len(f) for f in fresh)
-        if n_rest > 0:
-            fresh.append(self._uniform(n_rest))
+        n_prior = int(round(self.config.prior_inject * n_rest)) if n_rest > 0 and self._prior.kind != "unknown" else 0
+        if n_rest - n_prior > 0:
+            fresh.append(self._uniform(n_rest - n_prior))
         fresh = np.concatenate(fresh)
         if len(fresh):
             parts.append(fresh)
             odds.append(self._anchor_odds(fresh))
+        if n_prior:
+            near, lam = self._from_prior(n_prior)
+            parts.append(near)
+            odds.append(lam)
         self._p = np.concatenate(parts)[:target]
         self._lam = np.concatenate(odds)[:target]
         self._w = np.full(target, 1.0 / target)
@@ -923,7 +983,10 @@ class SelfLocaliser:
         tight = bool(share >= c.known_weight and cov0[0, 0] + cov0[1, 1] <= c.known_position_sigma ** 2
                      and cov0[2, 2] <= c.known_heading_sigma ** 2)
         self._tight_frames = self._tight_frames + 1 if tight else 0
+        was = self._concentrated
         self._concentrated = tight and self._tight_frames >= c.settle_frames
+        if self._concentrated and not was and c.rebase_on_lock:
+            self._w_slow = max(self._w_slow, self._w_fast)
         return self._belief_from(clusters)
 
     def _belief_from(self, clusters: list) -> PoseBelief:

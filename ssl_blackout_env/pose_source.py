@@ -42,7 +42,7 @@ def start_prior(env, rng: np.random.Generator, hint=None, hint_sigma: float = HI
     """The localiser's ``PosePrior`` at a reset of ``env`` (after the task placed everything).
 
     MoveToPoint under the 2022 rules: the rules place the robot within the task's ``seed_radius`` (0.5 m) of a
-    start seed the team is told, heading free: ``PosePrior.around(seed, seed_radius)``, the seed drawn
+    start seed the team is told, heading free: ``PosePrior.within(seed, seed_radius)`` (uniform in that disk), the seed drawn
     uniformly within ``seed_radius`` of the true start from ``rng`` (the same distribution as the task's, which
     does not keep its seed). Otherwise, with a goal ``hint`` (the target goal centre in the robot frame, as the
     perception mode gives the tracker): ``PosePrior.from_goal_hint(hint, hint_sigma)``; ``hint`` None and
@@ -58,7 +58,7 @@ def start_prior(env, rng: np.random.Generator, hint=None, hint_sigma: float = HI
         if radius > 0:
             r, a = radius * math.sqrt(float(rng.random())), float(rng.uniform(-math.pi, math.pi))
             x, y = x + r * math.cos(a), y + r * math.sin(a)
-        return PosePrior.around(x, y, radius)
+        return PosePrior.within(x, y, radius)
     if hint is None and draw_hint:
         scene = env.scene()
         hint = field_to_robot(scene.field.goal_centre(scene.target_side), scene.ego)[:2]
