@@ -110,8 +110,8 @@ def test_start_prior_by_the_rules(rules):
     u = env.unwrapped
     x, y, _ = u.true_pose_attack()
     priors = [start_prior(u, np.random.default_rng(k)) for k in range(200)]
-    if rules == "2022":  # around a start seed within 0.5 m of the robot, any heading
-        assert all(p.kind == "around" and p.theta is None and p.sigma_xy == 0.5 for p in priors)
+    if rules == "2022":  # uniform within 0.5 m of a start seed within 0.5 m of the robot, any heading
+        assert all(p.kind == "within" and p.theta is None and p.sigma_xy == 0.5 for p in priors)
         d = np.array([math.hypot(p.x - x, p.y - y) for p in priors])
         assert d.max() <= 0.5 and d.mean() > 0.25
     else:  # the goal hint: the target goal's centre in the robot frame, +- HINT_SIGMA per axis

@@ -324,3 +324,54 @@ def test_bad_priors_are_refused():
     loc = SelfLocaliser(get_field("challenge_2021"))
     with pytest.raises(ValueError, match="no pose inside the walls"):
         loc.reset(PosePrior.around(50.0, 50.0, 0.01), seed=0)
+
+
+def test_within_prior_is_uniform_in_its_disk_with_any_heading():
+    """The 2022 MoveToPoint start: the robot somewhere within 0.5 m of a seed, heading free."""
+    field = get_field("division_b")
+    loc = SelfLocaliser(field)
+    loc.reset(PosePrior.within(1.0, -1.0, 0.5), seed=0)
+    p, _ = loc.particles
+    r = np.hypot(p[:, 0] - 1.0, p[:, 1] + 1.0)
+    assert len(p) == LocaliserConfig().n_particles_global  # a search in heading: the global count
+    assert r.max() <= 0.5 and abs(np.mean(r <= 0.25) - 0.25) < 0.05  # uniform in area, not a Gaussian
+    assert abs(np.mean(np.cos(p[:, 2]))) < 0.1 and abs(np.mean(np.sin(p[:, 2]))) < 0.1
+    # The mirror image of the disk (round the centre mark) lies outside it: no hypothesis on the other half.
+    assert all(h.x > 0 and h.y < 0 for h in loc.belief.hypotheses)
+    with pytest.raises(ValueError, match="sigma"):
+        PosePrior.within(0.0, 0.0, -0.5)
+
+
+def _recovery_from_a_look_alike(config: LocaliserConfig, seed: int) -> tuple[bool, float | None]:
+    """A MoveToPoint 2022 start on Division B (``PosePrior.within`` a seed), turning in place: the first 1.5 s
+    show the frames of a look-alike pose 0.6 m away and turned by 90 degrees (both in the seed's disk), so the
+    filter locks onto it; then the true pose's frames. (known on the look-alike, seconds until the belief is
+    known within 0.1 m of the true pose, or None within 8 s)."""
+    field = get_field("division_b")
+    rng = np.random.default_rng(seed)
+    synth = LandmarkSynth(field)
+    true, wrong = np.array([1.3, -1.6, 0.3]), np.array([1.6, -1.1, 0.3 + math.pi / 2])
+    seed_xy = 0.5 * (true[:2] + wrong[:2])
+    loc = SelfLocaliser(field, config)
+    loc.reset(PosePrior.within(seed_xy[0], seed_xy[1], 0.5), seed=seed)
+    turn = np.array([0.0, 0.0, 1.0 * DT])
+    locked = False
+    for k in range(45 + 240):
+        seen = (wrong if k < 45 else true) + k * turn
+        b = loc.step(synth.frame(seen, rng), OdometryDelta(0.0, 0.0, turn[2]), DT)
+        if k == 44:
+            locked = b.known and math.hypot(b.best.x - wrong[0], b.best.y - wrong[1]) < 0.1
+        elif k >= 45 and b.known and math.hypot(b.best.x - true[0], b.best.y - true[1]) < 0.1:
+            return locked, (k - 45) * DT
+    return locked, None
+
+
+def test_a_wrong_lock_inside_the_start_disk_is_left_quickly():
+    """Fresh particles come from the start prior carried by the odometry (``prior_inject``) and the long
+    likelihood average restarts at the lock (``rebase_on_lock``): the true pose is found again within about a
+    second. Without either (the filter before) it took about 5 s, the time the policy drives the wrong way."""
+    for seed in range(4):
+        locked, t = _recovery_from_a_look_alike(LocaliserConfig(), seed)
+        assert locked and t is not None and t < 1.2, (seed, t)
+    old = [_recovery_from_a_look_alike(LocaliserConfig(prior_inject=0.0, rebase_on_lock=False), s)[1] for s in range(2)]
+    assert all(t is None or t > 2.0 for t in old), old
