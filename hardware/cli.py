@@ -54,6 +54,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sim", action="store_true", help="drive the simulated robot (hardware.sim_peer) instead")
     p.add_argument("--task", choices=TASKS, default=None, help="task of the trial (default: the config's)")
     p.add_argument("--seed", type=int, default=0, help="--sim: the start state's seed")
+    p.add_argument("--start-after", type=int, default=5,
+                   help="--sim: the simulator's referee says START after this many stop commands of the "
+                        "waiting robot (one before the first frame, then one per frame; default 5)")
     p.add_argument("--field", default=None,
                    help=f"the field: one of {', '.join(sorted(FIELDS))} or a lab field's .toml file (overrides the "
                         "config's [field]; --sim without --config: challenge_2021, the 2021 challenge's half field)")
@@ -258,6 +261,7 @@ def run(args: argparse.Namespace, log=_log):
             stack.callback(start.close)
             try:
                 peer = SimPeer(cfg.trial.task, seed=args.seed, referee_port=start.address[1],
+                               start_after=getattr(args, "start_after", 5),
                                trial_time=cfg.trial.time_limit + 1.0,
                                env_kwargs={"field": cfg.field, "rules": getattr(args, "rules", None),
                                            "ball_model": cfg.ball},

@@ -29,7 +29,9 @@ the lock-stepped simulator behave like the live robot; the watchdog runs on ``ti
 
 Self-localisation: with a ``localiser`` (``perception.self_localiser.SelfLocaliser``) the onboard step runs it
 on each frame's landmarks and the odometry, from ``prior`` (reset with the random ``localiser_seed`` at the
-program's start and again at START, so a replay draws the same numbers); each frame record carries its
+program's start and again at START, so a replay draws the same numbers; what it settled on while the robot
+waited is not kept: from one standing view it can settle on a look-alike pose that the prior does not rule
+out, see docs/jetson.md); each frame record carries its
 belief (``belief_record``: the best hypothesis's x, y, theta, sigmas and weight, ``known``, the number of
 hypotheses), and a replay must reproduce it (``REPLAYED_KEYS``). An exception in the localiser stops the
 robot like one in the pipeline.
@@ -556,7 +558,7 @@ class Runner:
                 t_start = None  # set on the next frame's timestamp
                 if hasattr(self.policy, "reset"):
                     self.policy.reset()
-                failed = self._reset_onboard()  # a fresh tracker and localiser from the start pose
+                failed = self._reset_onboard()  # a fresh tracker and localiser from the start pose (docstring)
                 if failed is not None:
                     outcome, reason = "error", failed
                     break

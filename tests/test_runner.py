@@ -565,15 +565,18 @@ def test_localiser_prior_from_the_config(tmp_path):
 
 def test_sim_run_replays_with_the_same_beliefs(tmp_path):
     """Record a short --sim run (the real pipeline with field lines, the real localiser; a detector that always
-    sees a ball keeps it fast), replay the recording: the replay reproduces every frame's belief."""
+    sees a ball keeps it fast; the simulator says START after 12 stop commands of the waiting robot), replay the recording: the
+    replay reproduces every frame's belief."""
     model = constant_detector(tmp_path / "ball.onnx", ball_box(BALL_XY))
-    result, _ = cli_run(args(sim=True, task="grab_ball", detector=model, time_limit=1.0, record=tmp_path / "rec"),
-                        log=lambda m: None)
+    result, _ = cli_run(args(sim=True, task="grab_ball", detector=model, time_limit=1.0, record=tmp_path / "rec",
+                             start_after=12), log=lambda m: None)
     assert result.started
     (run_dir,) = (tmp_path / "rec").iterdir()
     records = read_log(run_dir / "log.jsonl")
     assert records[0]["config"]["localiser"]["enabled"]
     frames = [r for r in records if r["type"] == "frame"]
+    # START after the 12th stop command; the first one goes out before the first frame.
+    assert 11 <= sum(not f["running"] for f in frames) <= 13
     beliefs = [f["belief"] for f in frames]
     assert all(b is not None for b in beliefs) and any(b["hypotheses"] > 0 for b in beliefs)
     logs = []
