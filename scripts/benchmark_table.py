@@ -6,7 +6,8 @@
 Setups (``--setups``, ``FIELD:EDITION``; default ``challenge_2021:2021 division_b:2020 division_b:2022``): each
 runs the tasks its edition has a stage of. Policies: ``scripted``, the shipped learned policies
 (``models/policies/<task>.onnx``) and the shipped learned residuals on the scripted policies
-(``models/policies/residual/<task>.onnx``); tasks without a file are skipped. The perception mode renders and
+(``models/policies/residual/<task>.onnx``) and the shipped policies learned from scratch
+(``models/policies/scratch/<task>.onnx``, docs/learning.md); tasks without a file are skipped. The perception mode renders and
 runs the detector every step, so it gets fewer episodes (``--perception-episodes``; 0 skips it) and can be
 limited to some setups and policies (``--perception-setups``, ``--perception-policies``); ``--learned-setups``
 likewise limits the learned rows, ``--other-episodes`` the state trials of the setups after the first and
@@ -31,6 +32,9 @@ sys.path.insert(0, str(ROOT))
 from policies.benchmark import BenchmarkConfig, expand_tasks, pose_cells, run_benchmark, write_report  # noqa: E402
 
 DEFAULT_SETUPS = ("challenge_2021:2021", "division_b:2020", "division_b:2022")
+POLICY_LABELS = {"scripted": "scripted", "MLP": "learned MLP", "residual": "learned residual",
+                 "scratch": "learned (from scratch)"}
+POLICY_KINDS = tuple(POLICY_LABELS)
 
 
 def _setup(text: str) -> tuple[str, str]:
@@ -54,18 +58,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--mlp-episodes", type=int, default=None,
                         help="state trials per task of the learned MLPs (default: as the other rows; 0 skips them)")
     parser.add_argument("--perception-episodes", type=int, default=20, help="trials per task in perception mode")
-    parser.add_argument("--perception-policies", nargs="*", default=None, choices=["scripted", "MLP", "residual"],
+    parser.add_argument("--perception-policies", nargs="*", default=None, choices=POLICY_KINDS,
                         help="policies that also run in perception mode (default: all)")
     parser.add_argument("--models", default=str(ROOT / "models" / "policies"), help="folder with <task>.onnx")
     parser.add_argument("--residual-models", default=str(ROOT / "models" / "policies" / "residual"),
                         help="folder with the residual policies' <task>.onnx")
+    parser.add_argument("--scratch-models", default=str(ROOT / "models" / "policies" / "scratch"),
+                        help="folder with the from-scratch policies' <task>.onnx (docs/learning.md)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--workers", type=int, default=0)
     parser.add_argument("--noise-model", default=None, help="noise-model JSON file instead of the shipped one")
     parser.add_argument("--out", default="runs/benchmark_table")
     parser.add_argument("--no-learned", action="store_true", help="only the scripted policies")
-    parser.add_argument("--policies", nargs="+", default=["scripted", "MLP", "residual"],
-                        choices=["scripted", "MLP", "residual"], help="which policies to run (default: all)")
+    parser.add_argument("--policies", nargs="+", default=list(POLICY_KINDS),
+                        choices=POLICY_KINDS, help="which policies to run (default: all)")
     args = parser.parse_args(argv)
 
     out = Path(args.out)
@@ -76,20 +82,21 @@ def main(argv: list[str] | None = None) -> int:
     t_start = time.time()
     for field, edition in args.setups:
         tasks = expand_tasks("all", edition)
-        runs = [("scripted", "scripted", tasks)] if "scripted" in args.policies else []  # (label, spec, tasks)
+        runs = [("scripted", "scripted", tasks)] if "scripted" in args.policies else []  # (kind, spec, tasks)
         if (field, edition) in learned_setups:
-            for label, folder in (("learned MLP", Path(args.models)), ("learned residual", Path(args.residual_models))):
-                if label.split()[-1] not in args.policies:
+            for kind, folder in (("MLP", args.models), ("residual", args.residual_models),
+                                 ("scratch", args.scratch_models)):
+                if kind not in args.policies:
                     continue
-                have = tuple(t for t in tasks if (folder / f"{t}.onnx").is_file())
+                have = tuple(t for t in tasks if (Path(folder) / f"{t}.onnx").is_file())
                 if have:
-                    runs.append((label, str(folder), have))
+                    runs.append((kind, str(folder), have))
         state_episodes = args.episodes if (field, edition) == args.setups[0] else (args.other_episodes or args.episodes)
         for mode, mode_episodes in (("state", state_episodes), ("perception", args.perception_episodes)):
             if mode_episodes <= 0 or (mode == "perception" and (field, edition) not in perception_setups):
                 continue
-            for label, spec, run_tasks in runs:
-                kind = label.split()[-1]
+            for kind, spec, run_tasks in runs:
+                label = POLICY_LABELS[kind]
                 if mode == "perception" and args.perception_policies is not None and kind not in args.perception_policies:
                     continue
                 episodes = mode_episodes
@@ -103,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
                 t0 = time.time()
                 report = run_benchmark(config)
                 wall = time.time() - t0
-                write_report(report, out / f"{field}_{edition}_{label.split()[-1]}_{mode}")
+                write_report(report, out / f"{field}_{edition}_{kind}_{mode}")
                 for task in run_tasks:
                     s = next(iter(report["results"].values()))[task]
                     rows.append({"policy": label, "task": task, "obs_mode": mode, "field": field, "rules": edition,
