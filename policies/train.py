@@ -44,6 +44,7 @@ import numpy as np
 from perception.field import CHALLENGE_FIELD
 from policies.residual import DEFAULT_SCALE
 from policies.scripted import TASK_NAMES, canonical_task
+from ssl_blackout_env import TRIAL_TIME
 from ssl_blackout_env.tasks import RewardConfig
 
 ALGOS = ("ppo", "recurrent-ppo", "sac")
@@ -113,6 +114,9 @@ class TrainConfig:
     """Weight of the env's potential-based reward terms (``policies.scratch.shaped_reward``; 0: none)."""
     curriculum_steps: int = 0
     """Env steps over which the training starts go from easy to the task's own (0: no curriculum)."""
+    train_horizon: float | None = None
+    """Seconds after which a training trial is cut (truncated, so PPO bootstraps its value: more starts per
+    env step); None: the rules' whole trial. Evaluation and the benchmark always run the whole trial."""
     lstm_hidden: int = 128
     """``recurrent-ppo``: the LSTM's hidden size (actor and critic each have one)."""
     n_steps: int | None = None
@@ -160,6 +164,10 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.normalize_obs must be True or False, got {self.normalize_obs!r}")
         if not (math.isfinite(self.shaping) and self.shaping >= 0):
             raise ValueError(f"TrainConfig.shaping must be a number >= 0, got {self.shaping!r}")
+        if self.train_horizon is not None and not (
+                isinstance(self.train_horizon, (int, float)) and not isinstance(self.train_horizon, bool)
+                and math.isfinite(self.train_horizon) and 0 < self.train_horizon <= TRIAL_TIME):
+            raise ValueError(f"TrainConfig.train_horizon must be seconds in (0, {TRIAL_TIME:g}], got {self.train_horizon!r}")
         if not (isinstance(self.curriculum_steps, int) and self.curriculum_steps >= 0):
             raise ValueError(f"TrainConfig.curriculum_steps must be a non-negative integer, got {self.curriculum_steps!r}")
         if self.n_steps is not None and not (isinstance(self.n_steps, int) and self.n_steps >= 2):
@@ -178,7 +186,8 @@ class TrainConfig:
 def config_env_factory(config: TrainConfig, training: bool = False):
     """The env constructor (for SB3) a run of ``config`` trains and evaluates in: the task env with
     ``config.failure_reward`` and ``config.shaping``, a ``ResidualEnv`` around it for a residual run; with
-    ``training`` and ``config.curriculum_steps`` the curriculum's starts (``policies.scratch``)."""
+    ``training`` and ``config.curriculum_steps`` the curriculum's starts (``policies.scratch``), with
+    ``training`` and ``config.train_horizon`` trials cut (truncated) after that many seconds."""
     import gymnasium as gym
 
     from perception.field import get_field
@@ -204,6 +213,8 @@ def config_env_factory(config: TrainConfig, training: bool = False):
                               config.residual_gate)
         if training and config.curriculum_steps:
             env = StartCurriculum(env)
+        if training and config.train_horizon is not None:
+            env = gym.wrappers.TimeLimit(env, max_episode_steps=max(1, round(config.train_horizon * env.unwrapped.control_hz)))
         return SuccessInfo(env)
 
     return make
@@ -592,6 +603,7 @@ def config_from_args(args) -> TrainConfig:
         normalize_obs=args.normalize_obs,
         shaping=args.shaping,
         curriculum_steps=args.curriculum,
+        train_horizon=args.train_horizon,
         lstm_hidden=args.lstm_hidden,
         n_steps=args.n_steps,
     )
@@ -662,6 +674,9 @@ def add_arguments(parser) -> None:
     scratch.add_argument("--curriculum", type=int, default=0, metavar="STEPS",
                          help="start trials near the ball (or the target) and widen to the task's own starts over "
                          "the first STEPS env steps (default 0: off; evaluation always uses the task's starts)")
+    scratch.add_argument("--train-horizon", type=float, default=None, metavar="SECONDS",
+                         help="cut training trials after SECONDS (truncated: PPO bootstraps the value), for more "
+                         "starts per env step (default: the whole 60 s trial; evaluation always runs it whole)")
     scratch.add_argument("--n-steps", type=int, default=None,
                          help="PPO/RecurrentPPO rollout length per env (default: 2048 / --n-envs, at least 64)")
     scratch.add_argument("--lstm-hidden", type=int, default=128,

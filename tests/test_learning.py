@@ -219,3 +219,25 @@ def test_robot_program_runs_a_recurrent_policy_in_the_simulator(recurrent_run, t
     result, _ = robot.run(args, log=lambda *a, **k: None)
     assert result.outcome == "end_of_stream" and result.started and result.running_frames > 5
     assert resets == [True]  # the runner reset the recurrent policy's state at START
+
+
+def test_train_horizon_truncates_training_trials_only():
+    from policies.train import config_env_factory
+
+    config = TrainConfig(task="grab_ball", out="unused", train_horizon=0.5)
+    for training, steps in ((True, 15), (False, None)):
+        env = config_env_factory(config, training=training)()
+        env.reset(seed=0)
+        zero = np.zeros(env.action_space.shape, dtype=np.float32)
+        for i in range(1, 40):
+            _, _, terminated, truncated, _ = env.step(zero)
+            if terminated or truncated:
+                break
+        if steps is None:  # the evaluation env runs the rules' whole trial
+            assert not (terminated or truncated)
+        else:
+            assert (i, terminated, truncated) == (steps, False, True)
+        env.close()
+    for bad in (0.0, -1.0, float("nan"), 61.0):
+        with pytest.raises(ValueError, match="train_horizon"):
+            TrainConfig(task="grab_ball", out="unused", train_horizon=bad)
