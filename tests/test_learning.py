@@ -229,7 +229,9 @@ def test_train_horizon_truncates_training_trials_only():
         env = config_env_factory(config, training=training)()
         env.reset(seed=0)
         zero = np.zeros(env.action_space.shape, dtype=np.float32)
-        for i in range(1, 40):
+        i = 0
+        while i < 40:
+            i += 1
             _, _, terminated, truncated, _ = env.step(zero)
             if terminated or truncated:
                 break
