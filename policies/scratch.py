@@ -10,6 +10,8 @@ weight, a start-state curriculum, the CSV log and the learning-curve plot of a r
   that grows with ``level`` (0: easiest, 1: the task's own starts). ``CurriculumCallback`` raises the level
   linearly from 0 to 1 over the first ``steps`` env steps. Evaluation and the benchmark always use the
   task's own starts.
+* ``StopTraining``: ends a run cleanly on SIGINT / SIGTERM or after ``--max-hours`` (it then saves, exports
+  and plots as after its whole budget; ``--resume`` continues it).
 * ``run_logger``: SB3's logger writing ``<out>/logs/progress.csv`` (and TensorBoard when asked);
   ``plot_learning_curve``: ``<out>/learning_curve.png`` from that CSV and ``eval/evaluations.jsonl``.
 """
@@ -20,6 +22,7 @@ import csv
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -126,6 +129,48 @@ class CurriculumCallback(BaseCallback):
 
     def _on_step(self) -> bool:
         return True
+
+
+class StopTraining(BaseCallback):
+    """Ends ``learn`` cleanly at the next env step after SIGINT / SIGTERM or once ``max_hours`` of wall time
+    have passed, so that the run saves, exports and plots as after a full budget (``reason`` says why;
+    ``--resume`` continues it). The previous signal handlers come back when training ends."""
+
+    def __init__(self, max_hours: float | None = None) -> None:
+        super().__init__()
+        self.max_seconds = None if max_hours is None else 3600.0 * max_hours
+        self.reason: str | None = None
+        self._previous: dict[int, Any] = {}
+
+    def _on_training_start(self) -> None:
+        import signal
+        import time
+
+        self._t0 = time.monotonic()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                self._previous[sig] = signal.signal(sig, self._signalled)
+            except ValueError:  # not the main thread: only the wall-clock budget applies
+                pass
+
+    def _signalled(self, signum, frame) -> None:
+        import signal
+
+        self.reason = signal.Signals(signum).name
+
+    def _on_step(self) -> bool:
+        import time
+
+        if self.reason is None and self.max_seconds is not None and time.monotonic() - self._t0 >= self.max_seconds:
+            self.reason = "max_hours"
+        return self.reason is None
+
+    def _on_training_end(self) -> None:
+        import signal
+
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        self._previous.clear()
 
 
 def run_logger(out: Path, tensorboard: str | None, tb_log_name: str, resume: bool):

@@ -114,6 +114,9 @@ class TrainConfig:
     """Weight of the env's potential-based reward terms (``policies.scratch.shaped_reward``; 0: none)."""
     curriculum_steps: int = 0
     """Env steps over which the training starts go from easy to the task's own (0: no curriculum)."""
+    max_hours: float | None = None
+    """Wall-clock budget of ``learn`` (hours): the run then stops at the next step and saves, exports and plots
+    as after its whole budget (as on SIGINT / SIGTERM); None: no limit."""
     train_horizon: float | None = None
     """Seconds after which a training trial is cut (truncated, so PPO bootstraps its value: more starts per
     env step); None: the rules' whole trial. Evaluation and the benchmark always run the whole trial."""
@@ -164,6 +167,10 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.normalize_obs must be True or False, got {self.normalize_obs!r}")
         if not (math.isfinite(self.shaping) and self.shaping >= 0):
             raise ValueError(f"TrainConfig.shaping must be a number >= 0, got {self.shaping!r}")
+        if self.max_hours is not None and not (
+                isinstance(self.max_hours, (int, float)) and not isinstance(self.max_hours, bool)
+                and math.isfinite(self.max_hours) and self.max_hours > 0):
+            raise ValueError(f"TrainConfig.max_hours must be a number of hours > 0, got {self.max_hours!r}")
         if self.train_horizon is not None and not (
                 isinstance(self.train_horizon, (int, float)) and not isinstance(self.train_horizon, bool)
                 and math.isfinite(self.train_horizon) and 0 < self.train_horizon <= TRIAL_TIME):
@@ -471,7 +478,7 @@ def train(config: TrainConfig, *, on_evaluation=None, resume: bool = False, over
 
     from policies.sb3_policy import detect_algo, load_model
     from policies.obs_norm import ObsNormalizationCallback
-    from policies.scratch import CurriculumCallback, plot_learning_curve, run_logger
+    from policies.scratch import CurriculumCallback, StopTraining, plot_learning_curve, run_logger
 
     trained_before, eval_rows = 0, []
     if resume:
@@ -521,8 +528,10 @@ def train(config: TrainConfig, *, on_evaluation=None, resume: bool = False, over
         extra_callbacks.append(ObsNormalizationCallback())
     if config.curriculum_steps:
         extra_callbacks.append(CurriculumCallback(config.curriculum_steps))
+    stop = StopTraining(config.max_hours)
     callbacks = CallbackList(
         [
+            stop,
             *extra_callbacks,
             evaluation,
             CheckpointCallback(save_freq=per_env(config.checkpoint_freq), save_path=str(out / "checkpoints"),
@@ -558,6 +567,7 @@ def train(config: TrainConfig, *, on_evaluation=None, resume: bool = False, over
         onnx=str(onnx_path),
         timesteps_trained=trained_before + trained,
         timesteps_this_run=trained,
+        stopped=stop.reason,
         best_eval=asdict(evaluation.best) if evaluation.best is not None else None,
         learning_curve=str(plot_learning_curve(out, f"{config.task} {config.algo} seed {config.seed} "
                                                     f"({config.obs_mode}, {config.field_name})")),
@@ -604,6 +614,7 @@ def config_from_args(args) -> TrainConfig:
         shaping=args.shaping,
         curriculum_steps=args.curriculum,
         train_horizon=args.train_horizon,
+        max_hours=args.max_hours,
         lstm_hidden=args.lstm_hidden,
         n_steps=args.n_steps,
     )
@@ -618,6 +629,8 @@ def main_train_policy(args) -> int:
         why = (f" (asked {config.timesteps}; PPO trains whole rollouts of "
                f"{ppo_rollout_steps(config.n_envs, config.n_steps)} steps x "
                f"{config.n_envs} envs)" if config.algo in ("ppo", "recurrent-ppo") else f" (asked {config.timesteps})")
+    if summary["stopped"]:
+        why = f" (stopped early: {summary['stopped']}; --resume continues)"
     total = f", {summary['timesteps_trained']} in all" if args.resume else ""
     print(f"trained {config.task} with {config.algo} for {trained} steps{why}{total} in {summary['wall_seconds']:.0f} s")
     print(f"model: {summary['final_model']}  best: {summary['best_model']}  onnx: {summary['onnx']}")
@@ -674,6 +687,9 @@ def add_arguments(parser) -> None:
     scratch.add_argument("--curriculum", type=int, default=0, metavar="STEPS",
                          help="start trials near the ball (or the target) and widen to the task's own starts over "
                          "the first STEPS env steps (default 0: off; evaluation always uses the task's starts)")
+    parser.add_argument("--max-hours", type=float, default=None, metavar="H",
+                        help="stop learning after H hours of wall time and finish the run as after its whole "
+                        "budget (save, export, plot; Ctrl-C or SIGTERM does the same); --resume continues it")
     scratch.add_argument("--train-horizon", type=float, default=None, metavar="SECONDS",
                          help="cut training trials after SECONDS (truncated: PPO bootstraps the value), for more "
                          "starts per env step (default: the whole 60 s trial; evaluation always runs it whole)")

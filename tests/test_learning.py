@@ -243,3 +243,52 @@ def test_train_horizon_truncates_training_trials_only():
     for bad in (0.0, -1.0, float("nan"), 61.0):
         with pytest.raises(ValueError, match="train_horizon"):
             TrainConfig(task="grab_ball", out="unused", train_horizon=bad)
+
+
+def test_max_hours_stops_the_run_and_still_exports_it(tmp_path):
+    config, summary = _tiny_run(tmp_path, "stop", task="grab_ball", timesteps=4096, max_hours=1e-9)
+    assert summary["stopped"] == "max_hours"
+    assert 0 < summary["timesteps_this_run"] < 4096
+    out = tmp_path / "stop"
+    for name in ("grab_ball.zip", "grab_ball.onnx", "train.json", "learning_curve.png"):
+        assert (out / name).is_file(), name
+    assert json.loads((out / "train.json").read_text())["stopped"] == "max_hours"
+    with pytest.raises(ValueError, match="max_hours"):
+        TrainConfig(task="grab_ball", out="unused", max_hours=0.0)
+
+
+def test_sigterm_ends_learning_at_the_next_step_and_restores_the_handler():
+    import os
+    import signal
+
+    from policies.scratch import StopTraining
+
+    before = signal.getsignal(signal.SIGTERM)
+    stop = StopTraining()
+    stop._on_training_start()
+    assert stop._on_step() is True
+    os.kill(os.getpid(), signal.SIGTERM)
+    assert stop._on_step() is False and stop.reason == "SIGTERM"
+    stop._on_training_end()
+    assert signal.getsignal(signal.SIGTERM) is before
+
+
+def test_export_checkpoint_script_exports_a_saved_model_of_a_run(tmp_path):
+    import importlib.util
+    from pathlib import Path
+
+    from policies.onnx_policy import OnnxPolicy
+
+    config, summary = _tiny_run(tmp_path, "run", task="grab_ball", normalize_obs=True)
+    path = Path(__file__).resolve().parents[1] / "scripts" / "export_checkpoint.py"
+    spec = importlib.util.spec_from_file_location("export_checkpoint", path)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    onnx = tmp_path / "shipped" / "grab_ball.onnx"
+    run_args = ["--task", "grab_ball", "--normalize-obs", "--timesteps", "32", "--out", str(tmp_path / "run")]
+    assert script.main([summary["final_model"], "--onnx", str(onnx), "--", *run_args]) == 0
+    policy = OnnxPolicy(onnx)
+    assert policy.metadata["task"] == "grab_ball" and policy.metadata["exported"] == "checkpoint"
+    assert policy.metadata["model_timesteps"] == summary["timesteps_trained"]
+    assert script.main([str(tmp_path / "missing.zip"), "--onnx", str(onnx), "--", *run_args]) == 2
+    assert script.main([summary["final_model"], "--onnx", str(onnx)]) == 2
