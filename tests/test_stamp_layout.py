@@ -31,8 +31,11 @@ def test_every_shipped_policy_records_its_layout(path):
     from perception.field import get_field
     from policies.loader import load_onnx_policy
 
-    assert _meta(path).get("obs_layout") == 1  # all shipped models were trained on layout 1
-    assert load_onnx_policy(path, field=get_field("challenge_2021")).obs_layout == 1
+    # The from-scratch models were trained on layout 3 (the pose belief); the older ones on layout 1.
+    layout = 3 if "scratch" in path.relative_to(ROOT).parts else 1
+    meta = _meta(path)
+    assert meta.get("obs_layout") == layout
+    assert load_onnx_policy(path, field=get_field(meta.get("field", "challenge_2021"))).obs_layout == layout
 
 
 def test_stamp_refuses_a_layout_the_width_contradicts_and_keeps_the_file(tmp_path):
