@@ -21,6 +21,8 @@ from __future__ import annotations
 import csv
 import json
 import math
+import signal
+import time
 from pathlib import Path
 from typing import Any
 
@@ -143,9 +145,6 @@ class StopTraining(BaseCallback):
         self._previous: dict[int, Any] = {}
 
     def _on_training_start(self) -> None:
-        import signal
-        import time
-
         self._t0 = time.monotonic()
         for sig in (signal.SIGINT, signal.SIGTERM):
             try:
@@ -154,20 +153,14 @@ class StopTraining(BaseCallback):
                 pass
 
     def _signalled(self, signum, frame) -> None:
-        import signal
-
         self.reason = signal.Signals(signum).name
 
     def _on_step(self) -> bool:
-        import time
-
         if self.reason is None and self.max_seconds is not None and time.monotonic() - self._t0 >= self.max_seconds:
             self.reason = "max_hours"
         return self.reason is None
 
     def _on_training_end(self) -> None:
-        import signal
-
         for sig, handler in self._previous.items():
             signal.signal(sig, handler)
         self._previous.clear()

@@ -167,13 +167,10 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.normalize_obs must be True or False, got {self.normalize_obs!r}")
         if not (math.isfinite(self.shaping) and self.shaping >= 0):
             raise ValueError(f"TrainConfig.shaping must be a number >= 0, got {self.shaping!r}")
-        if self.max_hours is not None and not (
-                isinstance(self.max_hours, (int, float)) and not isinstance(self.max_hours, bool)
-                and math.isfinite(self.max_hours) and self.max_hours > 0):
+        if self.max_hours is not None and not (_finite_number(self.max_hours) and self.max_hours > 0):
             raise ValueError(f"TrainConfig.max_hours must be a number of hours > 0, got {self.max_hours!r}")
         if self.train_horizon is not None and not (
-                isinstance(self.train_horizon, (int, float)) and not isinstance(self.train_horizon, bool)
-                and math.isfinite(self.train_horizon) and 0 < self.train_horizon <= TRIAL_TIME):
+                _finite_number(self.train_horizon) and 0 < self.train_horizon <= TRIAL_TIME):
             raise ValueError(f"TrainConfig.train_horizon must be seconds in (0, {TRIAL_TIME:g}], got {self.train_horizon!r}")
         if not (isinstance(self.curriculum_steps, int) and self.curriculum_steps >= 0):
             raise ValueError(f"TrainConfig.curriculum_steps must be a non-negative integer, got {self.curriculum_steps!r}")
@@ -188,6 +185,10 @@ class TrainConfig:
         if self.residual and (self.bc_episodes or self.dagger_rounds):
             raise ValueError("a residual policy starts at the scripted policy: it takes no --bc-episodes or "
                              "--dagger-rounds")
+
+
+def _finite_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
 def config_env_factory(config: TrainConfig, training: bool = False):

@@ -27,6 +27,16 @@ def _reset(env, robot, side, ball=(0.5, 0.5)):
     return env.reset(seed=0, options={"start": StartState(robot=robot, ball=ball, target_side=side)})
 
 
+def _drive_and_check_the_belief(env) -> None:
+    """A slow forward turn for 1.5 s: the belief in the observation is known and near the true pose."""
+    action = np.array([0.2, 0.0, 0.15, -1.0, -1.0], np.float32)
+    for _ in range(45):
+        obs, *_ = env.step(action)
+    view, (x, y, theta) = layout.decode_pose(obs), env.unwrapped.true_pose_attack()
+    assert view.known and math.hypot(view.x - x, view.y - y) < 0.15
+    assert math.cos(view.theta - theta) > math.cos(math.radians(5))
+
+
 def test_true_pose_attack_turns_the_field_for_the_far_goal():
     env = gym.make("SSLBlackout/GrabBall-v0", noise=False)
     _reset(env, (1.0, -2.0, 0.5), side=1)
@@ -78,12 +88,7 @@ def test_state_mode_localises_from_the_ideal_sensor_and_odometry():
     obs, _ = _reset(env, (1.5, 0.3, 0.1), side=1, ball=(-2.0, 1.5))
     mode = env.unwrapped.observation_type
     assert mode.localiser is not None and mode.landmarks is not None and len(mode.landmarks.lines) > 0
-    action = np.array([0.2, 0.0, 0.15, -1.0, -1.0], np.float32)
-    for _ in range(45):
-        obs, *_ = env.step(action)
-    view, (x, y, theta) = layout.decode_pose(obs), env.unwrapped.true_pose_attack()
-    assert view.known and math.hypot(view.x - x, view.y - y) < 0.15
-    assert math.cos(view.theta - theta) > math.cos(math.radians(5))
+    _drive_and_check_the_belief(env)
     assert mode.belief is mode.pose.belief and mode.belief.known
 
 
@@ -186,10 +191,5 @@ def test_perception_mode_localises_from_the_frames():
     mode.onboard.localiser.reset = lambda prior, seed=None: (priors.append((prior, seed)), reset(prior, seed))[1]
     obs, _ = _reset(env, (1.5, 0.3, 0.1), side=1, ball=(-2.0, 1.5))
     assert priors[-1][0].kind == "goal_hint" and isinstance(priors[-1][1], int)
-    action = np.array([0.2, 0.0, 0.15, -1.0, -1.0], np.float32)
-    for _ in range(45):
-        obs, *_ = env.step(action)
-    view, (x, y, theta) = layout.decode_pose(obs), env.unwrapped.true_pose_attack()
-    assert view.known and math.hypot(view.x - x, view.y - y) < 0.15
-    assert math.cos(view.theta - theta) > math.cos(math.radians(5))
+    _drive_and_check_the_belief(env)
     assert mode.belief is mode.onboard.belief and len(mode.landmarks.lines) > 0
