@@ -189,7 +189,7 @@ def build_localiser(cfg, goal_hint=None):
 
     if setup.start is not None:
         x, y, *theta = setup.start
-        prior = PosePrior.around(x, y, setup.start_sigma, theta=theta[0] if theta else None,
+        prior = PosePrior.within(x, y, setup.start_radius, theta=theta[0] if theta else None,
                                  sigma_theta=setup.heading_sigma if theta else math.pi)
     elif goal_hint is not None:
         prior = PosePrior.from_goal_hint(tuple(float(v) for v in goal_hint), setup.hint_sigma)
@@ -392,7 +392,7 @@ def run(args: argparse.Namespace, log=_log):
 def _describe_prior(cfg, goal_hint) -> str:
     setup = cfg.localiser
     if setup.start is not None:
-        return f"start {list(setup.start)} +-{setup.start_sigma} m"
+        return f"start {list(setup.start)} within {setup.start_radius} m"
     if goal_hint is not None:
         return f"goal hint {[round(float(v), 2) for v in goal_hint]} +-{setup.hint_sigma} m"
     return "none (starts lost)"

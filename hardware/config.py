@@ -152,15 +152,16 @@ class LocaliserSetup:
     """``[localiser]``: how the self-localiser (``perception.self_localiser``) starts each trial.
 
     The prior: ``start`` = [x, y] or [x, y, theta] (attack frame: x towards the target goal, origin at the
-    centre mark; m, rad) within ``start_sigma`` m and, with a theta, ``heading_sigma`` rad (without one: any
-    heading); else the ``[trial] goal_hint`` (the rough target-goal centre in the robot frame) within
+    centre mark; m, rad), the robot uniformly within ``start_radius`` m of it (``PosePrior.within``, as the 2022
+    MoveToPoint rules place it round the start seed they give, and as the simulator's prior there) and, with a
+    theta, within ``heading_sigma`` rad (std; without one: any heading); else the ``[trial] goal_hint`` (the rough target-goal centre in the robot frame) within
     ``hint_sigma`` m; else no prior (the localiser starts lost). ``seed``: its random numbers (recorded, so a
     replay draws the same). ``enabled = false`` runs no localiser (the observation's pose slots say unknown)."""
 
     enabled: bool = True
     start: tuple[float, ...] | None = None
     """Read by ``parse_config``."""
-    start_sigma: float = _key(0.5, lo=0.0, hi=20.0, lo_open=True)
+    start_radius: float = _key(0.5, lo=0.0, hi=20.0, lo_open=True)
     heading_sigma: float = _key(0.3, lo=0.0, hi=math.pi, lo_open=True)
     hint_sigma: float = _key(0.5, lo=0.0, hi=20.0, lo_open=True)
     seed: int = _key(0, lo=0, hi=2**31 - 1)

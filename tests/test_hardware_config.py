@@ -102,7 +102,7 @@ EXTRA_REFUSED = [
     ("[field]\nlines = 2", ConfigError, "[field]: unknown key(s) 'lines'"),
     ("[localiser]\nstart = [1.0]", ConfigError, "[localiser] start: must be [x, y] or [x, y, theta]"),
     ("[localiser]\nstart = [1.0, \"a\"]", ConfigError, "[localiser] start: must be [x, y] or [x, y, theta]"),
-    ("[localiser]\nstart_sigma = 0", ConfigError, "[localiser] start_sigma: must be in (0.0"),
+    ("[localiser]\nstart_radius = 0", ConfigError, "[localiser] start_radius: must be in (0.0"),
     ("[localiser]\nheading_sigma = 4", ConfigError, "[localiser] heading_sigma"),
     ("[localiser]\nseed = -1", ConfigError, "[localiser] seed"),
     ("[localiser]\nenabled = 1", ConfigError, "[localiser] enabled: must be true or false"),
@@ -129,8 +129,8 @@ def test_refused_sections(tmp_path, extra, exc, fragment):
 def test_localiser_section(tmp_path):
     cfg = load_config(write(tmp_path, BASE))
     assert cfg.localiser.enabled and cfg.localiser.start is None and cfg.localiser.seed == 0
-    cfg = load_config(write(tmp_path, BASE + "[localiser]\nstart = [-1, 0.5, 0.2]\nstart_sigma = 0.2\nseed = 7\n"))
-    assert cfg.localiser.start == (-1.0, 0.5, 0.2) and cfg.localiser.start_sigma == 0.2 and cfg.localiser.seed == 7
+    cfg = load_config(write(tmp_path, BASE + "[localiser]\nstart = [-1, 0.5, 0.2]\nstart_radius = 0.2\nseed = 7\n"))
+    assert cfg.localiser.start == (-1.0, 0.5, 0.2) and cfg.localiser.start_radius == 0.2 and cfg.localiser.seed == 7
     example = load_config(EXAMPLE, check_files=False).localiser
     assert example.enabled and example.hint_sigma == 0.5
 

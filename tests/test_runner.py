@@ -19,7 +19,7 @@ import pytest
 from hardware.camera_source import Frame, FrameSource, EndOfStream
 from hardware.cli import build_localiser
 from hardware.cli import run as cli_run
-from hardware.config import parse_config
+from hardware.config import ConfigError, parse_config
 from hardware.links import DryRunLink, RobotState
 from hardware.runner import (
     KeyboardSignal,
@@ -553,9 +553,13 @@ def test_localiser_failure_stops_the_robot(where):
 def test_localiser_prior_from_the_config(tmp_path):
     from perception.self_localiser import PosePrior, SelfLocaliser
 
-    cfg = parse_config({"localiser": {"start": [-1.0, 0.5, 0.2], "start_sigma": 0.3}}, tmp_path, check_files=False)
+    cfg = parse_config({"localiser": {"start": [-1.0, 0.5, 0.2], "start_radius": 0.3}}, tmp_path, check_files=False)
     loc, prior = build_localiser(cfg, goal_hint=(3.0, 0.0))
-    assert isinstance(loc, SelfLocaliser) and prior == PosePrior.around(-1.0, 0.5, 0.3, theta=0.2, sigma_theta=0.3)
+    assert isinstance(loc, SelfLocaliser) and prior == PosePrior.within(-1.0, 0.5, 0.3, theta=0.2, sigma_theta=0.3)
+    cfg = parse_config({"localiser": {"start": [2.0, -1.0]}}, tmp_path, check_files=False)
+    assert build_localiser(cfg, goal_hint=(3.0, 0.0))[1] == PosePrior.within(2.0, -1.0, 0.5)  # any heading
+    with pytest.raises(ConfigError, match="unknown key.*'start_sigma'"):
+        parse_config({"localiser": {"start": [2.0, -1.0], "start_sigma": 0.3}}, tmp_path, check_files=False)
     cfg = parse_config({"localiser": {"hint_sigma": 0.4}}, tmp_path, check_files=False)
     assert build_localiser(cfg, goal_hint=(3.0, 0.0))[1] == PosePrior.from_goal_hint((3.0, 0.0), 0.4)
     assert build_localiser(cfg)[1] == PosePrior.unknown()
