@@ -48,6 +48,10 @@ from ssl_blackout_env import TRIAL_TIME
 from ssl_blackout_env.tasks import RewardConfig
 
 ALGOS = ("ppo", "recurrent-ppo", "sac")
+DEFAULT_LOG_STD = -1.0
+"""PPO's initial log std of a new model (std 0.37 in action units)."""
+
+
 RUN_OUTPUTS: tuple[str, ...] = ("*.zip", "*.onnx", "train.json", "best", "checkpoints", "eval", "logs",
                                 "learning_curve.png")
 """What a run writes into ``--out`` (``--overwrite`` removes these and nothing else)."""
@@ -88,8 +92,10 @@ class TrainConfig:
     """After behaviour cloning, rounds of DAgger: the learner acts, the scripted policy labels."""
     dagger_max_steps: int = 300
     """Length cap of a DAgger rollout (control steps): a lost learner would otherwise fill the data."""
-    init_log_std: float = -1.0
-    """Initial log std of PPO's Gaussian (after a warm start a small value keeps the demonstrated skill)."""
+    init_log_std: float | None = None
+    """Initial log std of PPO's Gaussian (after a warm start a small value keeps the demonstrated skill). None:
+    ``DEFAULT_LOG_STD`` for a new model, the earlier model's own with ``init_from``; a value with ``init_from``
+    replaces the loaded one (PPO, RecurrentPPO), e.g. to explore less once a run has learned to get there."""
     learning_rate: float = 3e-4
     ent_coef: float = 0.0
     """PPO's entropy coefficient."""
@@ -145,8 +151,11 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.ent_coef must be >= 0, got {self.ent_coef!r}")
         if self.eval_seed is not None and not (isinstance(self.eval_seed, int) and self.eval_seed >= 0):
             raise ValueError(f"TrainConfig.eval_seed must be a non-negative integer, got {self.eval_seed!r}")
-        if not math.isfinite(self.init_log_std):
+        if self.init_log_std is not None and not math.isfinite(self.init_log_std):
             raise ValueError("TrainConfig.init_log_std must be finite")
+        if self.init_log_std is not None and self.init_from and self.algo == "sac":
+            raise ValueError("TrainConfig.init_log_std with init_from: SAC's std is a network output, not a "
+                             "parameter to set (PPO and RecurrentPPO only)")
         if not (math.isfinite(self.gamma) and 0 < self.gamma < 1):
             raise ValueError(f"TrainConfig.gamma must be in (0, 1), got {self.gamma!r}")
         if not (math.isfinite(self.residual_scale) and 0 < self.residual_scale <= 2):
@@ -320,7 +329,7 @@ def pretrain(model, demos: dict[str, np.ndarray], config: TrainConfig) -> dict[s
     policy.set_training_mode(False)
     if is_ppo:
         with torch.no_grad():
-            policy.log_std.fill_(config.init_log_std)
+            policy.log_std.fill_(start_log_std(config))
     else:
         buffer = model.replay_buffer
         for i in range(n):
@@ -397,14 +406,14 @@ def build_model(config: TrainConfig, env):
     if config.algo == "recurrent-ppo":
         from sb3_contrib import RecurrentPPO
 
-        policy_kwargs.update(log_std_init=config.init_log_std, activation_fn=torch.nn.Tanh,
+        policy_kwargs.update(log_std_init=start_log_std(config), activation_fn=torch.nn.Tanh,
                              net_arch=RECURRENT_NET_ARCH, lstm_hidden_size=config.lstm_hidden, n_lstm_layers=1)
         return RecurrentPPO("MlpLstmPolicy", env, n_steps=ppo_rollout_steps(config.n_envs, config.n_steps),
                             batch_size=min(256, ppo_rollout_steps(config.n_envs, config.n_steps) * config.n_envs),
                             n_epochs=5, gamma=config.gamma, gae_lambda=0.95, clip_range=0.2,
                             ent_coef=config.ent_coef, policy_kwargs=policy_kwargs, **common)
     if config.algo == "ppo":
-        policy_kwargs["log_std_init"] = config.init_log_std
+        policy_kwargs["log_std_init"] = start_log_std(config)
         policy_kwargs["activation_fn"] = torch.nn.Tanh
         n_steps = ppo_rollout_steps(config.n_envs, config.n_steps)
         careful = bool(config.bc_episodes or config.residual)
@@ -437,6 +446,11 @@ def build_model(config: TrainConfig, env):
         policy_kwargs=policy_kwargs,
         **common,
     )
+
+
+def start_log_std(config: "TrainConfig") -> float:
+    """The log std a new model of ``config`` starts with."""
+    return DEFAULT_LOG_STD if config.init_log_std is None else config.init_log_std
 
 
 def _resume_state(config: TrainConfig, out: Path) -> tuple[TrainConfig, int, list[dict[str, Any]]]:
@@ -500,6 +514,9 @@ def train(config: TrainConfig, *, on_evaluation=None, resume: bool = False, over
             raise ValueError(f"--init-from {config.init_from} takes inputs of shape {previous.observation_space.shape}, "
                              f"this run's are {model.observation_space.shape} (an older observation layout: retrain)")
         model.policy.load_state_dict(previous.policy.state_dict())
+        if config.init_log_std is not None and not resume:
+            with torch.no_grad():
+                model.policy.log_std.fill_(config.init_log_std)
 
     summary: dict[str, Any] = {"config": asdict(config)}
     if config.bc_episodes and not config.init_from:
@@ -664,7 +681,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--bc-epochs", type=int, default=30)
     parser.add_argument("--dagger-rounds", type=int, default=0,
                         help="after the warm start, DAgger rounds (the learner acts, the scripted policy labels)")
-    parser.add_argument("--init-log-std", type=float, default=-1.0)
+    parser.add_argument("--init-log-std", type=float, default=None,
+                        help="initial log std of PPO's Gaussian (default %s; with --init-from: the earlier model's, "
+                             "unless given)" % DEFAULT_LOG_STD)
     parser.add_argument("--learning-rate", type=float, default=3e-4)
     parser.add_argument("--ent-coef", type=float, default=0.0, help="PPO's entropy coefficient (default %(default)s)")
     parser.add_argument("--subproc", action="store_true", help="one process per env (SubprocVecEnv)")

@@ -292,3 +292,20 @@ def test_export_checkpoint_script_exports_a_saved_model_of_a_run(tmp_path):
     assert policy.metadata["model_timesteps"] == summary["timesteps_trained"]
     assert script.main([str(tmp_path / "missing.zip"), "--onnx", str(onnx), "--", *run_args]) == 2
     assert script.main([summary["final_model"], "--onnx", str(onnx)]) == 2
+
+
+def test_init_from_keeps_the_loaded_std_unless_init_log_std_is_given(tmp_path):
+    from stable_baselines3 import PPO
+
+    _, first = _tiny_run(tmp_path, "first", task="move_to_point", init_log_std=-0.5)
+    loaded = PPO.load(first["final_model"], device="cpu").policy.log_std.detach().numpy()
+    _, kept = _tiny_run(tmp_path, "kept", task="move_to_point", init_from=first["final_model"], learning_rate=1e-12)
+    _, reset = _tiny_run(tmp_path, "reset", task="move_to_point", init_from=first["final_model"], init_log_std=-2.0,
+                         learning_rate=1e-12)
+    kept_std = PPO.load(kept["final_model"], device="cpu").policy.log_std.detach().numpy()
+    reset_std = PPO.load(reset["final_model"], device="cpu").policy.log_std.detach().numpy()
+    np.testing.assert_allclose(kept_std, loaded, atol=1e-6)
+    np.testing.assert_allclose(reset_std, -2.0, atol=1e-6)
+    with pytest.raises(ValueError, match="SAC's std"):
+        TrainConfig(task="grab_ball", algo="sac", out=str(tmp_path / "s"), init_from=first["final_model"],
+                    init_log_std=-2.0)
