@@ -154,8 +154,8 @@ class LocaliserSetup:
     The prior: ``start`` = [x, y] or [x, y, theta] (attack frame: x towards the target goal, origin at the
     centre mark; m, rad), the robot uniformly within ``start_radius`` m of it (``PosePrior.within``, as the 2022
     MoveToPoint rules place it round the start seed they give, and as the simulator's prior there) and, with a
-    theta, within ``heading_sigma`` rad (std; without one: any heading); else the ``[trial] goal_hint`` (the rough target-goal centre in the robot frame) within
-    ``hint_sigma`` m; else no prior (the localiser starts lost). ``seed``: its random numbers (recorded, so a
+    theta, within ``heading_sigma`` rad (std; without one: any heading); else the ``[trial] goal_hint`` (the
+    rough target-goal centre in the robot frame) within ``hint_sigma`` m; else no prior (the localiser starts lost). ``seed``: its random numbers (recorded, so a
     replay draws the same). ``enabled = false`` runs no localiser (the observation's pose slots say unknown)."""
 
     enabled: bool = True

@@ -50,8 +50,6 @@ from ssl_blackout_env.tasks import RewardConfig
 ALGOS = ("ppo", "recurrent-ppo", "sac")
 DEFAULT_LOG_STD = -1.0
 """PPO's initial log std of a new model (std 0.37 in action units)."""
-
-
 RUN_OUTPUTS: tuple[str, ...] = ("*.zip", "*.onnx", "train.json", "best", "checkpoints", "eval", "logs",
                                 "learning_curve.png")
 """What a run writes into ``--out`` (``--overwrite`` removes these and nothing else)."""
@@ -448,7 +446,7 @@ def build_model(config: TrainConfig, env):
     )
 
 
-def start_log_std(config: "TrainConfig") -> float:
+def start_log_std(config: TrainConfig) -> float:
     """The log std a new model of ``config`` starts with."""
     return DEFAULT_LOG_STD if config.init_log_std is None else config.init_log_std
 
