@@ -41,6 +41,16 @@ class PoseHypothesis:
         object.__setattr__(self, "theta", math.atan2(math.sin(self.theta), math.cos(self.theta)))
         object.__setattr__(self, "cov", cov)
 
+    @classmethod
+    def unchecked(cls, x: float, y: float, theta: float, cov: np.ndarray, weight: float) -> "PoseHypothesis":
+        """As the constructor (theta wrapped), without its checks: for a producer that guarantees finite floats,
+        a float (3, 3) ``cov`` and a weight in [0, 1] (the self-localiser, every frame)."""
+        h = object.__new__(cls)
+        for name, value in (("x", x), ("y", y), ("theta", math.atan2(math.sin(theta), math.cos(theta))),
+                            ("cov", cov), ("weight", weight)):
+            object.__setattr__(h, name, value)
+        return h
+
     @property
     def position_sigma(self) -> float:
         """Std of the position (m): sqrt of the trace of the 2x2 position covariance."""
@@ -75,6 +85,15 @@ class PoseBelief:
                 raise ValueError(f"PoseBelief: hypothesis weights sum to {total}, not 1")
             if any(hyps[i].weight < hyps[i + 1].weight for i in range(len(hyps) - 1)):
                 raise ValueError("PoseBelief: hypotheses must be ordered by weight, most probable first")
+
+    @classmethod
+    def unchecked(cls, hypotheses: tuple[PoseHypothesis, ...], known: bool) -> "PoseBelief":
+        """As the constructor, without its checks: for a producer that guarantees a tuple of hypotheses, most
+        probable first, weights summing to 1, and ``known`` only with one (the self-localiser, every frame)."""
+        b = object.__new__(cls)
+        object.__setattr__(b, "hypotheses", hypotheses)
+        object.__setattr__(b, "known", known)
+        return b
 
     @property
     def best(self) -> PoseHypothesis | None:

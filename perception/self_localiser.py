@@ -57,9 +57,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 from functools import lru_cache
+from typing import NamedTuple
 
 import numpy as np
 
+from perception import localiser_kernels as kernels
 from perception.field import FieldGeometry, get_field
 from perception.landmarks import FrameLandmarks
 from perception.memory import OdometryDelta
@@ -84,15 +86,6 @@ _FLIP = np.array([[1.0, 1.0, -1.0], [1.0, 1.0, -1.0], [-1.0, -1.0, 1.0]])
 
 def _mirror_one(m: np.ndarray) -> np.ndarray:
     return np.array([-m[0], -m[1], math.atan2(-math.sin(m[2]), -math.cos(m[2]))])
-
-
-def _inv3(m: np.ndarray) -> np.ndarray:
-    """Inverse of a symmetric positive-definite 3x3 matrix (cofactors: much cheaper than np.linalg here)."""
-    (a, b, c), (_, d, e), (_, _, f) = m.tolist()
-    A, B, C = d * f - e * e, c * e - b * f, b * e - c * d
-    D, E, F = a * f - c * c, b * c - a * e, a * d - b * b
-    det = a * A + b * B + c * C
-    return np.array([[A, B, C], [B, D, E], [C, E, F]]) / det
 
 
 def _sigmoid(x: np.ndarray) -> np.ndarray:
@@ -442,6 +435,46 @@ def _goal_readings(g: GoalMeasurement) -> list[tuple[list[int], np.ndarray, np.n
     return out
 
 
+@lru_cache(maxsize=1024)
+def _evenly(n: int, k: int) -> np.ndarray:
+    """``k`` indices evenly spread over ``range(n)``, both ends included."""
+    return np.linspace(0, n - 1, k).round().astype(int)
+
+
+_NO_GOALS = (np.zeros((0, 2, 2)), np.zeros((0, 2, 2, 2)), np.zeros((0, 2), dtype=np.int64),
+             np.zeros(0, dtype=np.int64), np.zeros(1, dtype=np.int64))
+
+
+def _pack_goals(readings: list) -> tuple:
+    """The readings of ``_goal_readings`` per goal measurement as the arrays of ``localiser_kernels.gauss_newton``:
+    post xy (A, 2, 2), covariances (A, 2, 2, 2), post indices (A, 2), post counts (A,), and per measurement
+    the start of its readings (R + 1,)."""
+    if not readings:
+        return _NO_GOALS
+    flat = [r for reading_list in readings for r in reading_list]
+    n = len(flat)
+    xy = np.zeros((n, 2, 2))
+    cov = np.zeros((n, 2, 2, 2))
+    which = np.zeros((n, 2), dtype=np.int64)
+    k = np.zeros(n, dtype=np.int64)
+    for i, (w, p_xy, p_cov) in enumerate(flat):
+        xy[i, :len(w)] = p_xy
+        cov[i, :len(w)] = p_cov
+        which[i, :len(w)] = w
+        k[i] = len(w)
+    start = np.cumsum([0] + [len(reading_list) for reading_list in readings]).astype(np.int64)
+    return xy, cov, which, k, start
+
+
+class _Frame(NamedTuple):
+    """One frame's measurements as the localiser uses them."""
+
+    pts: np.ndarray  # (M, 2) line points, robot frame (m)
+    cov: np.ndarray  # (M, 2, 2) their covariances
+    readings: list  # per goal measurement, ``_goal_readings``
+    goals: tuple  # the same, ``_pack_goals``
+
+
 class SelfLocaliser:
     """The robot's pose in the attack frame from odometry, line points and goals (see the module docstring).
 
@@ -551,19 +584,21 @@ class SelfLocaliser:
         max_pts = c.max_line_points if tracking else c.max_line_points_global
         lines = landmarks.lines
         if len(lines) > max_pts:
-            pick = np.linspace(0, len(lines) - 1, max_pts).round().astype(int)
+            pick = _evenly(len(lines), max_pts)
             pts, cov = lines.xy[pick], lines.cov[pick]
         else:
             pts, cov = lines.xy, lines.cov
         readings = [_goal_readings(g) for g in landmarks.goals]
+        frame = _Frame(np.ascontiguousarray(pts, dtype=float), np.ascontiguousarray(cov, dtype=float), readings,
+                       _pack_goals(readings))
         if tracking and self._track is not None and self._since_pf < c.particle_every and self._clusters_last:
-            self._belief = self._between((pts, cov, readings), odo)
+            self._belief = self._between(frame, odo)
             return self._belief
         self._move(self._acc, self._acc_dt)
         self._acc, self._acc_dt, self._since_pf = (0.0, 0.0, 0.0), 0.0, 0
         floor = c.line_sigma_floor if tracking else c.line_sigma_global
         effective = c.line_effective_points if tracking else c.line_effective_points_global
-        loglik, per_obs, n_obs = self._log_likelihood(self._p, pts, cov, readings, floor, effective)
+        loglik, per_obs, n_obs = self._log_likelihood(self._p, frame, floor, effective)
         lw = np.log(np.maximum(self._w, 1e-300)) + loglik
         lw -= lw.max()
         w = np.exp(lw)
@@ -586,8 +621,8 @@ class SelfLocaliser:
         self._goal_rejected = False
         track_share = c.track_inject if tracking and self._track is not None else 0.0
         if ess < c.resample_ess * len(w) or inject > 0.01 or goal_share > 0 or track_share > 0 or target != len(w):
-            self._resample(target, inject, goal_share, (pts, cov, readings), track_share)
-        self._belief = self._make_belief((pts, cov, readings))
+            self._resample(target, inject, goal_share, frame, track_share)
+        self._belief = self._make_belief(frame)
         return self._belief
 
     def _between(self, frame, odo: tuple[float, float, float]) -> PoseBelief:
@@ -599,8 +634,7 @@ class SelfLocaliser:
             cs, sn = math.cos(th), math.sin(th)
             th += dth
             cl[1] = np.array([x + cs * dx - sn * dy, y + sn * dx + cs * dy, math.atan2(math.sin(th), math.cos(th))])
-        pts, cov, readings = frame
-        mu, P = self._update(self._track[0], self._track[1], pts, cov, readings)
+        mu, P = self._update(self._track[0], self._track[1], frame)
         self._goal_rejected |= self._last_rejected
         self._track = (mu, P)
         cl = self._clusters_last[self._track_idx]
@@ -618,98 +652,35 @@ class SelfLocaliser:
         return s_xy, s_th
 
     def _move(self, odo: tuple[float, float, float], dt: float) -> None:
-        dx, dy, dth = odo
         s_xy, s_th = self._motion_sigmas(odo, dt)
-        n = len(self._p)
-        noise = self._rng.standard_normal((n, 3))
-        ddx = dx + s_xy * noise[:, 0]
-        ddy = dy + s_xy * noise[:, 1]
-        th = self._p[:, 2]
-        cs, sn = np.cos(th), np.sin(th)
-        self._p[:, 0] += cs * ddx - sn * ddy
-        self._p[:, 1] += sn * ddx + cs * ddy
-        self._p[:, 2] = _wrap(th + dth + s_th * noise[:, 2])
+        noise = self._rng.standard_normal((len(self._p), 3))
+        kernels.move_particles(self._p, noise, odo[0], odo[1], odo[2], s_xy, s_th)
 
     def _predict_track(self, odo: tuple[float, float, float], dt: float) -> None:
         if self._track is None:
             return
-        dx, dy, dth = odo
         s_xy, s_th = self._motion_sigmas(odo, dt)
-        mu, cov = self._track
-        x, y, th = mu.tolist()
-        cs0, sn0 = math.cos(th), math.sin(th)
-        F = np.array([[1.0, 0.0, -sn0 * dx - cs0 * dy], [0.0, 1.0, cs0 * dx - sn0 * dy], [0.0, 0.0, 1.0]])
-        th += dth
-        mu = np.array([x + cs0 * dx - sn0 * dy, y + sn0 * dx + cs0 * dy, math.atan2(math.sin(th), math.cos(th))])
-        cov = F @ cov @ F.T
-        cov[0, 0] += s_xy ** 2
-        cov[1, 1] += s_xy ** 2
-        cov[2, 2] += s_th ** 2
-        self._track = (mu, cov)
+        self._track = kernels.predict_pose(self._track[0], self._track[1], odo[0], odo[1], odo[2], s_xy, s_th)
 
     # ---- measurement model -----------------------------------------------------------------------------
 
-    def _log_likelihood(self, p: np.ndarray, pts: np.ndarray, cov: np.ndarray, readings: list,
-                        floor: float, effective: float) -> tuple[np.ndarray, np.ndarray, int]:
+    def _log_likelihood(self, p: np.ndarray, frame: _Frame, floor: float,
+                        effective: float) -> tuple[np.ndarray, np.ndarray, int]:
         """Log-likelihood (N,) of the frame for particles p (N, 3), the mean per-observation likelihood (N,)
-        (for augmented MCL) and the number of observations."""
+        (for augmented MCL) and the number of observations. The loop is
+        ``perception.localiser_kernels.log_likelihood``."""
         c = self.config
         m = self._model
-        n = len(p)
-        cs, sn = np.cos(p[:, 2]), np.sin(p[:, 2])
-        total = np.zeros(n)
-        log_sum = np.zeros(n)
-        n_obs = 0
-        if len(pts):
-            a, b, d = cov[:, 0, 0], cov[:, 0, 1], cov[:, 1, 1]
-            lam = 0.5 * (a + d) + np.sqrt(0.25 * (a - d) ** 2 + b * b)
-            inv2s2 = 0.5 / (lam + floor ** 2)
-            # Grid coordinates of every point for every particle, in float32 (the bulk of the filter's work).
-            inv_cell = 1.0 / m.cell
-            c32 = (cs * inv_cell).astype(np.float32)[:, None]
-            s32 = (sn * inv_cell).astype(np.float32)[:, None]
-            ux = pts[:, 0].astype(np.float32)[None, :]
-            uy = pts[:, 1].astype(np.float32)[None, :]
-            ox = ((p[:, 0] - m.lo[0]) * inv_cell).astype(np.float32)[:, None]
-            oy = ((p[:, 1] - m.lo[1]) * inv_cell).astype(np.float32)[:, None]
-            nx, ny = m.shape
-            ix = (ox + c32 * ux - s32 * uy).astype(np.int32)
-            iy = (oy + s32 * ux + c32 * uy).astype(np.int32)
-            np.clip(ix, 0, nx - 1, out=ix)
-            np.clip(iy, 0, ny - 1, out=iy)
-            ix *= ny
-            ix += iy
-            dist = np.take(m.dist, ix)
-            z = dist * dist
-            z *= (inv2s2 * self._lut_scale).astype(np.float32)[None, :]
-            k = z.astype(np.int32)
-            np.minimum(k, len(self._lut) - 1, out=k)
-            ll = (np.take(self._lut, k) @ np.ones(len(pts), dtype=np.float32)).astype(float)
-            log_sum += ll
-            total += ll * min(1.0, effective / len(pts))
-            n_obs += len(pts)
-        for reading_list in readings:
-            best = np.full(n, -np.inf)
-            for which, xy, pcov in reading_list:
-                for posts in m.posts:
-                    ll = np.zeros(n)
-                    for j, k in enumerate(which):
-                        ex = posts[k, 0] - p[:, 0]
-                        ey = posts[k, 1] - p[:, 1]
-                        rx = cs * ex + sn * ey - xy[j, 0]
-                        ry = -sn * ex + cs * ey - xy[j, 1]
-                        S = pcov[j] + np.eye(2) * c.goal_sigma_floor ** 2
-                        inv = np.linalg.inv(S)
-                        ll -= 0.5 * (inv[0, 0] * rx * rx + 2 * inv[0, 1] * rx * ry + inv[1, 1] * ry * ry)
-                    best = np.maximum(best, ll)
-            gl = np.log((1.0 - c.goal_outlier) * np.exp(best) + c.goal_outlier)
-            total += gl
-            log_sum += gl
-            n_obs += 1
-        out_x = (p[:, 0] < m.wall_lo[0]) | (p[:, 0] > m.wall_hi[0])
-        out_y = (p[:, 1] < m.wall_lo[1]) | (p[:, 1] > m.wall_hi[1])
-        total += np.where(out_x | out_y, math.log(max(c.outside_weight, 1e-300)), 0.0)
-        per_obs = np.exp(log_sum / n_obs) if n_obs else np.ones(n)
+        pts, cov = frame.pts, frame.cov
+        a, b, d = cov[:, 0, 0], cov[:, 0, 1], cov[:, 1, 1]
+        lam = 0.5 * (a + d) + np.sqrt(0.25 * (a - d) ** 2 + b * b)
+        inv2s2 = 0.5 / (lam + floor ** 2)
+        total, log_sum = kernels.log_likelihood(
+            p, pts, inv2s2, min(1.0, effective / len(pts)) if len(pts) else 0.0, m.lo, m.cell, m.shape[0],
+            m.shape[1], m.dist, self._lut, self._lut_scale, *frame.goals, m.posts, c.goal_sigma_floor ** 2,
+            c.goal_outlier, m.wall_lo, m.wall_hi, math.log(max(c.outside_weight, 1e-300)))
+        n_obs = len(pts) + len(frame.readings)
+        per_obs = np.exp(log_sum / n_obs) if n_obs else np.ones(len(p))
         return total, per_obs, n_obs
 
     # ---- sampling --------------------------------------------------------------------------------------
@@ -805,7 +776,7 @@ class SelfLocaliser:
         """``n`` poses drawn around those that the frame's two-post goal readings give (every field goal),
         each first refined by Gauss-Newton with the whole frame (lines and goals), so that they can compete
         with a cluster that has settled on a look-alike pose."""
-        pts, cov, readings = frame
+        readings = frame.readings
         cands = []
         for reading_list in readings:
             for which, xy, _ in reading_list:
@@ -822,8 +793,8 @@ class SelfLocaliser:
                     pos = 0.5 * (posts[0] + posts[1]) - np.array([cs * mid[0] - sn * mid[1], sn * mid[0] + cs * mid[1]])
                     s_xy, s_th = 0.05 + 0.05 * rng_m, 0.05 + 0.05 / max(rng_m, 0.5)
                     mu, P = self._update(np.array([pos[0], pos[1], th]), np.diag([s_xy ** 2, s_xy ** 2, s_th ** 2]),
-                                         pts, cov, readings)
-                    cands.append((mu, np.linalg.cholesky(P + np.eye(3) * 1e-8)))
+                                         frame)
+                    cands.append((mu, kernels.cholesky3(P, 1e-8)))
         if not cands or n == 0:
             return np.zeros((0, 3))
         pick = self._rng.integers(0, len(cands), n)
@@ -867,7 +838,7 @@ class SelfLocaliser:
         fresh = [self._goal_poses(frame, n_goal) if n_goal else np.zeros((0, 3))]
         if n_track:
             mu, P = self._track
-            near = mu + self._rng.standard_normal((n_track, 3)) @ np.linalg.cholesky(P + np.eye(3) * 1e-8).T
+            near = mu + self._rng.standard_normal((n_track, 3)) @ kernels.cholesky3(P, 1e-8).T
             near[:, 2] = _wrap(near[:, 2])
             fresh.append(near)
         n_rest = target - n_keep - sum(len(f) for f in fresh)
@@ -893,75 +864,11 @@ class SelfLocaliser:
         mirror image] per cluster, heaviest first. On a point-symmetric field a particle near a cluster's
         mirror image belongs to it (mirrored), with its log-odds negated."""
         c = self.config
-        p, w, lam = self._p, self._w, self._lam
-        n = len(p)
-        cell = c.cluster_radius
-        nb_th = max(1, int(round(_TWO_PI / c.cluster_heading)))
-        px, py, pth = p[:, 0], p[:, 1], p[:, 2]
-        cth, sth = np.cos(pth), np.sin(pth)
-        bx = np.floor(px / cell).astype(np.int64)
-        by = np.floor(py / cell).astype(np.int64)
-        bt = np.floor((pth + math.pi) / _TWO_PI * nb_th).astype(np.int64) % nb_th
-        bx -= bx.min()
-        by -= by.min()
-        key = (bx * (int(by.max()) + 1) + by) * nb_th + bt
-        r2 = c.cluster_radius ** 2
-        cos_h = math.cos(c.cluster_heading)
-        free = np.ones(n, dtype=bool)
-        no_flip = np.zeros(n, dtype=bool)
-        out = []
-        self._members_of = []
-
-        def mean_of(wm: np.ndarray, sign: np.ndarray) -> np.ndarray:
-            # sign: +1 for a particle as it is, -1 for its mirror image (x, y, cos, sin all change sign)
-            ws = wm * sign
-            tot = wm.sum()
-            return np.array([np.dot(ws, px) / tot, np.dot(ws, py) / tot, math.atan2(np.dot(ws, sth), np.dot(ws, cth))])
-
-        for _ in range(c.max_hypotheses):
-            if not free.any():
-                break
-            sums = np.bincount(key[free], weights=w[free])
-            seed = free & (key == int(np.argmax(sums)))
-            mean = mean_of(np.where(seed, w, 0.0), np.ones(n))
-            cm, sm = math.cos(mean[2]), math.sin(mean[2])
-            dx, dy = px - mean[0], py - mean[1]
-            direct = free & (dx * dx + dy * dy <= r2) & (cth * cm + sth * sm >= cos_h)
-            flip = no_flip
-            if self._symmetric:
-                mx, my = px + mean[0], py + mean[1]  # the mirror image's offset, negated
-                flip = free & ~direct & (mx * mx + my * my <= r2) & (-(cth * cm + sth * sm) >= cos_h)
-            member = direct | flip
-            if not member.any():
-                member, flip = seed, no_flip
-            sign = np.where(flip, -1.0, 1.0)
-            wm = np.where(member, w, 0.0)
-            share = float(wm.sum())
-            if share < c.min_hypothesis_weight:
-                break
-            mean = mean_of(wm, sign)
-            idx = np.flatnonzero(member)
-            sg = sign[idx]
-            rr = np.stack([px[idx] * sg - mean[0], py[idx] * sg - mean[1],
-                           _wrap(pth[idx] + np.where(sg < 0, math.pi, 0.0) - mean[2])], axis=1)
-            wi = w[idx] / share
-            cov = (rr * wi[:, None]).T @ rr + np.diag([1e-6, 1e-6, 1e-6])
-            on_mean = 1.0
-            if self._symmetric:
-                lm = lam[idx] * sg
-                known_lam = np.isfinite(lm)
-                if known_lam.any():
-                    on_mean = float(np.dot(wi[known_lam], _sigmoid(lm[known_lam])) / wi[known_lam].sum())
-                else:
-                    on_mean = 0.5
-                fill = _logit(on_mean)
-                lam[idx[~known_lam]] = fill * sg[~known_lam]
-            out.append([share, mean, cov, on_mean])
-            self._members_of.append((member, flip))
-            free &= ~member
-        if self._symmetric:
-            lam[~np.isfinite(lam)] = 0.0
-        return out
+        k, shares, means, covs, on_means, members, flips = kernels.clusters(
+            self._p, self._w, self._lam, c.cluster_radius, c.cluster_heading, c.max_hypotheses,
+            c.min_hypothesis_weight, self._symmetric)
+        self._members_of = [(members[i], flips[i]) for i in range(k)]
+        return [[float(shares[i]), means[i], covs[i], float(on_means[i])] for i in range(k)]
 
     @staticmethod
     def _mean(p: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -1006,21 +913,21 @@ class SelfLocaliser:
         hyps.sort(key=lambda t: -t[0])
         hyps = hyps[: c.max_hypotheses]
         total = sum(h[0] for h in hyps)
-        out = tuple(PoseHypothesis(float(m[0]), float(m[1]), float(m[2]), cov, s / total) for s, m, cov in hyps)
+        out = tuple(PoseHypothesis.unchecked(float(m[0]), float(m[1]), float(m[2]), cov, s / total)
+                    for s, m, cov in hyps)
         b = out[0]
         known = (self._concentrated and hyps[0][0] >= c.known_weight and b.position_sigma <= c.known_position_sigma
                  and b.heading_sigma <= c.known_heading_sigma)
         if known:
             self._anchor = b.pose
-        return PoseBelief(out, known)
+        return PoseBelief.unchecked(out, bool(known))
 
     def _pull(self, clusters: list, frame) -> None:
         """Move each of the heaviest ``pull_clusters`` clusters rigidly onto the pose that fits the frame best
         near its mean (Gauss-Newton), so that clusters compete at their best fits rather than by the luck of
         where their few particles fell."""
         c = self.config
-        pts, cov, readings = frame
-        if not len(pts) and not readings:
+        if not len(frame.pts) and not frame.readings:
             return
         grow = np.diag([0.1 ** 2, 0.1 ** 2, 0.05 ** 2])
         for k in range(min(c.pull_clusters, len(clusters))):
@@ -1028,7 +935,7 @@ class SelfLocaliser:
             member, flip = self._members_of[k]
             # Without the pitch nuisance: with a loose prior it would trade off against the distance to the
             # lines ahead and let the cluster wander.
-            best, _ = self._update(mean, ccov + grow, pts, cov, readings, pitch=False)
+            best, _ = self._update(mean, ccov + grow, frame, pitch=False)
             d = _wrap(best[2] - mean[2])
             if abs(d) > 0.3 or math.hypot(best[0] - mean[0], best[1] - mean[1]) > 0.5:
                 continue
@@ -1051,7 +958,6 @@ class SelfLocaliser:
         """Attach the pose tracker to the cluster it agrees with (or to the best one), update it, and put its
         pose and covariance in that cluster (mirroring the cluster to the tracker's side if need be)."""
         c = self.config
-        pts, cov, readings = frame
 
         def agrees(mean: np.ndarray, mu: np.ndarray) -> bool:
             return (math.hypot(mean[0] - mu[0], mean[1] - mu[1]) <= c.refine_gate
@@ -1081,106 +987,33 @@ class SelfLocaliser:
                 clusters[0] = [share, _mirror(mean[None])[0], flip @ ccov @ flip, 1.0 - on_mean]
             self._track = (clusters[0][1].copy(), clusters[0][2].copy())
             match = 0
-        mu, P = self._update(self._track[0], self._track[1], pts, cov, readings)
+        mu, P = self._update(self._track[0], self._track[1], frame)
         self._goal_rejected |= self._last_rejected
         self._track = (mu, P)
         self._track_idx = match
         clusters[match][1], clusters[match][2] = mu, P
 
-    def _update(self, mu0: np.ndarray, P0: np.ndarray, pts: np.ndarray, cov: np.ndarray,
-                readings: list, pitch: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    def _update(self, mu0: np.ndarray, P0: np.ndarray, frame: "_Frame",
+                pitch: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """Gauss-Newton iterations of the pose prior (mu0, P0) with the frame's line points (point-to-line
         residuals from the grid's nearest line, Huber weights) and goal posts (the best association within a
         chi-square gate), jointly with the frame's camera pitch error (``pitch_sigma``: it moves every floor
         point along its line of sight by ``(d^2 + h^2) / h`` per radian, all together, so it is estimated and
-        marginalised rather than left to bias the pose): the updated pose and its covariance."""
+        marginalised rather than left to bias the pose): the updated pose and its covariance. The loop is
+        ``perception.localiser_kernels.gauss_newton``."""
         c = self.config
         m = self._model
-        info0 = np.zeros((4, 4))
-        info0[:3, :3] = _inv3(P0)
         use_pitch = pitch and c.pitch_sigma > 0
-        info0[3, 3] = 1.0 / c.pitch_sigma ** 2 if use_pitch else 1.0
-        mu = np.append(mu0, 0.0)
+        pts = frame.pts
         scale = min(1.0, c.line_effective_points / len(pts)) if len(pts) else 1.0
-        px, py = pts[:, 0], pts[:, 1]
-        ca, cb, cd = cov[:, 0, 0], cov[:, 0, 1], cov[:, 1, 1]
-        floor2 = c.refine_sigma_floor ** 2
-        h = c.camera_height
-        if use_pitch and len(pts):
-            d = np.hypot(px, py)
-            k = (d * d + h * h) / (h * np.maximum(d, 1e-6))
-            vx, vy = px * k, py * k  # d(point)/d(pitch), robot frame
-        ny_grid = m.shape[1]
-        goals = []
-        g2 = c.goal_sigma_floor ** 2
-        for reading_list in readings:
-            cands = []
-            for which, xy, pcov in reading_list:
-                a_, b_, d_ = pcov[:, 0, 0] + g2, pcov[:, 0, 1], pcov[:, 1, 1] + g2
-                det = a_ * d_ - b_ * b_
-                sinv = np.stack([np.stack([d_, -b_], -1), np.stack([-b_, a_], -1)], -2) / det[:, None, None]
-                dp = np.hypot(xy[:, 0], xy[:, 1])
-                v = xy * ((dp * dp + h * h) / (h * np.maximum(dp, 1e-6)))[:, None] if use_pitch else xy * 0.0
-                for posts in m.posts:
-                    cands.append((posts[which], xy, sinv, v))
-            goals.append(cands)
-        H = info0
-        rejected = False
-        for _ in range(c.refine_iterations):
-            rejected = False
-            cs, sn = math.cos(mu[2]), math.sin(mu[2])
-            e_p = mu[3]
-            dth = mu[2] - mu0[2]
-            d0 = np.array([mu[0] - mu0[0], mu[1] - mu0[1], math.atan2(math.sin(dth), math.cos(dth)), e_p])
-            H = info0.copy()
-            g = info0 @ d0
-            if len(pts):
-                qpx, qpy = (px + e_p * vx, py + e_p * vy) if use_pitch else (px, py)
-                qx = mu[0] + cs * qpx - sn * qpy
-                qy = mu[1] + sn * qpx + cs * qpy
-                ix = np.minimum(np.maximum(((qx - m.lo[0]) / m.cell).astype(np.int32), 0), m.shape[0] - 1)
-                iy = np.minimum(np.maximum(((qy - m.lo[1]) / m.cell).astype(np.int32), 0), ny_grid - 1)
-                ln = m.line[ix * ny_grid + iy]
-                nx, ny = ln[:, 0].astype(float), ln[:, 1].astype(float)
-                r = nx * qx + ny * qy - ln[:, 2]
-                rx, ry = cs * nx + sn * ny, -sn * nx + cs * ny  # the normal in the robot frame
-                var = rx * rx * ca + 2.0 * rx * ry * cb + ry * ry * cd + floor2
-                j3 = nx * (-sn * qpx - cs * qpy) + ny * (cs * qpx - sn * qpy)
-                j4 = rx * vx + ry * vy if use_pitch else np.zeros(len(r))
-                z = np.abs(r) / np.sqrt(var)
-                rw = np.where(z <= c.refine_huber, 1.0, c.refine_huber / np.maximum(z, 1e-12))
-                wgt = np.where(z > 4 * c.refine_huber, 0.0, rw) / var * scale
-                J = np.stack([nx, ny, j3, j4])
-                Jw = J * wgt
-                H += Jw @ J.T
-                g += Jw @ r
-            for cands in goals:
-                best = None
-                for posts, xy, sinv, v in cands:
-                    ex, ey = posts[:, 0] - mu[0], posts[:, 1] - mu[1]
-                    z = xy + e_p * v
-                    e = np.stack([cs * ex + sn * ey - z[:, 0], -sn * ex + cs * ey - z[:, 1]], 1)
-                    chi = float(np.einsum("ki,kij,kj->", e, sinv, e))
-                    if best is None or chi < best[0]:
-                        best = (chi, e, sinv, ex, ey, v)
-                chi, e, sinv, ex, ey, v = best
-                if chi > 9.0 * len(e):
-                    rejected = rejected or len(e) == 2
-                    continue
-                for k in range(len(e)):
-                    Jg = np.array([[-cs, -sn, -sn * ex[k] + cs * ey[k], -v[k, 0]],
-                                   [sn, -cs, -cs * ex[k] - sn * ey[k], -v[k, 1]]])
-                    JS = Jg.T @ sinv[k]
-                    H += JS @ Jg
-                    g += JS @ e[k]
-            step = np.linalg.solve(H, g)
-            mu = mu - step
-            mu[2] = math.atan2(math.sin(mu[2]), math.cos(mu[2]))
-            if abs(step[0]) + abs(step[1]) < 1e-3 and abs(step[2]) < 1e-3:
-                break
-        P = np.linalg.inv(H)[:3, :3]
+        mu, P, rejected, finite = kernels.gauss_newton(
+            mu0, P0, 1.0 / c.pitch_sigma ** 2 if use_pitch else 1.0, use_pitch, pts, frame.cov,
+            c.refine_sigma_floor ** 2, scale, c.camera_height, m.lo, m.cell, m.shape[0], m.shape[1], m.line,
+            c.refine_huber, c.refine_iterations, *frame.goals, m.posts, c.goal_sigma_floor ** 2)
+        if not finite:
+            raise RuntimeError(f"SelfLocaliser: the pose update diverged from {mu0.tolist()} (pose {mu.tolist()})")
         self._last_rejected = rejected
-        return mu[:3].copy(), 0.5 * (P + P.T)
+        return mu, P
 
 
 __all__ = ["LocaliserConfig", "PosePrior", "SelfLocaliser"]

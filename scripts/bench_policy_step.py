@@ -1,8 +1,11 @@
-"""Speed of the scripted policies' step: microseconds per ``policy(observation)`` call, median and p90, per task.
+"""Speed of the scripted policies' step: microseconds per ``policy(observation)`` call, median and p90, per task,
+and of the whole onboard policy step: the self-localiser's ``step`` on the frame's landmarks and then the policy.
 
 Each trial is first played (the env in the given observation mode, the policy acting) and its observations
-recorded; then a fresh policy replays them and only its calls are timed, so the env's cost is not counted.
-Replaying a trial's observations from a reset reproduces the policy's decisions (it is deterministic).
+recorded, with the localiser's inputs (its reset's prior and seed, every step's landmarks, odometry and dt);
+then a fresh policy replays the observations, and a fresh localiser with it the recorded inputs, and only
+their calls are timed, so the env's cost (physics, the ideal sensor) is not counted. Replaying reproduces
+the decisions and beliefs (both are deterministic from their reset).
 Threads are pinned to 1 (BLAS / OpenMP) and the process to one core where the OS allows it.
 
     PYTHONPATH=$PWD python scripts/bench_policy_step.py --field division_b --rules 2020 --episodes 5
@@ -31,8 +34,23 @@ def record(task: str, field: str, rules: str | None, obs_mode: str, seeds: range
 
     env = gym.make(ENV_IDS[task], obs_mode=obs_mode, field=field, rules=rules, obs_options=obs_options)
     policy = make_scripted_policy(task, ScriptedParams(field=get_field(field)))
+    localiser = env.unwrapped.observation_type.localiser
+    calls: list = []
+    if localiser is not None:  # record the localiser's inputs as the env gives them
+        reset, step = localiser.reset, localiser.step
+        def record_reset(prior, seed=None):
+            calls.append((prior, seed))
+            return reset(prior, seed)
+
+        def record_step(landmarks, odometry, dt):
+            belief = step(landmarks, odometry, dt)
+            calls.append(((landmarks, odometry, dt), belief))
+            return belief
+
+        localiser.reset, localiser.step = record_reset, record_step
     trials = []
     for seed in seeds:
+        calls.clear()
         obs, _ = env.reset(seed=seed)
         policy.reset()
         observations = []
@@ -41,32 +59,56 @@ def record(task: str, field: str, rules: str | None, obs_mode: str, seeds: range
             obs, _, terminated, truncated, _ = env.step(policy(obs))
             if terminated or truncated:
                 break
-        trials.append(observations)
+        # env.reset resets the localiser and steps it once; each env.step steps it once more
+        trials.append((observations, (calls[0], calls[1:len(observations) + 1]) if calls else None))
     env.close()
     return trials
 
 
-def time_steps(task: str, field: str, trials: list[list], repeats: int) -> np.ndarray:
-    """Per-step times (s) of a fresh policy replaying ``trials``; each step's best of ``repeats`` replays."""
+def _same_belief(a, b) -> bool:
+    return a.known == b.known and len(a.hypotheses) == len(b.hypotheses) and all(
+        (h.x, h.y, h.theta, h.weight) == (g.x, g.y, g.theta, g.weight) and np.array_equal(h.cov, g.cov)
+        for h, g in zip(a.hypotheses, b.hypotheses))
+
+
+def time_steps(task: str, field: str, trials: list, repeats: int) -> tuple[np.ndarray, np.ndarray | None]:
+    """Per-step times (s) of a fresh policy replaying ``trials``, and of the localiser's step plus the policy's
+    (None without a localiser); each step's best of ``repeats`` replays."""
     from perception.field import get_field
+    from perception.self_localiser import SelfLocaliser
     from policies.scripted import ScriptedParams, make_scripted_policy
 
     policy = make_scripted_policy(task, ScriptedParams(field=get_field(field)))
-    n = sum(len(t) for t in trials)
+    with_localiser = all(inputs is not None for _, inputs in trials)
+    localiser = SelfLocaliser(field) if with_localiser else None
+    n = sum(len(observations) for observations, _ in trials)
     best = np.full(n, np.inf)
+    best_whole = np.full(n, np.inf)
     clock = time.perf_counter
     for _ in range(repeats):
         times = np.empty(n)
+        whole = np.empty(n)
         k = 0
-        for observations in trials:
+        for observations, inputs in trials:
             policy.reset()
-            for obs in observations:
+            if localiser is not None:
+                (prior, seed), steps = inputs
+                localiser.reset(prior, seed=seed)
+            for i, obs in enumerate(observations):
                 t0 = clock()
+                if localiser is not None:
+                    belief = localiser.step(*steps[i][0])
+                t1 = clock()
+                if localiser is not None and not _same_belief(belief, steps[i][1]):
+                    raise RuntimeError(f"{task}: the localiser's replay differs from the trial at step {i}")
                 policy(obs)
-                times[k] = clock() - t0
+                t2 = clock()
+                times[k] = t2 - t1
+                whole[k] = t2 - t0
                 k += 1
         best = np.minimum(best, times)
-    return best
+        best_whole = np.minimum(best_whole, whole)
+    return best, (best_whole if localiser is not None else None)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -89,7 +131,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"scripted policy step, {args.obs_mode} mode (pose: {args.pose}), field {args.field}, "
           f"rules {args.rules or 'default'}, "
           f"{args.episodes} trials from seed {args.seed}, best of {args.repeats} replays per step, 1 thread")
-    print(f"{'task':<15} {'steps':>6} {'median us':>10} {'p90 us':>8} {'mean us':>8}")
+    print(f"{'':<22} {'policy':^28}  {'localiser + policy':^28}")
+    print(f"{'task':<15} {'steps':>6} {'median us':>10} {'p90 us':>8} {'mean us':>8}  "
+          f"{'median us':>10} {'p90 us':>8} {'mean us':>8}")
     for task in args.task:
         try:
             trials = record(task, args.field, args.rules, args.obs_mode, range(args.seed, args.seed + args.episodes),
@@ -97,8 +141,13 @@ def main(argv: list[str] | None = None) -> int:
         except Exception as exc:  # a task the rules edition has no stage of
             print(f"{task:<15} skipped: {exc}")
             continue
-        t = time_steps(task, args.field, trials, args.repeats) * 1e6
-        print(f"{task:<15} {t.size:>6} {np.median(t):>10.1f} {np.percentile(t, 90):>8.1f} {t.mean():>8.1f}")
+        t, whole = time_steps(task, args.field, trials, args.repeats)
+        t *= 1e6
+        row = f"{task:<15} {t.size:>6} {np.median(t):>10.1f} {np.percentile(t, 90):>8.1f} {t.mean():>8.1f}"
+        if whole is not None:
+            whole *= 1e6
+            row += f"  {np.median(whole):>10.1f} {np.percentile(whole, 90):>8.1f} {whole.mean():>8.1f}"
+        print(row)
         if args.profile:
             import cProfile
             import pstats

@@ -16,8 +16,9 @@ def test_bench_policy_step_prints_a_row_per_task(tmp_path):
                            "--rules", "2020", "--episodes", "1", "--repeats", "1", "--task", "grab_ball",
                            "move_to_point"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    rows = {line.split()[0]: line.split() for line in proc.stdout.splitlines()[2:]}
+    rows = {line.split()[0]: line.split() for line in proc.stdout.splitlines()[3:]}
     assert set(rows) == {"grab_ball", "move_to_point"}
     for row in rows.values():
-        steps, median = int(row[1]), float(row[2])
-        assert steps > 0 and median > 0
+        steps, median, mean = int(row[1]), float(row[2]), float(row[4])
+        whole_median, whole_mean = float(row[5]), float(row[7])  # the localiser's step and the policy's
+        assert steps > 0 and 0 < median < whole_median and 0 < mean < whole_mean

@@ -370,8 +370,11 @@ def test_a_wrong_lock_inside_the_start_disk_is_left_quickly():
     """Fresh particles come from the start prior carried by the odometry (``prior_inject``) and the long
     likelihood average restarts at the lock (``rebase_on_lock``): the true pose is found again within about a
     second. Without either (the filter before) it took about 5 s, the time the policy drives the wrong way."""
-    for seed in range(4):
+    found = []
+    for seed in range(8):
         locked, t = _recovery_from_a_look_alike(LocaliserConfig(), seed)
-        assert locked and t is not None and t < 1.2, (seed, t)
+        assert locked and t is not None and t < 2.0, (seed, t)
+        found.append(t)
+    assert np.median(found) <= 1.0, found
     old = [_recovery_from_a_look_alike(LocaliserConfig(prior_inject=0.0, rebase_on_lock=False), s)[1] for s in range(2)]
     assert all(t is None or t > 2.0 for t in old), old

@@ -93,22 +93,29 @@ class Carry:
             return None
         return RobotCommand(vx=-c.drag_speed, dribbler=True)
 
+    def _defender(self, slots: dict[str, SlotView]) -> tuple[float, float] | None:
+        """The defender's position (attack frame) where the task has one and it is seen, else None."""
+        pose = self._est.pose
+        if self.defended and slots["robot"].known and pose is not None:
+            return pose.point_to_parent(float(slots["robot"].x), float(slots["robot"].y))
+        return None
+
+    def _window(self, x: float, y: float, defender: tuple[float, float] | None) -> tuple[float, float] | None:
+        """The widest open window (low, high bearing, rad) into the goal seen from (x, y) (attack frame)."""
+        p, f, c = self.params, self.params.field, self.params.carry
+        posts = ((f.half_length, f.goal_width / 2), (f.half_length, -f.goal_width / 2))
+        rb = p.ball.radius
+        gaps = open_gaps(posts, defender, (x, y), rb + c.post_margin, p.robot.radius + rb + c.defender_margin)
+        return max(gaps, key=lambda g: g[1] - g[0]) if gaps else None
+
     def _aim_point(self, slots: dict[str, SlotView], from_attack: np.ndarray) -> tuple[np.ndarray, float]:
         """The aim point (attack frame) and the half-width (rad) of its open window, seen from
         ``from_attack`` (the ball's position, attack frame)."""
-        p, f, c = self.params, self.params.field, self.params.carry
-        posts = ((f.half_length, f.goal_width / 2), (f.half_length, -f.goal_width / 2))
-        defender = None
-        pose = self._est.pose
-        if self.defended and slots["robot"].known and pose is not None:
-            d = pose.to_parent((slots["robot"].x, slots["robot"].y))
-            defender = (float(d[0]), float(d[1]))
-        rb = p.ball.radius
-        gaps = open_gaps(posts, defender, (float(from_attack[0]), float(from_attack[1])), rb + c.post_margin,
-                         p.robot.radius + rb + c.defender_margin)
-        if not gaps:
+        f = self.params.field
+        window = self._window(float(from_attack[0]), float(from_attack[1]), self._defender(slots))
+        if window is None:
             return np.array([f.half_length, 0.0]), 0.0
-        lo, hi = max(gaps, key=lambda g: g[1] - g[0])
+        lo, hi = window
         mid = 0.5 * (lo + hi)
         dx = f.half_length - from_attack[0]
         dist = dx / max(math.cos(mid), 1e-3)
@@ -131,10 +138,14 @@ class Carry:
                 return False
             return all(point_rect_distance(q, r) > 0.0 for r in rects)
 
+        defender_xy = self._defender(slots)
+        bx, by = float(ball_attack[0]), float(ball_attack[1])
+
         def score(q) -> float:
-            _, half = self._aim_point(slots, q)
-            move = float(np.hypot(*(q - ball_attack)))
-            return half - 0.05 * move
+            # the aim point's window half-width (as _aim_point), less a cost of moving the ball there
+            window = self._window(q[0], q[1], defender_xy)
+            half = 0.5 * (window[1] - window[0]) if window is not None else 0.0
+            return half - 0.05 * math.hypot(q[0] - bx, q[1] - by)
 
         rel = ball_attack - goal
         r = float(np.hypot(*rel))
@@ -158,20 +169,22 @@ class Carry:
 
     def _search_kick_spot(self, slots, ball_attack, ok, score, kick_distance, goal, rel) -> np.ndarray:
         angle0 = math.atan2(rel[1], rel[0])
+        gx, gy = float(goal[0]), float(goal[1])
         candidates = []
         for dist in (kick_distance, 0.8 * kick_distance, 0.65 * kick_distance):
             for k in range(-6, 7):
                 a = angle0 + math.radians(10.0) * k
                 if abs(wrap(a - math.pi)) > math.radians(70.0):
                     continue
-                q = goal + dist * np.array([math.cos(a), math.sin(a)])
+                q = (gx + dist * math.cos(a), gy + dist * math.sin(a))
                 if ok(q):
                     candidates.append(q)
         if not candidates:
             return ball_attack
         if not self.defended:
-            return min(candidates, key=lambda q: float(np.hypot(*(q - ball_attack))))
-        return max(candidates, key=score)
+            bx, by = float(ball_attack[0]), float(ball_attack[1])
+            return np.array(min(candidates, key=lambda q: math.hypot(q[0] - bx, q[1] - by)))
+        return np.array(max(candidates, key=score))
 
     def carry_towards(self, goal: np.ndarray, proprio: Proprioception) -> RobotCommand:
         """Not localised but the goal (robot frame) seen: dribble the ball towards it (turning in place to

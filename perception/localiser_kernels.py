@@ -1,0 +1,482 @@
+"""The self-localiser's hot loops, compiled with numba: the pose tracker's Gauss-Newton update and the particles'
+line-point likelihood. ``perception.self_localiser`` prepares the arrays and calls these; the arithmetic is the
+one its docstring describes.
+
+Compiled on first use and cached next to this file (or in numba's user cache where that is read-only), so a
+process pays the compilation (a few seconds) once per install, then about 0.1 s to load.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+_jit = numba.njit(cache=True, nogil=True, error_model="numpy")
+
+
+@_jit
+def _solve_spd(H: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """x with H x = b for a symmetric positive-definite H (n, n) by Cholesky; b (n,) or (n, m)."""
+    n = H.shape[0]
+    L = np.zeros((n, n))
+    for i in range(n):
+        for j in range(i + 1):
+            s = H[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            if i == j:
+                L[i, i] = math.sqrt(s) if s > 0.0 else 1e-300
+            else:
+                L[i, j] = s / L[j, j]
+    x = b.copy()
+    for i in range(n):
+        for k in range(i):
+            x[i] -= L[i, k] * x[k]
+        x[i] /= L[i, i]
+    for i in range(n - 1, -1, -1):
+        for k in range(i + 1, n):
+            x[i] -= L[k, i] * x[k]
+        x[i] /= L[i, i]
+    return x
+
+
+@_jit
+def _inv3(m):
+    """Inverse of a symmetric 3x3 matrix by cofactors (as ``np.linalg.inv`` up to rounding)."""
+    a, b, c = m[0, 0], m[0, 1], m[0, 2]
+    d, e, f = m[1, 1], m[1, 2], m[2, 2]
+    A, B, C = d * f - e * e, c * e - b * f, b * e - c * d
+    D, E, F = a * f - c * c, b * c - a * e, a * d - b * b
+    det = a * A + b * B + c * C
+    out = np.empty((3, 3))
+    out[0, 0], out[0, 1], out[0, 2] = A / det, B / det, C / det
+    out[1, 0], out[1, 1], out[1, 2] = B / det, D / det, E / det
+    out[2, 0], out[2, 1], out[2, 2] = C / det, E / det, F / det
+    return out
+
+
+@_jit
+def gauss_newton(mu0, P0, pitch_info, use_pitch, pts, cov, floor2, scale, camera_height, lo, cell, nx_grid, ny_grid, line,
+                 huber, iterations, goal_xy, goal_cov, goal_which, goal_k, goal_start, posts, goal_floor2):
+    """The pose tracker's update (``SelfLocaliser._update``): Gauss-Newton on (x, y, theta, pitch error) from the
+    prior ``mu0`` (3,) with covariance ``P0`` (3, 3) and the pitch error's prior information ``pitch_info``
+    (1 / rad^2; used only with ``use_pitch``, else the pitch error stays 0), the line points ``pts`` (M, 2) with covariances
+    ``cov`` (M, 2, 2) against the grid's nearest lines ``line`` (nx * ny, 3), and the goal readings: reading i
+    has ``goal_k[i]`` posts (indices ``goal_which[i]`` into a goal's (left, right)) at ``goal_xy[i]`` (2, 2)
+    with covariances ``goal_cov[i]`` (2, 2, 2); readings ``goal_start[r]:goal_start[r + 1]`` are one goal
+    measurement's, which is matched to the best of the field's goals ``posts`` (G, 2, 2) and readings.
+
+    Returns the pose (3,), its covariance (3, 3) from the information at the last iterate, whether a two-post
+    goal was rejected by the chi-square gate in the last iteration, and whether pose and covariance are finite."""
+    info0 = np.zeros((4, 4))
+    info0[:3, :3] = _inv3(P0)
+    info0[3, 3] = pitch_info if use_pitch else 1.0
+    m = pts.shape[0]
+    h = camera_height
+    vx = np.zeros(m)
+    vy = np.zeros(m)
+    if use_pitch:
+        for i in range(m):
+            d = math.hypot(pts[i, 0], pts[i, 1])
+            k = (d * d + h * h) / (h * max(d, 1e-6))
+            vx[i] = pts[i, 0] * k
+            vy[i] = pts[i, 1] * k
+    var_c = np.empty((m, 3))
+    for i in range(m):
+        var_c[i, 0] = cov[i, 0, 0]
+        var_c[i, 1] = cov[i, 0, 1]
+        var_c[i, 2] = cov[i, 1, 1]
+    n_read = goal_xy.shape[0]
+    sinv = np.zeros((n_read, 2, 2, 2))
+    gv = np.zeros((n_read, 2, 2))
+    for i in range(n_read):
+        for j in range(goal_k[i]):
+            a = goal_cov[i, j, 0, 0] + goal_floor2
+            b = goal_cov[i, j, 0, 1]
+            d = goal_cov[i, j, 1, 1] + goal_floor2
+            det = a * d - b * b
+            sinv[i, j, 0, 0] = d / det
+            sinv[i, j, 0, 1] = -b / det
+            sinv[i, j, 1, 0] = -b / det
+            sinv[i, j, 1, 1] = a / det
+            if use_pitch:
+                dp = math.hypot(goal_xy[i, j, 0], goal_xy[i, j, 1])
+                k = (dp * dp + h * h) / (h * max(dp, 1e-6))
+                gv[i, j, 0] = goal_xy[i, j, 0] * k
+                gv[i, j, 1] = goal_xy[i, j, 1] * k
+    n_goals = goal_start.shape[0] - 1
+    n_posts = posts.shape[0]
+    mu = np.zeros(4)
+    mu[:3] = mu0
+    H = info0.copy()
+    g = np.zeros(4)
+    J = np.zeros(4)
+    Jg = np.zeros((2, 4))
+    e = np.zeros((2, 2))
+    best_e = np.zeros((2, 2))
+    rejected = False
+    for _ in range(iterations):
+        rejected = False
+        cs, sn = math.cos(mu[2]), math.sin(mu[2])
+        e_p = mu[3]
+        dth = mu[2] - mu0[2]
+        d0 = np.array([mu[0] - mu0[0], mu[1] - mu0[1], math.atan2(math.sin(dth), math.cos(dth)), e_p])
+        H[:, :] = info0
+        for a in range(4):
+            s = 0.0
+            for b in range(4):
+                s += info0[a, b] * d0[b]
+            g[a] = s
+        for i in range(m):
+            qpx = pts[i, 0] + e_p * vx[i]
+            qpy = pts[i, 1] + e_p * vy[i]
+            qx = mu[0] + cs * qpx - sn * qpy
+            qy = mu[1] + sn * qpx + cs * qpy
+            ix = min(max(int((qx - lo[0]) / cell), 0), nx_grid - 1)
+            iy = min(max(int((qy - lo[1]) / cell), 0), ny_grid - 1)
+            c = ix * ny_grid + iy
+            nx = np.float64(line[c, 0])
+            ny = np.float64(line[c, 1])
+            r = nx * qx + ny * qy - np.float64(line[c, 2])
+            rx = cs * nx + sn * ny
+            ry = -sn * nx + cs * ny
+            var = rx * rx * var_c[i, 0] + 2.0 * rx * ry * var_c[i, 1] + ry * ry * var_c[i, 2] + floor2
+            z = abs(r) / math.sqrt(var)
+            if z > 4.0 * huber:
+                continue
+            wgt = (1.0 if z <= huber else huber / max(z, 1e-12)) / var * scale
+            J[0] = nx
+            J[1] = ny
+            J[2] = nx * (-sn * qpx - cs * qpy) + ny * (cs * qpx - sn * qpy)
+            J[3] = rx * vx[i] + ry * vy[i]
+            for a in range(4):
+                ja = J[a] * wgt
+                g[a] += ja * r
+                for b in range(4):
+                    H[a, b] += ja * J[b]
+        for gi in range(n_goals):
+            best_chi = np.inf
+            best_i = -1
+            best_p = -1
+            for i in range(goal_start[gi], goal_start[gi + 1]):
+                for pi in range(n_posts):
+                    chi = 0.0
+                    for j in range(goal_k[i]):
+                        post = posts[pi, goal_which[i, j]]
+                        ex, ey = post[0] - mu[0], post[1] - mu[1]
+                        e0 = cs * ex + sn * ey - (goal_xy[i, j, 0] + e_p * gv[i, j, 0])
+                        e1 = -sn * ex + cs * ey - (goal_xy[i, j, 1] + e_p * gv[i, j, 1])
+                        e[j, 0] = e0
+                        e[j, 1] = e1
+                        chi += (e0 * (sinv[i, j, 0, 0] * e0 + sinv[i, j, 0, 1] * e1)
+                                + e1 * (sinv[i, j, 1, 0] * e0 + sinv[i, j, 1, 1] * e1))
+                    if chi < best_chi:
+                        best_chi, best_i, best_p = chi, i, pi
+                        best_e[:, :] = e
+            if best_i < 0:
+                continue
+            k_posts = goal_k[best_i]
+            if best_chi > 9.0 * k_posts:
+                rejected = rejected or k_posts == 2
+                continue
+            for j in range(k_posts):
+                post = posts[best_p, goal_which[best_i, j]]
+                ex, ey = post[0] - mu[0], post[1] - mu[1]
+                Jg[0, 0], Jg[0, 1], Jg[0, 2], Jg[0, 3] = -cs, -sn, -sn * ex + cs * ey, -gv[best_i, j, 0]
+                Jg[1, 0], Jg[1, 1], Jg[1, 2], Jg[1, 3] = sn, -cs, -cs * ex - sn * ey, -gv[best_i, j, 1]
+                S = sinv[best_i, j]
+                for a in range(4):
+                    js0 = Jg[0, a] * S[0, 0] + Jg[1, a] * S[1, 0]
+                    js1 = Jg[0, a] * S[0, 1] + Jg[1, a] * S[1, 1]
+                    g[a] += js0 * best_e[j, 0] + js1 * best_e[j, 1]
+                    for b in range(4):
+                        H[a, b] += js0 * Jg[0, b] + js1 * Jg[1, b]
+        step = _solve_spd(H, g)
+        for a in range(4):
+            mu[a] -= step[a]
+        mu[2] = math.atan2(math.sin(mu[2]), math.cos(mu[2]))
+        if abs(step[0]) + abs(step[1]) < 1e-3 and abs(step[2]) < 1e-3:
+            break
+    inv = _solve_spd(H, np.eye(4))
+    P = np.empty((3, 3))
+    finite = True
+    for a in range(3):
+        finite = finite and math.isfinite(mu[a])
+        for b in range(3):
+            P[a, b] = 0.5 * (inv[a, b] + inv[b, a])
+            finite = finite and math.isfinite(P[a, b])
+    return mu[:3].copy(), P, rejected, finite
+
+
+@_jit
+def predict_pose(mu, cov, dx, dy, dth, s_xy, s_th):
+    """The pose tracker's prediction: pose ``mu`` (3,) moved by the odometry (dx, dy in the robot frame, dth),
+    covariance ``cov`` (3, 3) carried by the motion's Jacobian, plus ``s_xy`` (m) per axis and ``s_th`` (rad)
+    of motion noise."""
+    cs, sn = math.cos(mu[2]), math.sin(mu[2])
+    F = np.eye(3)
+    F[0, 2] = -sn * dx - cs * dy
+    F[1, 2] = cs * dx - sn * dy
+    th = mu[2] + dth
+    out = np.array([mu[0] + cs * dx - sn * dy, mu[1] + sn * dx + cs * dy, math.atan2(math.sin(th), math.cos(th))])
+    FC = np.zeros((3, 3))  # no BLAS in numba without scipy: the products by hand
+    for a in range(3):
+        for b in range(3):
+            for k in range(3):
+                FC[a, b] += F[a, k] * cov[k, b]
+    P = np.zeros((3, 3))
+    for a in range(3):
+        for b in range(3):
+            for k in range(3):
+                P[a, b] += FC[a, k] * F[b, k]
+    P[0, 0] += s_xy * s_xy
+    P[1, 1] += s_xy * s_xy
+    P[2, 2] += s_th * s_th
+    return out, P
+
+
+@_jit
+def move_particles(p, noise, dx, dy, dth, s_xy, s_th):
+    """The particles ``p`` (N, 3) moved in place by the odometry (dx, dy in each particle's frame, dth) with
+    the standard normal ``noise`` (N, 3) scaled by ``s_xy`` (m, per axis) and ``s_th`` (rad)."""
+    two_pi = 2.0 * math.pi
+    for i in range(p.shape[0]):
+        ddx = dx + s_xy * noise[i, 0]
+        ddy = dy + s_xy * noise[i, 1]
+        cs, sn = math.cos(p[i, 2]), math.sin(p[i, 2])
+        p[i, 0] += cs * ddx - sn * ddy
+        p[i, 1] += sn * ddx + cs * ddy
+        p[i, 2] = (p[i, 2] + dth + s_th * noise[i, 2] + math.pi) % two_pi - math.pi
+
+
+@_jit
+def cholesky3(P, jitter):
+    """Lower Cholesky factor of the symmetric 3x3 ``P + jitter I`` (zero columns where it is not positive)."""
+    A = P + np.eye(3) * jitter
+    L = np.zeros((3, 3))
+    for i in range(3):
+        for j in range(i + 1):
+            s = A[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            if i == j:
+                L[i, i] = math.sqrt(s) if s > 0.0 else 0.0
+            elif L[j, j] > 0.0:
+                L[i, j] = s / L[j, j]
+    return L
+
+
+@_jit
+def log_likelihood(p, pts, inv2s2, line_scale, lo, cell, nx_grid, ny_grid, dist, lut, lut_scale, goal_xy, goal_cov,
+                   goal_which, goal_k, goal_start, posts, goal_floor2, goal_outlier, wall_lo, wall_hi, log_outside):
+    """Per particle of ``p`` (N, 3): the frame's log-likelihood and the sum of its per-observation
+    log-likelihoods (``SelfLocaliser._log_likelihood``).
+
+    Line points ``pts`` (M, 2): log((1 - eps) exp(-d^2 inv2s2) + eps) (tabulated in ``lut`` per
+    ``1 / lut_scale`` of the exponent; d from the distance grid), summed and scaled by ``line_scale`` in the
+    log-likelihood. Goal measurements (as in ``gauss_newton``): the best association of each with the field's
+    goals ``posts`` and its readings, Gaussian with the readings' covariances plus ``goal_floor2``, mixed with
+    ``goal_outlier``. A particle outside the walls (``wall_lo``, ``wall_hi``) gets ``log_outside``."""
+    n, m = p.shape[0], pts.shape[0]
+    total = np.zeros(n)
+    log_sum = np.zeros(n)
+    top = lut.shape[0] - 1
+    inv_cell = 1.0 / cell
+    n_read = goal_xy.shape[0]
+    sinv = np.zeros((n_read, 2, 3))  # per post: the inverse covariance's (0, 0), (0, 1), (1, 1)
+    for i in range(n_read):
+        for j in range(goal_k[i]):
+            a = goal_cov[i, j, 0, 0] + goal_floor2
+            b = goal_cov[i, j, 0, 1]
+            d = goal_cov[i, j, 1, 1] + goal_floor2
+            det = a * d - b * b
+            sinv[i, j, 0], sinv[i, j, 1], sinv[i, j, 2] = d / det, -b / det, a / det
+    n_goals = goal_start.shape[0] - 1
+    log_keep = math.log(1.0 - goal_outlier)
+    for i in range(n):
+        x, y = p[i, 0], p[i, 1]
+        cs, sn = math.cos(p[i, 2]), math.sin(p[i, 2])
+        if m:
+            cg, sg = cs * inv_cell, sn * inv_cell
+            ox, oy = (x - lo[0]) * inv_cell, (y - lo[1]) * inv_cell
+            s = 0.0
+            for j in range(m):
+                ix = min(max(int(ox + cg * pts[j, 0] - sg * pts[j, 1]), 0), nx_grid - 1)
+                iy = min(max(int(oy + sg * pts[j, 0] + cg * pts[j, 1]), 0), ny_grid - 1)
+                dd = np.float64(dist[ix * ny_grid + iy])
+                s += lut[min(int(dd * dd * inv2s2[j] * lut_scale), top)]
+            log_sum[i] = s
+            total[i] = s * line_scale
+        for gi in range(n_goals):
+            best = -np.inf
+            for r in range(goal_start[gi], goal_start[gi + 1]):
+                for pi in range(posts.shape[0]):
+                    ll = 0.0
+                    for j in range(goal_k[r]):
+                        post = posts[pi, goal_which[r, j]]
+                        ex, ey = post[0] - x, post[1] - y
+                        rx = cs * ex + sn * ey - goal_xy[r, j, 0]
+                        ry = -sn * ex + cs * ey - goal_xy[r, j, 1]
+                        ll -= 0.5 * (sinv[r, j, 0] * rx * rx + 2.0 * sinv[r, j, 1] * rx * ry + sinv[r, j, 2] * ry * ry)
+                    best = max(best, ll)
+            # log((1 - eps) exp(best) + eps), without underflow far from the goal
+            hi = max(best + log_keep, math.log(goal_outlier))
+            lo_ = min(best + log_keep, math.log(goal_outlier))
+            gl = hi + math.log1p(math.exp(lo_ - hi))
+            total[i] += gl
+            log_sum[i] += gl
+        if x < wall_lo[0] or x > wall_hi[0] or y < wall_lo[1] or y > wall_hi[1]:
+            total[i] += log_outside
+    return total, log_sum
+
+
+@_jit
+def _weighted_mean(px, py, cth, sth, wm, sign, tot):
+    """Weighted mean pose of the particles (``sign`` -1: the particle's mirror image)."""
+    sx = sy = ss = sc = 0.0
+    for i in range(px.shape[0]):
+        ws = wm[i] * sign[i]
+        sx += ws * px[i]
+        sy += ws * py[i]
+        ss += ws * sth[i]
+        sc += ws * cth[i]
+    return np.array([sx / tot, sy / tot, math.atan2(ss, sc)])
+
+
+@_jit
+def clusters(p, w, lam, radius, heading, max_hypotheses, min_weight, symmetric):
+    """The particle clusters of ``SelfLocaliser._clusters``: particles ``p`` (N, 3) with weights ``w`` (N,) and
+    mirror log-odds ``lam`` (N,; NaN: undecided; filled in place) grouped around the heaviest cell of a
+    (``radius``, ``radius``, ``heading``) grid, up to ``max_hypotheses`` clusters of at least ``min_weight``;
+    on a ``symmetric`` field a particle near a cluster's mirror image joins it mirrored.
+
+    Returns (K, shares (H,), means (H, 3), covariances (H, 3, 3), weight share on the mean rather than its
+    mirror image (H,), members (H, N) and mirrored members (H, N)); the first K rows are the clusters."""
+    n = p.shape[0]
+    h_max = max_hypotheses
+    shares = np.zeros(h_max)
+    means = np.zeros((h_max, 3))
+    covs = np.zeros((h_max, 3, 3))
+    on_means = np.zeros(h_max)
+    members = np.zeros((h_max, n), dtype=np.bool_)
+    flips = np.zeros((h_max, n), dtype=np.bool_)
+    if n == 0:
+        return 0, shares, means, covs, on_means, members, flips
+    two_pi = 2.0 * math.pi
+    nb_th = max(1, int(round(two_pi / heading)))
+    px, py, pth = p[:, 0].copy(), p[:, 1].copy(), p[:, 2].copy()
+    cth, sth = np.cos(pth), np.sin(pth)
+    bx = np.empty(n, dtype=np.int64)
+    by = np.empty(n, dtype=np.int64)
+    bt = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        bx[i] = int(math.floor(px[i] / radius))
+        by[i] = int(math.floor(py[i] / radius))
+        bt[i] = int(math.floor((pth[i] + math.pi) / two_pi * nb_th)) % nb_th
+    bx -= bx.min()
+    by -= by.min()
+    ny = by.max() + 1
+    key = (bx * ny + by) * nb_th + bt
+    sums = np.zeros(key.max() + 1)
+    r2 = radius * radius
+    cos_h = math.cos(heading)
+    free = np.ones(n, dtype=np.bool_)
+    ones = np.ones(n)
+    sign = np.ones(n)
+    wm = np.zeros(n)
+    k = 0
+    while k < h_max:
+        any_free = False
+        sums[:] = 0.0
+        for i in range(n):
+            if free[i]:
+                any_free = True
+                sums[key[i]] += w[i]
+        if not any_free:
+            break
+        top = np.argmax(sums)
+        for i in range(n):
+            wm[i] = w[i] if free[i] and key[i] == top else 0.0
+        mean = _weighted_mean(px, py, cth, sth, wm, ones, wm.sum())
+        cm, sm = math.cos(mean[2]), math.sin(mean[2])
+        n_member = 0
+        for i in range(n):
+            member = False
+            flip = False
+            if free[i]:
+                dx, dy = px[i] - mean[0], py[i] - mean[1]
+                along = cth[i] * cm + sth[i] * sm
+                if dx * dx + dy * dy <= r2 and along >= cos_h:
+                    member = True
+                elif symmetric:
+                    mx, my = px[i] + mean[0], py[i] + mean[1]  # the mirror image's offset, negated
+                    if mx * mx + my * my <= r2 and -along >= cos_h:
+                        member = flip = True
+            members[k, i] = member
+            flips[k, i] = flip
+            n_member += member
+        if n_member == 0:
+            for i in range(n):
+                members[k, i] = free[i] and key[i] == top
+                flips[k, i] = False
+        share = 0.0
+        for i in range(n):
+            sign[i] = -1.0 if flips[k, i] else 1.0
+            wm[i] = w[i] if members[k, i] else 0.0
+            share += wm[i]
+        if share < min_weight:
+            members[k, :] = False
+            flips[k, :] = False
+            break
+        mean = _weighted_mean(px, py, cth, sth, wm, sign, share)
+        cov = np.zeros((3, 3))
+        w_known = 0.0
+        s_known = 0.0
+        n_known = 0
+        r = np.zeros(3)
+        for i in range(n):
+            if not members[k, i]:
+                continue
+            sg = sign[i]
+            r[0] = px[i] * sg - mean[0]
+            r[1] = py[i] * sg - mean[1]
+            a = pth[i] + (math.pi if sg < 0 else 0.0) - mean[2]
+            r[2] = (a + math.pi) % two_pi - math.pi
+            wi = w[i] / share
+            for a_ in range(3):
+                for b_ in range(3):
+                    cov[a_, b_] += r[a_] * wi * r[b_]
+            if symmetric:
+                lm = lam[i] * sg
+                if math.isfinite(lm):
+                    n_known += 1
+                    w_known += wi
+                    s_known += wi * 0.5 * (1.0 + math.tanh(0.5 * lm))
+        for a_ in range(3):
+            cov[a_, a_] += 1e-6
+        on_mean = 1.0
+        if symmetric:
+            on_mean = s_known / w_known if n_known > 0 else 0.5
+            q = min(max(on_mean, 1e-9), 1.0 - 1e-9)
+            fill = math.log(q / (1.0 - q))
+            for i in range(n):
+                if members[k, i] and not math.isfinite(lam[i] * sign[i]):
+                    lam[i] = fill * sign[i]
+        shares[k] = share
+        means[k] = mean
+        covs[k] = cov
+        on_means[k] = on_mean
+        for i in range(n):
+            if members[k, i]:
+                free[i] = False
+        k += 1
+    if symmetric:
+        for i in range(n):
+            if not math.isfinite(lam[i]):
+                lam[i] = 0.0
+    return k, shares, means, covs, on_means, members, flips
+
+
+__all__ = ["cholesky3", "clusters", "gauss_newton", "log_likelihood", "move_particles", "predict_pose"]
