@@ -238,6 +238,48 @@ def predict_pose(mu, cov, dx, dy, dth, s_xy, s_th):
 
 
 @_jit
+def reweight(w, log_likelihood, log_sum, n_obs):
+    """The particles' new weights (normalised) from their weights ``w`` and the frame's ``log_likelihood``,
+    the frame's quality for augmented MCL (the mean per-observation likelihood, ``exp(log_sum / n_obs)``,
+    averaged over the old weights; 1 without observations) and the new weights' effective sample size."""
+    n = w.shape[0]
+    lw = np.empty(n)
+    top = -np.inf
+    for i in range(n):
+        lw[i] = math.log(max(w[i], 1e-300)) + log_likelihood[i]
+        top = max(top, lw[i])
+    total = 0.0
+    quality = 0.0
+    for i in range(n):
+        lw[i] = math.exp(lw[i] - top)
+        total += lw[i]
+        quality += w[i] * (math.exp(log_sum[i] / n_obs) if n_obs else 1.0)
+    sq = 0.0
+    for i in range(n):
+        lw[i] /= total
+        sq += lw[i] * lw[i]
+    return lw, quality, 1.0 / sq
+
+
+@_jit
+def anchor_odds(p, anchors, weights, s2):
+    """Log-odds (N,) of the poses ``p`` (N, 3) against their mirror images (turned 180 degrees about the
+    centre mark) from Gaussian bumps of variance ``s2 / 2`` (m^2) at the ``anchors`` (K, 2+) with ``weights``
+    (K,), clipped to +-30."""
+    out = np.empty(p.shape[0])
+    for i in range(p.shape[0]):
+        direct = 0.0
+        flipped = 0.0
+        for k in range(anchors.shape[0]):
+            dx, dy = p[i, 0] - anchors[k, 0], p[i, 1] - anchors[k, 1]
+            mx, my = -p[i, 0] - anchors[k, 0], -p[i, 1] - anchors[k, 1]
+            direct += weights[k] * math.exp(-(dx * dx + dy * dy) / s2)
+            flipped += weights[k] * math.exp(-(mx * mx + my * my) / s2)
+        out[i] = min(max(math.log(direct + 1e-300) - math.log(flipped + 1e-300), -30.0), 30.0)
+    return out
+
+
+@_jit
 def move_particles(p, noise, dx, dy, dth, s_xy, s_th):
     """The particles ``p`` (N, 3) moved in place by the odometry (dx, dy in each particle's frame, dth) with
     the standard normal ``noise`` (N, 3) scaled by ``s_xy`` (m, per axis) and ``s_th`` (rad)."""
@@ -269,19 +311,24 @@ def cholesky3(P, jitter):
 
 
 @_jit
-def log_likelihood(p, pts, inv2s2, line_scale, lo, cell, nx_grid, ny_grid, dist, lut, lut_scale, goal_xy, goal_cov,
+def log_likelihood(p, pts, cov, floor2, line_scale, lo, cell, nx_grid, ny_grid, dist, lut, lut_scale, goal_xy, goal_cov,
                    goal_which, goal_k, goal_start, posts, goal_floor2, goal_outlier, wall_lo, wall_hi, log_outside):
     """Per particle of ``p`` (N, 3): the frame's log-likelihood and the sum of its per-observation
     log-likelihoods (``SelfLocaliser._log_likelihood``).
 
-    Line points ``pts`` (M, 2): log((1 - eps) exp(-d^2 inv2s2) + eps) (tabulated in ``lut`` per
-    ``1 / lut_scale`` of the exponent; d from the distance grid), summed and scaled by ``line_scale`` in the
+    Line points ``pts`` (M, 2) with covariances ``cov`` (M, 2, 2): log((1 - eps) exp(-d^2 / 2 s^2) + eps)
+    (tabulated in ``lut`` per ``1 / lut_scale`` of the exponent; d from the distance grid, s^2 the larger
+    eigenvalue of the covariance plus ``floor2``), summed and scaled by ``line_scale`` in the
     log-likelihood. Goal measurements (as in ``gauss_newton``): the best association of each with the field's
     goals ``posts`` and its readings, Gaussian with the readings' covariances plus ``goal_floor2``, mixed with
     ``goal_outlier``. A particle outside the walls (``wall_lo``, ``wall_hi``) gets ``log_outside``."""
     n, m = p.shape[0], pts.shape[0]
     total = np.zeros(n)
     log_sum = np.zeros(n)
+    inv2s2 = np.empty(m)
+    for j in range(m):
+        a, b, d = cov[j, 0, 0], cov[j, 0, 1], cov[j, 1, 1]
+        inv2s2[j] = 0.5 / (0.5 * (a + d) + math.sqrt(0.25 * (a - d) ** 2 + b * b) + floor2)
     top = lut.shape[0] - 1
     inv_cell = 1.0 / cell
     n_read = goal_xy.shape[0]
@@ -479,4 +526,4 @@ def clusters(p, w, lam, radius, heading, max_hypotheses, min_weight, symmetric):
     return k, shares, means, covs, on_means, members, flips
 
 
-__all__ = ["cholesky3", "clusters", "gauss_newton", "log_likelihood", "move_particles", "predict_pose"]
+__all__ = ["anchor_odds", "cholesky3", "clusters", "gauss_newton", "log_likelihood", "move_particles", "predict_pose", "reweight"]

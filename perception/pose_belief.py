@@ -43,12 +43,10 @@ class PoseHypothesis:
 
     @classmethod
     def unchecked(cls, x: float, y: float, theta: float, cov: np.ndarray, weight: float) -> "PoseHypothesis":
-        """As the constructor (theta wrapped), without its checks: for a producer that guarantees finite floats,
-        a float (3, 3) ``cov`` and a weight in [0, 1] (the self-localiser, every frame)."""
+        """As the constructor, without its checks: for a producer that guarantees finite floats, theta in
+        [-pi, pi], a float (3, 3) ``cov`` and a weight in [0, 1] (the self-localiser, every frame)."""
         h = object.__new__(cls)
-        for name, value in (("x", x), ("y", y), ("theta", math.atan2(math.sin(theta), math.cos(theta))),
-                            ("cov", cov), ("weight", weight)):
-            object.__setattr__(h, name, value)
+        h.__dict__.update(x=x, y=y, theta=theta, cov=cov, weight=weight)
         return h
 
     @property

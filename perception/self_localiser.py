@@ -598,14 +598,10 @@ class SelfLocaliser:
         self._acc, self._acc_dt, self._since_pf = (0.0, 0.0, 0.0), 0.0, 0
         floor = c.line_sigma_floor if tracking else c.line_sigma_global
         effective = c.line_effective_points if tracking else c.line_effective_points_global
-        loglik, per_obs, n_obs = self._log_likelihood(self._p, frame, floor, effective)
-        lw = np.log(np.maximum(self._w, 1e-300)) + loglik
-        lw -= lw.max()
-        w = np.exp(lw)
-        w /= w.sum()
+        loglik, log_sum, n_obs = self._log_likelihood(self._p, frame, floor, effective)
+        w, quality, ess = kernels.reweight(self._w, loglik, log_sum, n_obs)
         inject = 0.0
         if n_obs >= 5 or (readings and n_obs >= 1):
-            quality = float(np.dot(self._w, per_obs))
             if self._w_slow == 0.0:
                 self._w_slow = self._w_fast = quality
             else:
@@ -615,7 +611,6 @@ class SelfLocaliser:
             inject = min(c.inject_max, max(0.0, 1.0 - ratio / c.inject_ratio))
         self._w = w
         target = c.n_particles if tracking and inject == 0.0 else c.n_particles_global
-        ess = 1.0 / float(np.dot(w, w))
         two_posts = any(len(which) == 2 for r in readings for which, _, _ in r)
         goal_share = c.goal_inject if two_posts and (self._goal_rejected or not tracking) else 0.0
         self._goal_rejected = False
@@ -666,22 +661,17 @@ class SelfLocaliser:
 
     def _log_likelihood(self, p: np.ndarray, frame: _Frame, floor: float,
                         effective: float) -> tuple[np.ndarray, np.ndarray, int]:
-        """Log-likelihood (N,) of the frame for particles p (N, 3), the mean per-observation likelihood (N,)
-        (for augmented MCL) and the number of observations. The loop is
+        """Log-likelihood (N,) of the frame for particles p (N, 3), the sum of the per-observation
+        log-likelihoods (N,) (for augmented MCL) and the number of observations. The loop is
         ``perception.localiser_kernels.log_likelihood``."""
         c = self.config
         m = self._model
-        pts, cov = frame.pts, frame.cov
-        a, b, d = cov[:, 0, 0], cov[:, 0, 1], cov[:, 1, 1]
-        lam = 0.5 * (a + d) + np.sqrt(0.25 * (a - d) ** 2 + b * b)
-        inv2s2 = 0.5 / (lam + floor ** 2)
+        pts = frame.pts
         total, log_sum = kernels.log_likelihood(
-            p, pts, inv2s2, min(1.0, effective / len(pts)) if len(pts) else 0.0, m.lo, m.cell, m.shape[0],
-            m.shape[1], m.dist, self._lut, self._lut_scale, *frame.goals, m.posts, c.goal_sigma_floor ** 2,
-            c.goal_outlier, m.wall_lo, m.wall_hi, math.log(max(c.outside_weight, 1e-300)))
-        n_obs = len(pts) + len(frame.readings)
-        per_obs = np.exp(log_sum / n_obs) if n_obs else np.ones(len(p))
-        return total, per_obs, n_obs
+            p, pts, frame.cov, floor ** 2, min(1.0, effective / len(pts)) if len(pts) else 0.0, m.lo, m.cell,
+            m.shape[0], m.shape[1], m.dist, self._lut, self._lut_scale, *frame.goals, m.posts,
+            c.goal_sigma_floor ** 2, c.goal_outlier, m.wall_lo, m.wall_hi, math.log(max(c.outside_weight, 1e-300)))
+        return total, log_sum, len(pts) + len(frame.readings)
 
     # ---- sampling --------------------------------------------------------------------------------------
 
@@ -810,16 +800,13 @@ class SelfLocaliser:
         c = self.config
         if not self._symmetric or not self._belief.hypotheses or c.anchor_sigma == 0:
             return np.full(len(p), np.nan)
-        s2 = 2.0 * c.anchor_sigma ** 2
-        mirror = _mirror(p)
-        anchors = [(1.0, self._anchor)] if self._anchor is not None else [
-            (h.weight, h.pose) for h in self._belief.hypotheses]
-        direct = np.zeros(len(p))
-        flipped = np.zeros(len(p))
-        for w, a in anchors:
-            direct += w * np.exp(-((p[:, 0] - a[0]) ** 2 + (p[:, 1] - a[1]) ** 2) / s2)
-            flipped += w * np.exp(-((mirror[:, 0] - a[0]) ** 2 + (mirror[:, 1] - a[1]) ** 2) / s2)
-        return np.clip(np.log(direct + 1e-300) - np.log(flipped + 1e-300), -30.0, 30.0)
+        if self._anchor is not None:
+            anchors, weights = self._anchor[None, :2], np.ones(1)
+        else:
+            anchors = np.array([(h.x, h.y) for h in self._belief.hypotheses])
+            weights = np.array([h.weight for h in self._belief.hypotheses])
+        return kernels.anchor_odds(np.ascontiguousarray(p), np.ascontiguousarray(anchors), weights,
+                                   2.0 * c.anchor_sigma ** 2)
 
     def _resample(self, target: int, inject: float, goal_share: float, frame, track_share: float = 0.0) -> None:
         """Low-variance resampling to ``target`` particles, of which ``inject`` are drawn afresh (half uniformly,

@@ -175,9 +175,10 @@ def test_log_likelihood_is_the_numpy_mixture():
         n_goal_frames += bool(frame.readings)
         p = np.concatenate([true + rng.normal(0.0, [0.3, 0.3, 0.2], (200, 3)),
                             rng.uniform([-5.5, -4.0, -math.pi], [5.5, 4.0, math.pi], (100, 3))])
-        total, per_obs, n_obs = loc._log_likelihood(p, frame, 0.04, 12.0)
+        total, log_sum, n_obs = loc._log_likelihood(p, frame, 0.04, 12.0)
         want_total, want_per_obs, want_n = _numpy_log_likelihood(loc, p, frame, 0.04, 12.0)
         assert n_obs == want_n
+        per_obs = np.exp(log_sum / n_obs)
         # the kernel tabulates the mixture in steps of 24 / 4096 of the exponent: at most that much per point
         step = np.log((1 - 0.1) * np.exp(-24.0 / 4096) + 0.1) - np.log(1.0)
         np.testing.assert_allclose(total, want_total, atol=abs(step) * len(frame.pts) + 1e-9)
@@ -271,6 +272,33 @@ def test_clusters_are_the_numpy_clusters(symmetric):
             np.testing.assert_allclose(means[i], mean, atol=1e-12)
             np.testing.assert_allclose(covs[i], cov, atol=1e-12)
         np.testing.assert_allclose(lam, lam_want, atol=1e-12)
+
+
+def test_reweight_is_bayes_rule():
+    rng = np.random.default_rng(6)
+    w = rng.random(300)
+    w /= w.sum()
+    w[:5] = 0.0
+    loglik, log_sum = rng.normal(-40.0, 10.0, 300), rng.normal(-30.0, 5.0, 300)
+    new, quality, ess = kernels.reweight(w, loglik, log_sum, 25)
+    want = np.maximum(w, 1e-300) * np.exp(loglik - loglik.max())
+    want /= want.sum()
+    np.testing.assert_allclose(new, want, rtol=1e-9, atol=1e-300)
+    assert quality == pytest.approx(float(np.dot(w, np.exp(log_sum / 25))), rel=1e-12)
+    assert ess == pytest.approx(1.0 / float(np.dot(want, want)), rel=1e-9)
+    assert kernels.reweight(w, loglik, log_sum, 0)[1] == pytest.approx(w.sum())
+
+
+def test_anchor_odds_favour_the_anchored_half():
+    rng = np.random.default_rng(7)
+    p = rng.uniform([-4, -3, -math.pi], [4, 3, math.pi], (40, 3))
+    anchors, weights, s2 = np.array([[1.0, 0.5], [-2.0, 1.0]]), np.array([0.7, 0.3]), 8.0
+    got = kernels.anchor_odds(p, anchors, weights, s2)
+    bump = lambda q: sum(wk * np.exp(-((q[:, 0] - a[0]) ** 2 + (q[:, 1] - a[1]) ** 2) / s2)  # noqa: E731
+                         for wk, a in zip(weights, anchors))
+    want = np.clip(np.log(bump(p) + 1e-300) - np.log(bump(-p) + 1e-300), -30, 30)
+    np.testing.assert_allclose(got, want, atol=1e-12)
+    assert got[np.argmin(np.hypot(p[:, 0] - 1.0, p[:, 1] - 0.5))] > 0
 
 
 def test_move_particles_is_the_odometry_model():
