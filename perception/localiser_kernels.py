@@ -2,8 +2,10 @@
 line-point likelihood. ``perception.self_localiser`` prepares the arrays and calls these; the arithmetic is the
 one its docstring describes.
 
-Compiled on first use and cached next to this file (or in numba's user cache where that is read-only), so a
-process pays the compilation (a few seconds) once per install, then about 0.1 s to load.
+Compiled on first use and cached next to this file (or in numba's user cache, or ``NUMBA_CACHE_DIR``, where
+that is read-only): the first process after an install pays the compilation (about 6 s on the development
+machine), later ones about 0.1 s to load. ``warm_up`` does that before the first frame (``SelfLocaliser``
+calls it), so that no frame of a trial waits for the compiler.
 """
 
 from __future__ import annotations
@@ -526,4 +528,37 @@ def clusters(p, w, lam, radius, heading, max_hypotheses, min_weight, symmetric):
     return k, shares, means, covs, on_means, members, flips
 
 
-__all__ = ["anchor_odds", "cholesky3", "clusters", "gauss_newton", "log_likelihood", "move_particles", "predict_pose", "reweight"]
+_warm = False
+
+
+def warm_up() -> None:
+    """Compile (or load from the cache) every kernel for the argument types the self-localiser passes, once
+    per process."""
+    global _warm
+    if _warm:
+        return
+    i8 = np.int64
+    p = np.zeros((2, 3))
+    pts = np.array([[1.0, 0.1], [1.5, -0.2]])
+    cov = np.stack([np.eye(2) * 1e-4] * 2)
+    goals = (np.ones((1, 2, 2)), np.stack([np.stack([np.eye(2) * 1e-3] * 2)]), np.array([[0, 1]], dtype=i8),
+             np.array([2], dtype=i8), np.array([0, 1], dtype=i8))
+    posts = np.array([[[2.0, 0.5], [2.0, -0.5]]])
+    lo, hi = np.array([-3.0, -3.0]), np.array([3.0, 3.0])
+    grid = np.zeros(16, dtype=np.float32)
+    line = np.tile(np.array([1.0, 0.0, 0.0], dtype=np.float32), (16, 1))
+    lut = np.zeros(8, dtype=np.float32)
+    gauss_newton(np.zeros(3), np.eye(3), 1.0, True, pts, cov, 1e-4, 1.0, 0.17, lo, 1.5, 4, 4, line, 2.0, 2, *goals,
+                 posts, 1e-3)
+    total, log_sum = log_likelihood(p, pts, cov, 1e-3, 1.0, lo, 1.5, 4, 4, grid, lut, 100.0, *goals, posts, 1e-3,
+                                    0.05, lo, hi, -6.9)
+    reweight(np.full(2, 0.5), total, log_sum, 3)
+    clusters(p, np.full(2, 0.5), np.zeros(2), 0.5, 0.6, 4, 0.02, True)
+    move_particles(p, np.zeros((2, 3)), 0.0, 0.0, 0.0, 0.01, 0.01)
+    anchor_odds(p, np.zeros((1, 2)), np.ones(1), 8.0)
+    predict_pose(np.zeros(3), np.eye(3), 0.0, 0.0, 0.0, 0.01, 0.01)
+    cholesky3(np.eye(3), 1e-8)
+    _warm = True
+
+
+__all__ = ["warm_up", "anchor_odds", "cholesky3", "clusters", "gauss_newton", "log_likelihood", "move_particles", "predict_pose", "reweight"]

@@ -1,4 +1,5 @@
-"""Self-localisation: odometry + field-line points + goal posts -> the robot's pose belief. numpy only.
+"""Self-localisation: odometry + field-line points + goal posts -> the robot's pose belief. numpy, and numba for the
+hot loops (``perception.localiser_kernels``).
 
 Frame: the *attack frame* (``perception.pose_belief``): the field frame turned so that x points at the target
 goal, which is then the goal on side +1 of ``FieldGeometry``; on a half field that is the field's own frame.
@@ -488,6 +489,7 @@ class SelfLocaliser:
             raise ValueError(f"SelfLocaliser: config must be a LocaliserConfig, got {type(config).__name__}")
         self.config = config or LocaliserConfig()
         self._model = _field_model(self.field, self.config.grid_cell)
+        kernels.warm_up()
         # log((1 - eps) exp(-z) + eps) of the line-point mixture, tabulated in z = d^2 / (2 s^2)
         z = np.arange(4096) / 4096 * 24.0
         self._lut = np.log((1.0 - self.config.line_outlier) * np.exp(-z) + self.config.line_outlier).astype(np.float32)

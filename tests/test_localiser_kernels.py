@@ -337,3 +337,34 @@ def test_the_localiser_still_finds_the_pose_with_the_kernels():
             b = loc.step(synth.frame(true, rng), synth.odometry(true, true, rng), 1 / 30)
         assert b.known and math.hypot(b.best.x - true[0], b.best.y - true[1]) < 0.05, seed
     assert _field_model(field, loc.config.grid_cell) is loc._model
+
+
+def test_warm_up_compiles_what_the_localiser_calls(tmp_path):
+    """After ``SelfLocaliser`` is built (which warms the kernels up), a run on both fields compiles nothing
+    more: every kernel keeps the one signature warm_up gave it, so no frame of a trial waits for numba."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    code = """
+import numpy as np
+from perception import localiser_kernels as k
+from perception.field import get_field
+from perception.landmark_synth import LandmarkSynth, random_trajectory
+from perception.self_localiser import PosePrior, SelfLocaliser
+for name in ("division_b", "challenge_2021"):
+    f = get_field(name)
+    loc = SelfLocaliser(f)
+    before = {n: len(getattr(k, n).signatures) for n in k.__all__ if n != "warm_up"}
+    synth, rng = LandmarkSynth(f), np.random.default_rng(0)
+    traj = random_trajectory(f, 200, 1 / 30, rng)
+    loc.reset(PosePrior.from_goal_hint(np.array([2.5, 0.3]), 0.5), seed=0)
+    for i in range(1, len(traj)):
+        loc.step(synth.frame(traj[i], rng), synth.odometry(traj[i - 1], traj[i], rng), 1 / 30)
+    after = {n: len(getattr(k, n).signatures) for n in k.__all__ if n != "warm_up"}
+    assert set(before.values()) == {1} and after == before, (before, after)
+print("ok")
+"""
+    root = Path(__file__).resolve().parents[1]
+    proc = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0 and proc.stdout.strip() == "ok", proc.stderr[-2000:]
