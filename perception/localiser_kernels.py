@@ -60,6 +60,21 @@ def _inv3(m):
 
 
 @_jit
+def _goal_inverses(goal_cov, goal_k, goal_floor2):
+    """Per goal reading and post (A, 2, 3): the inverse of the post's covariance plus ``goal_floor2`` on the
+    diagonal, as its (0, 0), (0, 1) = (1, 0) and (1, 1) entries."""
+    out = np.zeros((goal_cov.shape[0], 2, 3))
+    for i in range(goal_cov.shape[0]):
+        for j in range(goal_k[i]):
+            a = goal_cov[i, j, 0, 0] + goal_floor2
+            b = goal_cov[i, j, 0, 1]
+            d = goal_cov[i, j, 1, 1] + goal_floor2
+            det = a * d - b * b
+            out[i, j, 0], out[i, j, 1], out[i, j, 2] = d / det, -b / det, a / det
+    return out
+
+
+@_jit
 def gauss_newton(mu0, P0, pitch_info, use_pitch, pts, cov, floor2, scale, camera_height, lo, cell, nx_grid, ny_grid, line,
                  huber, iterations, goal_xy, goal_cov, goal_which, goal_k, goal_start, posts, goal_floor2):
     """The pose tracker's update (``SelfLocaliser._update``): Gauss-Newton on (x, y, theta, pitch error) from the
@@ -91,18 +106,10 @@ def gauss_newton(mu0, P0, pitch_info, use_pitch, pts, cov, floor2, scale, camera
         var_c[i, 1] = cov[i, 0, 1]
         var_c[i, 2] = cov[i, 1, 1]
     n_read = goal_xy.shape[0]
-    sinv = np.zeros((n_read, 2, 2, 2))
+    sinv = _goal_inverses(goal_cov, goal_k, goal_floor2)
     gv = np.zeros((n_read, 2, 2))
     for i in range(n_read):
         for j in range(goal_k[i]):
-            a = goal_cov[i, j, 0, 0] + goal_floor2
-            b = goal_cov[i, j, 0, 1]
-            d = goal_cov[i, j, 1, 1] + goal_floor2
-            det = a * d - b * b
-            sinv[i, j, 0, 0] = d / det
-            sinv[i, j, 0, 1] = -b / det
-            sinv[i, j, 1, 0] = -b / det
-            sinv[i, j, 1, 1] = a / det
             if use_pitch:
                 dp = math.hypot(goal_xy[i, j, 0], goal_xy[i, j, 1])
                 k = (dp * dp + h * h) / (h * max(dp, 1e-6))
@@ -172,8 +179,8 @@ def gauss_newton(mu0, P0, pitch_info, use_pitch, pts, cov, floor2, scale, camera
                         e1 = -sn * ex + cs * ey - (goal_xy[i, j, 1] + e_p * gv[i, j, 1])
                         e[j, 0] = e0
                         e[j, 1] = e1
-                        chi += (e0 * (sinv[i, j, 0, 0] * e0 + sinv[i, j, 0, 1] * e1)
-                                + e1 * (sinv[i, j, 1, 0] * e0 + sinv[i, j, 1, 1] * e1))
+                        chi += (e0 * (sinv[i, j, 0] * e0 + sinv[i, j, 1] * e1)
+                                + e1 * (sinv[i, j, 1] * e0 + sinv[i, j, 2] * e1))
                     if chi < best_chi:
                         best_chi, best_i, best_p = chi, i, pi
                         best_e[:, :] = e
@@ -188,10 +195,10 @@ def gauss_newton(mu0, P0, pitch_info, use_pitch, pts, cov, floor2, scale, camera
                 ex, ey = post[0] - mu[0], post[1] - mu[1]
                 Jg[0, 0], Jg[0, 1], Jg[0, 2], Jg[0, 3] = -cs, -sn, -sn * ex + cs * ey, -gv[best_i, j, 0]
                 Jg[1, 0], Jg[1, 1], Jg[1, 2], Jg[1, 3] = sn, -cs, -cs * ex - sn * ey, -gv[best_i, j, 1]
-                S = sinv[best_i, j]
+                s00, s01, s11 = sinv[best_i, j, 0], sinv[best_i, j, 1], sinv[best_i, j, 2]
                 for a in range(4):
-                    js0 = Jg[0, a] * S[0, 0] + Jg[1, a] * S[1, 0]
-                    js1 = Jg[0, a] * S[0, 1] + Jg[1, a] * S[1, 1]
+                    js0 = Jg[0, a] * s00 + Jg[1, a] * s01
+                    js1 = Jg[0, a] * s01 + Jg[1, a] * s11
                     g[a] += js0 * best_e[j, 0] + js1 * best_e[j, 1]
                     for b in range(4):
                         H[a, b] += js0 * Jg[0, b] + js1 * Jg[1, b]
@@ -333,15 +340,7 @@ def log_likelihood(p, pts, cov, floor2, line_scale, lo, cell, nx_grid, ny_grid, 
         inv2s2[j] = 0.5 / (0.5 * (a + d) + math.sqrt(0.25 * (a - d) ** 2 + b * b) + floor2)
     top = lut.shape[0] - 1
     inv_cell = 1.0 / cell
-    n_read = goal_xy.shape[0]
-    sinv = np.zeros((n_read, 2, 3))  # per post: the inverse covariance's (0, 0), (0, 1), (1, 1)
-    for i in range(n_read):
-        for j in range(goal_k[i]):
-            a = goal_cov[i, j, 0, 0] + goal_floor2
-            b = goal_cov[i, j, 0, 1]
-            d = goal_cov[i, j, 1, 1] + goal_floor2
-            det = a * d - b * b
-            sinv[i, j, 0], sinv[i, j, 1], sinv[i, j, 2] = d / det, -b / det, a / det
+    sinv = _goal_inverses(goal_cov, goal_k, goal_floor2)
     n_goals = goal_start.shape[0] - 1
     log_keep = math.log(1.0 - goal_outlier)
     for i in range(n):

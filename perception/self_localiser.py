@@ -89,15 +89,6 @@ def _mirror_one(m: np.ndarray) -> np.ndarray:
     return np.array([-m[0], -m[1], math.atan2(-math.sin(m[2]), -math.cos(m[2]))])
 
 
-def _sigmoid(x: np.ndarray) -> np.ndarray:
-    return 0.5 * (1.0 + np.tanh(0.5 * x))
-
-
-def _logit(p: float) -> float:
-    p = min(max(p, 1e-9), 1.0 - 1e-9)
-    return math.log(p / (1.0 - p))
-
-
 @dataclass(frozen=True)
 class LocaliserConfig:
     """Settings of ``SelfLocaliser`` (SI units: m, rad, s). Every field is validated."""
