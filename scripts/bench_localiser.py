@@ -1,12 +1,13 @@
 """Speed and accuracy of the self-localiser on synthetic runs (perception.landmark_synth), one core.
 
-Prints, per field and configuration: ms per step (median, p90), the pose error over the steps where the
+Prints, per field and configuration: ms per step (median, p90, mean), the pose error over the steps where the
 belief is ``known`` (median, p90, heading median), the share of steps known, the share known but more than
 0.5 m wrong, and (``--kidnap``) the time to find the pose again after the robot is carried elsewhere.
 
     python scripts/bench_localiser.py                       # Division B and the half field, defaults
     python scripts/bench_localiser.py --runs 20 --particles 150,300,600 --kidnap
     python scripts/bench_localiser.py --prior unknown --field division_b
+    python scripts/bench_localiser.py --set particle_every=10 --set "particle_every=10 n_particles=200"
 
 Threads are pinned to one (BLAS env variables set before numpy loads, and the process bound to one core
 where the OS allows it); step times are the process's CPU time (``time.process_time``), so that other jobs on
@@ -26,7 +27,7 @@ import argparse  # noqa: E402
 import math  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
-from dataclasses import replace  # noqa: E402
+from dataclasses import fields, replace  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -38,6 +39,26 @@ from perception.landmark_synth import LandmarkSynth, SynthConfig, random_traject
 from perception.self_localiser import LocaliserConfig, PosePrior, SelfLocaliser  # noqa: E402
 
 DT = 1 / 30
+
+
+def _changed(base: LocaliserConfig, text: str) -> LocaliserConfig:
+    """``base`` with the fields of ``text`` ("name=value ...", values as the fields' types) changed."""
+    types = {f.name: type(getattr(base, f.name)) for f in fields(base)}
+    changes = {}
+    for item in text.split():
+        name, sep, value = item.partition("=")
+        if not sep or name not in types:
+            raise SystemExit(f"bench_localiser: --set {item!r}: expected NAME=VALUE with NAME a LocaliserConfig "
+                             f"field ({', '.join(sorted(types))})")
+        kind = types[name]
+        try:
+            changes[name] = value.lower() in ("1", "true", "yes") if kind is bool else kind(value)
+        except ValueError:
+            raise SystemExit(f"bench_localiser: --set {item!r}: {value!r} is not of type {kind.__name__}") from None
+    try:
+        return replace(base, **changes)
+    except ValueError as exc:  # LocaliserConfig's own checks
+        raise SystemExit(f"bench_localiser: --set {text!r}: {exc}") from None
 
 
 def _prior(kind: str, field, pose: np.ndarray, hint_sigma: float, rng: np.random.Generator) -> PosePrior:
@@ -118,6 +139,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--false-points", type=float, default=SynthConfig().false_points)
     ap.add_argument("--pitch-jitter", type=float, default=0.0, help="per-frame camera pitch error std (deg)")
     ap.add_argument("--kidnap", action="store_true", help="after each run carry the robot elsewhere")
+    ap.add_argument("--set", action="append", default=[], metavar="'FIELD=VALUE ...'",
+                    help="also run the default LocaliserConfig with these fields changed (repeatable: one "
+                         "configuration each)")
     args = ap.parse_args(argv)
     if hasattr(os, "sched_setaffinity"):
         try:
@@ -142,10 +166,11 @@ def main(argv: list[str] | None = None) -> int:
                    for v in args.pitch_sigma.split(",")]
     if args.no_refine:
         configs += [(name + " no-refine", replace(cfg, refine=False)) for name, cfg in list(configs)]
+    configs += [(" ".join(s.split()), _changed(base, s)) for s in args.set]
     synth_config = replace(SynthConfig(), false_points=args.false_points, pitch_jitter=math.radians(args.pitch_jitter))
     print(f"prior {args.prior}, {args.runs} runs x {args.steps} steps, false points {args.false_points}/frame, "
           f"pitch jitter {args.pitch_jitter} deg")
-    print(f"{'field':16s} {'config':24s} {'ms med':>7s} {'ms p90':>7s} {'err med':>8s} {'err p90':>8s} "
+    print(f"{'field':16s} {'config':24s} {'ms med':>7s} {'ms p90':>7s} {'ms mean':>7s} {'err med':>8s} {'err p90':>8s} "
           f"{'head med':>8s} {'known':>6s} {'wrong':>6s}" + (f" {'recover med/max s':>18s}" if args.kidnap else ""))
     for name in args.field.split(","):
         field = get_field(name)
@@ -156,7 +181,7 @@ def main(argv: list[str] | None = None) -> int:
             t = np.concatenate([r["times"] for r in rs]) * 1e3
             e = np.concatenate([r["errs"] for r in rs]) if any(r["errs"] for r in rs) else np.array([np.nan])
             h = np.degrees(np.concatenate([r["herrs"] for r in rs])) if any(r["herrs"] for r in rs) else e
-            line = (f"{name:16s} {label:24s} {np.median(t):7.2f} {np.percentile(t, 90):7.2f} {np.median(e):8.3f} "
+            line = (f"{name:16s} {label:24s} {np.median(t):7.2f} {np.percentile(t, 90):7.2f} {np.mean(t):7.2f} {np.median(e):8.3f} "
                     f"{np.percentile(e, 90):8.3f} {np.median(h):8.2f} {np.mean([r['known'] for r in rs]):6.2f} "
                     f"{np.mean([r['wrong'] for r in rs]):6.3f}")
             if args.kidnap:

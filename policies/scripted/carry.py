@@ -19,7 +19,7 @@ import numpy as np
 from perception.action import RobotCommand
 from perception.observation import Proprioception, SlotView
 from policies.scripted.estimator import Estimator
-from policies.scripted.geometry import clip, defense_rects, open_gaps, point_rect_distance, wrap
+from policies.scripted.geometry import clip, defense_rects, open_gaps, widest_gap, wrap
 from policies.scripted.motion import Motion
 from policies.scripted.params import ScriptedParams
 from policies.scripted.states import State
@@ -102,11 +102,17 @@ class Carry:
 
     def _window(self, x: float, y: float, defender: tuple[float, float] | None) -> tuple[float, float] | None:
         """The widest open window (low, high bearing, rad) into the goal seen from (x, y) (attack frame)."""
+        posts, post_clear, defender_clear = self._goal_posts
+        return widest_gap(open_gaps(posts, defender, (x, y), post_clear, defender_clear))
+
+    @property
+    def _goal_posts(self) -> tuple[tuple[tuple[float, float], tuple[float, float]], float, float]:
+        """The target goal's posts (attack frame) and the clearances of ``open_gaps``: from a post and from
+        the defender's centre."""
         p, f, c = self.params, self.params.field, self.params.carry
-        posts = ((f.half_length, f.goal_width / 2), (f.half_length, -f.goal_width / 2))
         rb = p.ball.radius
-        gaps = open_gaps(posts, defender, (x, y), rb + c.post_margin, p.robot.radius + rb + c.defender_margin)
-        return max(gaps, key=lambda g: g[1] - g[0]) if gaps else None
+        return (((f.half_length, f.goal_width / 2), (f.half_length, -f.goal_width / 2)), rb + c.post_margin,
+                p.robot.radius + rb + c.defender_margin)
 
     def _aim_point(self, slots: dict[str, SlotView], from_attack: np.ndarray) -> tuple[np.ndarray, float]:
         """The aim point (attack frame) and the half-width (rad) of its open window, seen from
@@ -134,16 +140,19 @@ class Carry:
         x_lo, x_hi, y_hi = f.x_min + 0.3, f.x_max - 0.3, f.half_width - 0.3
 
         def ok(q) -> bool:
-            if not (x_lo <= q[0] <= x_hi and abs(q[1]) <= y_hi):
+            # inside the margins and strictly outside every grown defense area
+            x, y = q[0], q[1]
+            if not (x_lo <= x <= x_hi and abs(y) <= y_hi):
                 return False
-            return all(point_rect_distance(q, r) > 0.0 for r in rects)
+            return all(x < r[0] or x > r[1] or y < r[2] or y > r[3] for r in rects)
 
         defender_xy = self._defender(slots)
         bx, by = float(ball_attack[0]), float(ball_attack[1])
+        posts, post_clear, defender_clear = self._goal_posts
 
         def score(q) -> float:
             # the aim point's window half-width (as _aim_point), less a cost of moving the ball there
-            window = self._window(q[0], q[1], defender_xy)
+            window = widest_gap(open_gaps(posts, defender_xy, q, post_clear, defender_clear))
             half = 0.5 * (window[1] - window[0]) if window is not None else 0.0
             return half - 0.05 * math.hypot(q[0] - bx, q[1] - by)
 
@@ -170,13 +179,13 @@ class Carry:
     def _search_kick_spot(self, slots, ball_attack, ok, score, kick_distance, goal, rel) -> np.ndarray:
         angle0 = math.atan2(rel[1], rel[0])
         gx, gy = float(goal[0]), float(goal[1])
+        step, widest = math.radians(10.0), math.radians(70.0)
+        angles = [a for a in (angle0 + step * k for k in range(-6, 7)) if abs(wrap(a - math.pi)) <= widest]
+        units = [(math.cos(a), math.sin(a)) for a in angles]
         candidates = []
         for dist in (kick_distance, 0.8 * kick_distance, 0.65 * kick_distance):
-            for k in range(-6, 7):
-                a = angle0 + math.radians(10.0) * k
-                if abs(wrap(a - math.pi)) > math.radians(70.0):
-                    continue
-                q = (gx + dist * math.cos(a), gy + dist * math.sin(a))
+            for cs, sn in units:
+                q = (gx + dist * cs, gy + dist * sn)
                 if ok(q):
                     candidates.append(q)
         if not candidates:

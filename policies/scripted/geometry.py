@@ -133,6 +133,12 @@ def detour(here, goal, rect, corners) -> tuple[float, float] | None:
     return None if k is None or k == n - 1 else nodes[k]
 
 
+def _bearing_halfwidth(px: float, py: float, ox: float, oy: float, radius: float) -> tuple[float, float]:
+    """Bearing (rad) of (px, py) from (ox, oy) and the half-width (rad) of a disc of ``radius`` there."""
+    d = max(math.hypot(px - ox, py - oy), 1e-6)
+    return math.atan2(py - oy, px - ox), math.asin(min(1.0, radius / d))
+
+
 def open_gaps(
     posts: tuple[tuple[float, float], tuple[float, float]],
     defender: tuple[float, float] | None,
@@ -146,21 +152,25 @@ def open_gaps(
     defender's centre (m: the ball radius plus a margin, and the defender's radius on top). Empty when the
     goal is not open."""
     ox, oy = origin
-
-    def bearing_halfwidth(p, radius: float) -> tuple[float, float]:
-        d = max(math.hypot(p[0] - ox, p[1] - oy), 1e-6)
-        return math.atan2(p[1] - oy, p[0] - ox), math.asin(min(1.0, radius / d))
-
-    bl, hl = bearing_halfwidth(posts[0], post_clearance)
-    br, hr = bearing_halfwidth(posts[1], post_clearance)
+    (lx, ly), (rx, ry) = posts
+    bl, hl = _bearing_halfwidth(lx, ly, ox, oy, post_clearance)
+    br, hr = _bearing_halfwidth(rx, ry, ox, oy, post_clearance)
     lo = br + hr
     hi = lo + wrap(bl - hl - lo)  # the left post is counter-clockwise of the right one
     if hi <= lo:
         return []
-    intervals = [(lo, hi)]
     if defender is not None:
-        bd, hd = bearing_halfwidth(defender, defender_clearance)
+        bd, hd = _bearing_halfwidth(defender[0], defender[1], ox, oy, defender_clearance)
         bd = lo + wrap(bd - lo)
         if bd + hd > lo and bd - hd < hi:
-            intervals = [(a, b) for a, b in ((lo, bd - hd), (bd + hd, hi)) if b > a]
-    return intervals
+            return [(a, b) for a, b in ((lo, bd - hd), (bd + hd, hi)) if b > a]
+    return [(lo, hi)]
+
+
+def widest_gap(gaps: list[tuple[float, float]]) -> tuple[float, float] | None:
+    """The widest of ``open_gaps``'s intervals (the first of equally wide ones); None when there is none."""
+    best = None
+    for g in gaps:
+        if best is None or g[1] - g[0] > best[1] - best[0]:
+            best = g
+    return best
