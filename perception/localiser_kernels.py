@@ -271,6 +271,28 @@ def reweight(w, log_likelihood, log_sum, n_obs):
 
 
 @_jit
+def systematic_pick(w, u0, n):
+    """Low-variance (systematic) resampling: the indices of ``n`` draws from the weights ``w`` (summing to 1)
+    at the points ``(u0 + k) / n``, as ``np.searchsorted(np.cumsum(w), (u0 + np.arange(n)) / n)`` with the
+    last cumulative weight set to 1."""
+    m = w.shape[0]
+    cum = np.empty(m)
+    acc = 0.0
+    for i in range(m):
+        acc += w[i]
+        cum[i] = acc
+    cum[m - 1] = 1.0
+    out = np.empty(n, dtype=np.int64)
+    j = 0
+    for k in range(n):
+        u = (u0 + k) / n
+        while j < m and cum[j] < u:
+            j += 1
+        out[k] = j
+    return out
+
+
+@_jit
 def anchor_odds(p, anchors, weights, s2):
     """Log-odds (N,) of the poses ``p`` (N, 3) against their mirror images (turned 180 degrees about the
     centre mark) from Gaussian bumps of variance ``s2 / 2`` (m^2) at the ``anchors`` (K, 2+) with ``weights``
@@ -335,26 +357,37 @@ def log_likelihood(p, pts, cov, floor2, line_scale, lo, cell, nx_grid, ny_grid, 
     total = np.zeros(n)
     log_sum = np.zeros(n)
     inv2s2 = np.empty(m)
+    px = np.empty(m)
+    py = np.empty(m)
     for j in range(m):
         a, b, d = cov[j, 0, 0], cov[j, 0, 1], cov[j, 1, 1]
         inv2s2[j] = 0.5 / (0.5 * (a + d) + math.sqrt(0.25 * (a - d) ** 2 + b * b) + floor2)
+        px[j] = pts[j, 0]
+        py[j] = pts[j, 1]
     top = lut.shape[0] - 1
     inv_cell = 1.0 / cell
     sinv = _goal_inverses(goal_cov, goal_k, goal_floor2)
     n_goals = goal_start.shape[0] - 1
     log_keep = math.log(1.0 - goal_outlier)
+    idx = np.empty(m, dtype=np.int64)
     for i in range(n):
         x, y = p[i, 0], p[i, 1]
         cs, sn = math.cos(p[i, 2]), math.sin(p[i, 2])
         if m:
             cg, sg = cs * inv_cell, sn * inv_cell
             ox, oy = (x - lo[0]) * inv_cell, (y - lo[1]) * inv_cell
+            # Three passes (grid cells, table entries, the sum in order): the first two vectorise, and the sum
+            # is the same as one pass's.
+            for j in range(m):
+                ix = min(max(int(ox + cg * px[j] - sg * py[j]), 0), nx_grid - 1)
+                iy = min(max(int(oy + sg * px[j] + cg * py[j]), 0), ny_grid - 1)
+                idx[j] = ix * ny_grid + iy
+            for j in range(m):
+                dd = np.float64(dist[idx[j]])
+                idx[j] = min(int(dd * dd * inv2s2[j] * lut_scale), top)
             s = 0.0
             for j in range(m):
-                ix = min(max(int(ox + cg * pts[j, 0] - sg * pts[j, 1]), 0), nx_grid - 1)
-                iy = min(max(int(oy + sg * pts[j, 0] + cg * pts[j, 1]), 0), ny_grid - 1)
-                dd = np.float64(dist[ix * ny_grid + iy])
-                s += lut[min(int(dd * dd * inv2s2[j] * lut_scale), top)]
+                s += lut[idx[j]]
             log_sum[i] = s
             total[i] = s * line_scale
         for gi in range(n_goals):
@@ -437,14 +470,23 @@ def clusters(p, w, lam, radius, heading, max_hypotheses, min_weight, symmetric):
     k = 0
     while k < h_max:
         any_free = False
-        sums[:] = 0.0
+        for i in range(n):
+            if free[i]:
+                sums[key[i]] = 0.0
         for i in range(n):
             if free[i]:
                 any_free = True
                 sums[key[i]] += w[i]
         if not any_free:
             break
-        top = np.argmax(sums)
+        # the heaviest cell (the lowest key of equally heavy ones, as np.argmax over all cells)
+        top = -1
+        best = -np.inf
+        for i in range(n):
+            if free[i]:
+                v, kk = sums[key[i]], key[i]
+                if v > best or (v == best and kk < top):
+                    best, top = v, kk
         for i in range(n):
             wm[i] = w[i] if free[i] and key[i] == top else 0.0
         mean = _weighted_mean(px, py, cth, sth, wm, ones, wm.sum())
@@ -552,6 +594,7 @@ def warm_up() -> None:
     total, log_sum = log_likelihood(p, pts, cov, 1e-3, 1.0, lo, 1.5, 4, 4, grid, lut, 100.0, *goals, posts, 1e-3,
                                     0.05, lo, hi, -6.9)
     reweight(np.full(2, 0.5), total, log_sum, 3)
+    systematic_pick(np.full(2, 0.5), 0.5, 2)
     clusters(p, np.full(2, 0.5), np.zeros(2), 0.5, 0.6, 4, 0.02, True)
     move_particles(p, np.zeros((2, 3)), 0.0, 0.0, 0.0, 0.01, 0.01)
     anchor_odds(p, np.zeros((1, 2)), np.ones(1), 8.0)
@@ -560,4 +603,5 @@ def warm_up() -> None:
     _warm = True
 
 
-__all__ = ["warm_up", "anchor_odds", "cholesky3", "clusters", "gauss_newton", "log_likelihood", "move_particles", "predict_pose", "reweight"]
+__all__ = ["warm_up", "anchor_odds", "cholesky3", "clusters", "gauss_newton", "log_likelihood", "move_particles", "predict_pose",
+           "reweight", "systematic_pick"]

@@ -809,11 +809,7 @@ class SelfLocaliser:
         n_goal = max(int(round(goal_share * target)), int(round(inject * target)) // 2)
         n_track = int(round(track_share * target)) if self._track is not None else 0
         n_keep = max(1, target - n_uniform - n_goal - n_track)
-        w = self._w
-        cum = np.cumsum(w)
-        cum[-1] = 1.0
-        u = (self._rng.random() + np.arange(n_keep)) / n_keep
-        pick = np.searchsorted(cum, u)
+        pick = kernels.systematic_pick(self._w, self._rng.random(), n_keep)
         parts, odds = [self._p[pick]], [self._lam[pick]]
         fresh = [self._goal_poses(frame, n_goal) if n_goal else np.zeros((0, 3))]
         if n_track:
@@ -883,11 +879,12 @@ class SelfLocaliser:
     def _belief_from(self, clusters: list) -> PoseBelief:
         c = self.config
         hyps = []
+        floor = c.min_hypothesis_weight
         for share, mean, cov, on_mean in clusters:
-            hyps.append((share * on_mean, mean, cov))
-            if self._symmetric:
+            if share * on_mean >= floor:
+                hyps.append((share * on_mean, mean, cov))
+            if self._symmetric and share * (1.0 - on_mean) >= floor:
                 hyps.append((share * (1.0 - on_mean), _mirror_one(mean), _FLIP * cov))
-        hyps = [h for h in hyps if h[0] >= c.min_hypothesis_weight]
         if not hyps:
             return UNKNOWN_POSE
         hyps.sort(key=lambda t: -t[0])

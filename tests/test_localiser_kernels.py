@@ -245,8 +245,9 @@ def _numpy_clusters(p, w, lam, c: LocaliserConfig, symmetric: bool):
     return out
 
 
+@pytest.mark.parametrize("equal_weights", [False, True])  # equal: as after resampling, cells tie
 @pytest.mark.parametrize("symmetric", [True, False])
-def test_clusters_are_the_numpy_clusters(symmetric):
+def test_clusters_are_the_numpy_clusters(symmetric, equal_weights):
     c = LocaliserConfig()
     rng = np.random.default_rng(3)
     for _ in range(20):
@@ -257,7 +258,7 @@ def test_clusters_are_the_numpy_clusters(symmetric):
         parts.append(rng.uniform([-5, -4, -math.pi], [5, 4, math.pi], (100, 3)))
         p = np.concatenate(parts)
         p[:, 2] = _wrap(p[:, 2])
-        w = rng.random(len(p))
+        w = np.full(len(p), 1.0 / len(p)) if equal_weights else rng.random(len(p))
         w /= w.sum()
         lam = np.where(rng.random(len(p)) < 0.3, np.nan, rng.normal(0.0, 3.0, len(p)))
         lam_want = lam.copy()
@@ -272,6 +273,20 @@ def test_clusters_are_the_numpy_clusters(symmetric):
             np.testing.assert_allclose(means[i], mean, atol=1e-12)
             np.testing.assert_allclose(covs[i], cov, atol=1e-12)
         np.testing.assert_allclose(lam, lam_want, atol=1e-12)
+
+
+def test_systematic_pick_is_numpys_low_variance_resampling():
+    rng = np.random.default_rng(8)
+    for n_in, n_out in ((300, 270), (1000, 1000), (50, 300), (1, 5)):
+        w = rng.random(n_in) ** 4
+        w[rng.random(n_in) < 0.2] = 0.0
+        w[0] += 1e-3
+        w /= w.sum()
+        u0 = float(rng.random())
+        cum = np.cumsum(w)
+        cum[-1] = 1.0
+        want = np.searchsorted(cum, (u0 + np.arange(n_out)) / n_out)
+        assert np.array_equal(kernels.systematic_pick(w, u0, n_out), want)
 
 
 def test_reweight_is_bayes_rule():
