@@ -23,6 +23,8 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from ssl_blackout_env.rules import EDITIONS  # noqa: E402
+
 
 def record(task: str, field: str, rules: str | None, obs_mode: str, seeds: range, obs_options: dict) -> list[list]:
     import gymnasium as gym
@@ -113,9 +115,10 @@ def time_steps(task: str, field: str, trials: list, repeats: int) -> tuple[np.nd
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--task", nargs="*", default=["grab_ball", "empty_goal", "defended_goal", "move_to_point"])
+    tasks = ["grab_ball", "empty_goal", "defended_goal", "move_to_point"]
+    p.add_argument("--task", nargs="*", default=tasks, choices=tasks)
     p.add_argument("--field", default="division_b")
-    p.add_argument("--rules", default=None, help="rules edition (default: the field's)")
+    p.add_argument("--rules", default=None, choices=EDITIONS, help="rules edition (default: the field's)")
     p.add_argument("--obs-mode", default="state", choices=("state",))
     p.add_argument("--pose", default="localiser", choices=("localiser", "truth"),
                    help="the state mode's pose group (default the localiser; truth: the oracle)")
@@ -134,13 +137,14 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'':<22} {'policy':^28}  {'localiser + policy':^28}")
     print(f"{'task':<15} {'steps':>6} {'median us':>10} {'p90 us':>8} {'mean us':>8}  "
           f"{'median us':>10} {'p90 us':>8} {'mean us':>8}")
+    from ssl_blackout_env.rules import STAGES
+
     for task in args.task:
-        try:
-            trials = record(task, args.field, args.rules, args.obs_mode, range(args.seed, args.seed + args.episodes),
-                            {"pose": args.pose})
-        except Exception as exc:  # a task the rules edition has no stage of
-            print(f"{task:<15} skipped: {exc}")
+        if args.rules is not None and task not in STAGES[args.rules]:
+            print(f"{task:<15} skipped: the {args.rules} rules have no {task} stage")
             continue
+        trials = record(task, args.field, args.rules, args.obs_mode, range(args.seed, args.seed + args.episodes),
+                        {"pose": args.pose})
         t, whole = time_steps(task, args.field, trials, args.repeats)
         t *= 1e6
         row = f"{task:<15} {t.size:>6} {np.median(t):>10.1f} {np.percentile(t, 90):>8.1f} {t.mean():>8.1f}"

@@ -22,3 +22,15 @@ def test_bench_policy_step_prints_a_row_per_task(tmp_path):
         steps, median, mean = int(row[1]), float(row[2]), float(row[4])
         whole_median, whole_mean = float(row[5]), float(row[7])  # the localiser's step and the policy's
         assert steps > 0 and 0 < median < whole_median and 0 < mean < whole_mean
+
+
+def test_a_task_the_rules_do_not_play_is_skipped_and_a_bad_edition_refused(tmp_path):
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    script = str(ROOT / "scripts" / "bench_policy_step.py")
+    proc = subprocess.run([sys.executable, script, "--field", "challenge_2021", "--rules", "2021", "--task",
+                           "move_to_point"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "move_to_point   skipped: the 2021 rules have no move_to_point stage" in proc.stdout
+    proc = subprocess.run([sys.executable, script, "--rules", "2019"], cwd=tmp_path, env=env, capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 2 and "invalid choice: '2019'" in proc.stderr
