@@ -137,10 +137,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'':<22} {'policy':^28}  {'localiser + policy':^28}")
     print(f"{'task':<15} {'steps':>6} {'median us':>10} {'p90 us':>8} {'mean us':>8}  "
           f"{'median us':>10} {'p90 us':>8} {'mean us':>8}")
-    from ssl_blackout_env.rules import STAGES
+    from policies.benchmark import expand_tasks
 
+    played = expand_tasks("all", args.rules)
     for task in args.task:
-        if args.rules is not None and task not in STAGES[args.rules]:
+        if task not in played:
             print(f"{task:<15} skipped: the {args.rules} rules have no {task} stage")
             continue
         trials = record(task, args.field, args.rules, args.obs_mode, range(args.seed, args.seed + args.episodes),

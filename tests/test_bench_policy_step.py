@@ -28,9 +28,12 @@ def test_a_task_the_rules_do_not_play_is_skipped_and_a_bad_edition_refused(tmp_p
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     script = str(ROOT / "scripts" / "bench_policy_step.py")
     proc = subprocess.run([sys.executable, script, "--field", "challenge_2021", "--rules", "2021", "--task",
-                           "move_to_point"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+                           "move_to_point", "empty_goal", "--episodes", "1", "--repeats", "1"], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    assert "move_to_point   skipped: the 2021 rules have no move_to_point stage" in proc.stdout
+    rows = {line.split()[0]: line for line in proc.stdout.splitlines()[3:]}
+    assert rows["move_to_point"] == "move_to_point   skipped: the 2021 rules have no move_to_point stage"
+    assert "skipped" not in rows["empty_goal"] and int(rows["empty_goal"].split()[1]) > 0
     proc = subprocess.run([sys.executable, script, "--rules", "2019"], cwd=tmp_path, env=env, capture_output=True,
                           text=True, timeout=300)
     assert proc.returncode == 2 and "invalid choice: '2019'" in proc.stderr
