@@ -516,7 +516,7 @@ class SelfLocaliser:
         self._known_frames = 0  # consecutive frames that started with the pose known
         self._tight_frames = 0  # consecutive particle-filter steps with a tight heaviest cluster
         self._goal_rejected = False  # the pose tracker found a two-post goal inconsistent since the last step
-        self._anchor: np.ndarray | None = None  # the last known pose, moved on by the odometry since
+        self._anchor: tuple[float, float, float] | None = None  # the last known pose, moved on by the odometry since
         self._prior = PosePrior.unknown()
         self._carry = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         self._clusters_last: list = []
@@ -583,9 +583,9 @@ class SelfLocaliser:
         self._carry = (cx + cs * odo[0] - sn * odo[1], cy + sn * odo[0] + cs * odo[1], cth + odo[2],
                        ctr + math.hypot(odo[0], odo[1]), ctu + abs(odo[2]), ct + dt)
         if self._anchor is not None:
-            x, y, th = self._anchor.tolist()
+            x, y, th = self._anchor
             cs, sn = math.cos(th), math.sin(th)
-            self._anchor = np.array([x + cs * odo[0] - sn * odo[1], y + sn * odo[0] + cs * odo[1], th + odo[2]])
+            self._anchor = (x + cs * odo[0] - sn * odo[1], y + sn * odo[0] + cs * odo[1], th + odo[2])
         tracking = self._concentrated
         max_pts = c.max_line_points if tracking else c.max_line_points_global
         lines = landmarks.lines
@@ -809,7 +809,7 @@ class SelfLocaliser:
         if not self._symmetric or not self._belief.hypotheses or c.anchor_sigma == 0:
             return np.full(len(p), np.nan)
         if self._anchor is not None:
-            anchors, weights = self._anchor[None, :2], np.ones(1)
+            anchors, weights = np.array([self._anchor[:2]]), np.ones(1)
         else:
             anchors = np.array([(h.x, h.y) for h in self._belief.hypotheses])
             weights = np.array([h.weight for h in self._belief.hypotheses])
@@ -911,7 +911,7 @@ class SelfLocaliser:
         known = (self._concentrated and hyps[0][0] >= c.known_weight and b.position_sigma <= c.known_position_sigma
                  and b.heading_sigma <= c.known_heading_sigma)
         if known:
-            self._anchor = b.pose
+            self._anchor = (b.x, b.y, b.theta)
         return PoseBelief.unchecked(out, bool(known))
 
     def _pull(self, clusters: list, frame) -> None:
