@@ -63,7 +63,7 @@ from typing import NamedTuple
 import numpy as np
 
 from perception import localiser_kernels as kernels
-from perception.field import DIVISION_B, FieldGeometry, get_field
+from perception.field import FieldGeometry, get_field
 from perception.landmarks import FrameLandmarks
 from perception.memory import OdometryDelta
 from perception.pose_belief import PoseBelief, PoseHypothesis, UNKNOWN_POSE
@@ -102,14 +102,7 @@ class LocaliserConfig:
     n_particles: int = 300
     """Particles while tracking (the belief is ``known``)."""
     n_particles_global: int = 1000
-    """Particles while the pose is not known (global localisation, after a kidnapping) on a field of Division
-    B's size; see ``scale_global``."""
-    scale_global: bool = True
-    """After a reset with a goal hint or a position prior, on a field smaller than Division B
-    ``n_particles_global`` scales with the square root of the field's area inside the walls against Division B's
-    (the 2021 half field: 510): the prior's ring or disk, not the field's area, is what the particles cover. After ``PosePrior.unknown()`` always
-    ``n_particles_global``: a search from nothing needs them (on the half field 510 left 10 % of the known
-    steps more than 0.5 m wrong, against 5 % with 1000; docs/self_localisation.md)."""
+    """Particles while the pose is not known (global localisation, after a kidnapping)."""
     max_line_points: int = 40
     """At most this many of a frame's line points are used by the particles while tracking (evenly picked)."""
     max_line_points_global: int = 16
@@ -228,7 +221,7 @@ class LocaliserConfig:
     def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
-            if f.type == "bool" or f.name in ("refine", "rebase_on_lock", "scale_global"):
+            if f.type == "bool" or f.name in ("refine", "rebase_on_lock"):
                 if not isinstance(v, bool):
                     raise ValueError(f"LocaliserConfig.{f.name} must be a bool, got {v!r}")
                 continue
@@ -411,13 +404,6 @@ def _field_model(field: FieldGeometry, cell: float) -> _FieldModel:
 # ---------------------------------------------------------------------------------------------------------
 
 
-def _wall_area(field: FieldGeometry) -> float:
-    """The area (m^2) inside the boundary walls."""
-    corners = field.boundary()
-    (x0, y0), (x1, y1) = corners.min(axis=0), corners.max(axis=0)
-    return float((x1 - x0) * (y1 - y0))
-
-
 def _check_landmarks(landmarks: FrameLandmarks) -> None:
     if not isinstance(landmarks, FrameLandmarks):
         raise ValueError(f"SelfLocaliser.step: landmarks must be a FrameLandmarks, got {type(landmarks).__name__}")
@@ -505,8 +491,6 @@ class SelfLocaliser:
             raise ValueError(f"SelfLocaliser: config must be a LocaliserConfig, got {type(config).__name__}")
         self.config = config or LocaliserConfig()
         self._model = _field_model(self.field, self.config.grid_cell)
-        self._size_scale = math.sqrt(_wall_area(self.field) / _wall_area(DIVISION_B))
-        self._n_global = self.config.n_particles_global
         kernels.warm_up()
         # log((1 - eps) exp(-z) + eps) of the line-point mixture, tabulated in z = d^2 / (2 s^2)
         z = np.arange(4096) / 4096 * 24.0
@@ -561,12 +545,8 @@ class SelfLocaliser:
         if not isinstance(prior, PosePrior):
             raise ValueError(f"SelfLocaliser.reset: prior must be a PosePrior, got {type(prior).__name__}")
         self._rng = np.random.default_rng(seed)
-        c = self.config
-        self._n_global = c.n_particles_global
-        if c.scale_global and prior.kind != "unknown":
-            scaled = int(round(c.n_particles_global * min(self._size_scale, 1.0) / 10.0)) * 10
-            self._n_global = max(c.n_particles, scaled)
-        n = c.n_particles if prior.kind in ("around", "within") and prior.theta is not None else self._n_global
+        n = (self.config.n_particles if prior.kind in ("around", "within") and prior.theta is not None
+             else self.config.n_particles_global)
         self._p = self._sample_prior(prior, n)
         self._w = np.full(n, 1.0 / n)
         self._lam = np.clip(self._prior_log_density(prior, self._p)
@@ -638,7 +618,7 @@ class SelfLocaliser:
             ratio = self._w_fast / max(self._w_slow, c.quality_floor, 1e-12)
             inject = min(c.inject_max, max(0.0, 1.0 - ratio / c.inject_ratio))
         self._w = w
-        target = c.n_particles if tracking and inject == 0.0 else self._n_global
+        target = c.n_particles if tracking and inject == 0.0 else c.n_particles_global
         two_posts = any(len(which) == 2 for r in readings for which, _, _ in r)
         goal_share = c.goal_inject if two_posts and (self._goal_rejected or not tracking) else 0.0
         self._goal_rejected = False

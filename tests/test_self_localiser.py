@@ -205,24 +205,6 @@ def test_particle_filter_checks_a_fresh_lock_more_often():
     assert early and set(early) == {5} and late and set(late) == {10}
 
 
-def test_global_particles_scale_with_the_field_after_an_informative_prior():
-    """After a goal hint or a position prior a smaller field searches with fewer particles (the square root of
-    the area ratio); from no prior, and on Division B or a larger field, with ``n_particles_global``."""
-    counts = {}
-    for name in ("division_b", "challenge_2021", "division_a"):
-        loc = SelfLocaliser(name)
-        for kind, prior in (("hint", PosePrior.from_goal_hint((2.0, 0.3), 0.5)), ("unknown", PosePrior.unknown()),
-                            ("within", PosePrior.within(0.5, 0.5, 0.5))):
-            loc.reset(prior, seed=0)
-            counts[name, kind] = len(loc.particles[0])
-    assert counts["division_b", "hint"] == counts["division_a", "hint"] == 1000
-    assert counts["challenge_2021", "hint"] == counts["challenge_2021", "within"] == 510
-    assert all(counts[name, "unknown"] == 1000 for name in ("division_b", "challenge_2021", "division_a"))
-    loc = SelfLocaliser("challenge_2021", LocaliserConfig(scale_global=False))
-    loc.reset(PosePrior.from_goal_hint((2.0, 0.3), 0.5), seed=0)
-    assert len(loc.particles[0]) == 1000
-
-
 def test_false_points_and_goal_alternatives_do_not_break_tracking():
     field = get_field("division_b")
     cfg = SynthConfig(false_points=15.0, p_alternative=1.0)
