@@ -89,12 +89,6 @@ def _mirror_one(m: np.ndarray) -> np.ndarray:
     return np.array([-m[0], -m[1], math.atan2(-math.sin(m[2]), -math.cos(m[2]))])
 
 
-_COUNTS = ("n_particles", "n_particles_global", "max_line_points", "max_line_points_global", "max_hypotheses",
-           "refine_iterations", "pull_clusters", "particle_every", "particle_every_early", "early_frames",
-           "settle_frames")
-_COUNTS_FROM_ZERO = ("pull_clusters", "early_frames", "settle_frames")
-
-
 @dataclass(frozen=True)
 class LocaliserConfig:
     """Settings of ``SelfLocaliser`` (SI units: m, rad, s). Every field is validated."""
@@ -189,15 +183,10 @@ class LocaliserConfig:
     pull_clusters: int = 0
     """While the pose is not known, the heaviest this many clusters are moved onto their best fit to the
     frame each step (0: never)."""
-    particle_every: int = 10
+    particle_every: int = 5
     """While the pose is known, the particle filter runs every this many frames (on the odometry summed
     since its last step); the frames between only update the pose tracker (``refine``), which is much cheaper.
     The particle filter runs every frame while the pose is not known."""
-    particle_every_early: int = 5
-    """... every this many frames instead during the first ``early_frames`` frames after the pose became
-    known, when a lock onto a look-alike pose is most likely to show."""
-    early_frames: int = 45
-    """See ``particle_every_early`` (45 frames: 1.5 s at 30 Hz)."""
     refine: bool = True
     """Refine the hypothesis the pose tracker agrees with (see the module docstring)."""
     refine_iterations: int = 2
@@ -225,10 +214,10 @@ class LocaliserConfig:
                 if not isinstance(v, bool):
                     raise ValueError(f"LocaliserConfig.{f.name} must be a bool, got {v!r}")
                 continue
-            if f.name in _COUNTS:
-                least = 0 if f.name in _COUNTS_FROM_ZERO else 1
-                if isinstance(v, bool) or not isinstance(v, int) or v < least:
-                    raise ValueError(f"LocaliserConfig.{f.name} must be an integer >= {least}, got {v!r}")
+            if f.name in ("n_particles", "n_particles_global", "max_line_points", "max_line_points_global",
+                          "max_hypotheses", "refine_iterations", "pull_clusters", "particle_every", "settle_frames"):
+                if isinstance(v, bool) or not isinstance(v, int) or v < (0 if f.name in ("pull_clusters", "settle_frames") else 1):
+                    raise ValueError(f"LocaliserConfig.{f.name} must be an integer >= {0 if f.name in ('pull_clusters', 'settle_frames') else 1}, got {v!r}")
                 continue
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise ValueError(f"LocaliserConfig.{f.name} must be a finite number >= 0, got {v!r}")
@@ -513,7 +502,6 @@ class SelfLocaliser:
         self._acc = (0.0, 0.0, 0.0)  # odometry since the last particle-filter step, and its time
         self._acc_dt = 0.0
         self._since_pf = 0
-        self._known_frames = 0  # consecutive frames that started with the pose known
         self._tight_frames = 0  # consecutive particle-filter steps with a tight heaviest cluster
         self._goal_rejected = False  # the pose tracker found a two-post goal inconsistent since the last step
         self._anchor: tuple[float, float, float] | None = None  # the last known pose, moved on by the odometry since
@@ -555,7 +543,6 @@ class SelfLocaliser:
         self._track = None
         self._concentrated = False
         self._acc, self._acc_dt, self._since_pf = (0.0, 0.0, 0.0), 0.0, 0
-        self._known_frames = 0
         self._tight_frames = 0
         self._anchor = None
         self._prior = prior
@@ -597,9 +584,7 @@ class SelfLocaliser:
         readings = [_goal_readings(g) for g in landmarks.goals]
         frame = _Frame(np.ascontiguousarray(pts, dtype=float), np.ascontiguousarray(cov, dtype=float), readings,
                        _pack_goals(readings))
-        self._known_frames = self._known_frames + 1 if tracking else 0
-        every = c.particle_every if self._known_frames > c.early_frames else c.particle_every_early
-        if tracking and self._track is not None and self._since_pf < every and self._clusters_last:
+        if tracking and self._track is not None and self._since_pf < c.particle_every and self._clusters_last:
             self._belief = self._between(frame, odo)
             return self._belief
         self._move(self._acc, self._acc_dt)

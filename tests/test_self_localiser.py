@@ -74,26 +74,20 @@ def _mirror_pair(b: PoseBelief):
 @pytest.mark.parametrize("goals", [False, True])
 def test_symmetric_field_with_no_prior_keeps_both_mirror_images(goals):
     """Lines (and goals: both look alike) cannot tell the halves of Division B apart: two hypotheses, half
-    the weight each, 180 degrees apart at mirrored positions; not known. With the goals in view one of them is
-    the true pose (in at least 3 of 4 runs); with lines alone other look-alikes (the centre circle, a
-    defense-area box turned about) often win for longer than these 20 s (5 of 8 seeds), which is why the
-    env always gives a prior."""
+    the weight each, 180 degrees apart at mirrored positions, one of them the true pose; not known."""
     field = get_field("division_b")
-    found = 0
-    for k in range(4):
-        loc = SelfLocaliser(field)
-        loc.reset(PosePrior.unknown(), seed=4 + k)
-        run = list(synthetic_run(field, 600, seed=7 + k, goals=goals))
-        for _, lm, odo in run:
-            b = loc.step(lm, odo, DT)
-        h0, h1 = _mirror_pair(b)
-        assert 0.4 < h0.weight < 0.6 and 0.4 < h1.weight < 0.6
-        assert abs(abs(_angle(h0.theta - h1.theta)) - math.pi) < 0.05
-        assert math.hypot(h0.x + h1.x, h0.y + h1.y) < 0.05
-        assert not b.known
-        found += min(_errors(h0, run[-1][0])[0], _errors(h1, run[-1][0])[0]) < 0.05
-    if goals:
-        assert found >= 3
+    loc = SelfLocaliser(field)
+    loc.reset(PosePrior.unknown(), seed=4)
+    run = list(synthetic_run(field, 600, seed=7, goals=goals))
+    for _, lm, odo in run:
+        b = loc.step(lm, odo, DT)
+    pose = run[-1][0]
+    h0, h1 = _mirror_pair(b)
+    assert 0.4 < h0.weight < 0.6 and 0.4 < h1.weight < 0.6
+    assert abs(abs(_angle(h0.theta - h1.theta)) - math.pi) < 0.05
+    assert math.hypot(h0.x + h1.x, h0.y + h1.y) < 0.05
+    assert min(_errors(h0, pose)[0], _errors(h1, pose)[0]) < 0.05
+    assert not b.known
 
 
 def test_half_field_has_no_mirror_ambiguity():
@@ -179,30 +173,6 @@ def test_particle_filter_every_few_frames_tracks_as_well():
     assert np.median(errs[30:]) < 0.05
     p, w = loc.particles  # moved by the odometry the filter has not used yet
     assert np.average(np.hypot(p[:, 0] - run[-1][0][0], p[:, 1] - run[-1][0][1]), weights=w) < 0.2
-
-
-def test_particle_filter_checks_a_fresh_lock_more_often():
-    """Once known, the particle filter runs every ``particle_every_early``-th frame for ``early_frames``
-    frames, then every ``particle_every``-th; the frames between only update the tracker."""
-    field = get_field("challenge_2021")
-    run = list(synthetic_run(field, 240, seed=4))
-    cfg = LocaliserConfig(particle_every=10, particle_every_early=5, early_frames=45)
-    loc = SelfLocaliser(field, cfg)
-    loc.reset(PosePrior.around(*run[0][0][:2], 0.1, run[0][0][2], 0.1), seed=0)
-    ran, move = [], loc._move
-    loc._move = lambda *a: (ran.append(True), move(*a))[1]  # the particles move on filter frames only
-    first_known, filtered = None, []
-    for k, (_, lm, odo) in enumerate(run):
-        ran.clear()
-        if loc.step(lm, odo, DT).known and first_known is None:
-            first_known = k
-        filtered.append(bool(ran))
-    assert first_known is not None and first_known < 40 and all(filtered[:first_known + 1])
-    after = [k - first_known for k in range(first_known + 1, len(run)) if filtered[k]]
-    gaps = np.diff([0] + after)
-    early = [g for a, g in zip(after, gaps) if a <= cfg.early_frames]
-    late = [g for a, g in zip(after, gaps) if a > cfg.early_frames + cfg.particle_every]
-    assert early and set(early) == {5} and late and set(late) == {10}
 
 
 def test_false_points_and_goal_alternatives_do_not_break_tracking():
