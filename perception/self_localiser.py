@@ -156,10 +156,10 @@ class LocaliserConfig:
     """When the pose becomes known, the long average of the observation likelihood starts again from the short
     one (if that is higher): a filter that locked onto a look-alike pose from a spread start has a long average
     of the spread particles' poor likelihood, so without this a later drop of the locked pose's likelihood
-    draws no fresh particles. On a two-goal field only after a position prior (``PosePrior.around``,
-    ``within``): after a goal hint the particles then drawn afresh while known, whose odds against their mirror
-    images come from the known pose broadened to ``anchor_sigma``, let the mirror image win in 2 of 8
-    synthetic runs (docs/self_localisation.md)."""
+    draws no fresh particles. After every prior (until this version not after a goal hint on a two-goal field,
+    where the mirror image won 2 of 8 synthetic runs at the time; MoveToPoint 2020 in perception mode then kept
+    a lock onto a look-alike turned by 90 degrees about the target goal for the whole trial,
+    docs/self_localisation.md)."""
     inject_ratio: float = 0.85
     """Particles are drawn afresh only while the short average is below this share of the long one (the
     share ``1 - short / (inject_ratio * long)``, at most ``inject_max``): what the camera sees changes the
@@ -871,8 +871,7 @@ class SelfLocaliser:
         self._tight_frames = self._tight_frames + 1 if tight else 0
         was = self._concentrated
         self._concentrated = tight and self._tight_frames >= c.settle_frames
-        if self._concentrated and not was and c.rebase_on_lock and (
-                not self._symmetric or self._prior.kind in ("around", "within")):
+        if self._concentrated and not was and c.rebase_on_lock:
             self._w_slow = max(self._w_slow, self._w_fast)
         return self._belief_from(clusters)
 

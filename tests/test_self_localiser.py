@@ -378,3 +378,43 @@ def test_a_wrong_lock_inside_the_start_disk_is_left_quickly():
     assert np.median(found) <= 1.0, found
     old = [_recovery_from_a_look_alike(LocaliserConfig(prior_inject=0.0, rebase_on_lock=False), s)[1] for s in range(2)]
     assert all(t is None or t > 2.0 for t in old), old
+
+
+def _recovery_after_a_goal_hint(config: LocaliserConfig, seed: int) -> tuple[bool, float | None]:
+    """MoveToPoint 2020 on Division B, perception seed 10 (docs/self_localisation.md): a goal hint, and a
+    look-alike pose that the hint cannot tell from the true one (the true pose turned by 90 degrees about the
+    target goal's centre sees that goal at the same place); the first 1.5 s of the turn in place show the
+    look-alike's frames, so the filter locks onto it, then the true pose's. (known on the look-alike, seconds
+    until the belief is known within 0.1 m of the true pose, or None within 8 s)."""
+    field = get_field("division_b")
+    rng = np.random.default_rng(seed)
+    synth = LandmarkSynth(field)
+    true = np.array([2.88, -0.24, math.radians(-57.0)])
+    goal = field.goal_centre(1)
+    wrong = np.array([goal[0] + true[1] - goal[1], goal[1] - true[0] + goal[0], true[2] - math.pi / 2])
+    loc = SelfLocaliser(field, config)
+    loc.reset(_goal_hint(field, true, 0.5), seed=seed)
+    turn = np.array([0.0, 0.0, 1.0 * DT])
+    locked = False
+    for k in range(45 + 240):
+        seen = (wrong if k < 45 else true) + k * turn
+        b = loc.step(synth.frame(seen, rng), OdometryDelta(0.0, 0.0, turn[2]) if k else OdometryDelta(), DT if k else 0.0)
+        if k == 44:
+            locked = b.known and math.hypot(b.best.x - wrong[0], b.best.y - wrong[1]) < 0.1
+        elif k >= 45 and b.known and _errors(b.best, true + k * turn)[0] < 0.1:
+            return locked, (k - 45) * DT
+    return locked, None
+
+
+def test_a_wrong_lock_after_a_goal_hint_is_left_quickly():
+    """``rebase_on_lock`` after a goal hint on a two-goal field too: the lock onto the look-alike is left within
+    about a second (0.2-1.0 s in these runs); with the long average left at the spread start's likelihood (the
+    old rule there) it took 2.3-6.2 s, the time the policy drives the wrong way."""
+    found = []
+    for seed in range(8):
+        locked, t = _recovery_after_a_goal_hint(LocaliserConfig(), seed)
+        assert locked and t is not None and t < 1.5, (seed, t)
+        found.append(t)
+    assert np.median(found) <= 1.0, found
+    old = [_recovery_after_a_goal_hint(LocaliserConfig(rebase_on_lock=False), s)[1] for s in range(4)]
+    assert all(t is None or t > 2.0 for t in old), old
