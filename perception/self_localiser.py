@@ -156,10 +156,17 @@ class LocaliserConfig:
     """When the pose becomes known, the long average of the observation likelihood starts again from the short
     one (if that is higher): a filter that locked onto a look-alike pose from a spread start has a long average
     of the spread particles' poor likelihood, so without this a later drop of the locked pose's likelihood
-    draws no fresh particles. After every prior (until this version not after a goal hint on a two-goal field,
-    where the mirror image won 2 of 8 synthetic runs at the time; MoveToPoint 2020 in perception mode then kept
-    a lock onto a look-alike turned by 90 degrees about the target goal for the whole trial,
-    docs/self_localisation.md)."""
+    draws no fresh particles. On a two-goal field after a goal hint, at ``rebase_hint_share`` of the short one;
+    with no prior there, not at all."""
+    rebase_hint_share: float = 0.0
+    """After a goal hint on a two-goal field the long average restarts at the lock at this share of the short one
+    (0: not at all). 1 (what ``ssl_blackout_env.pose_source.make_localiser`` sets for MoveToPoint) leaves a lock
+    whose frames stop fitting within about a second: MoveToPoint 2020 in perception mode kept a lock onto a
+    look-alike turned by 90 degrees about the target goal for the whole trial without it. It is not the default
+    since it also lets the likelihood's normal swings draw fresh particles while the pose is right, and on a
+    two-goal field the mirror image then wins more often (synthetic runs with pitch jitter: known 0.94 -> 0.86
+    of the steps, known but wrong 3.9 -> 7.0 %; Division B's ball tasks: 1-5 points fewer known steps); 0.9 kept
+    those but did not cure MoveToPoint (docs/self_localisation.md)."""
     inject_ratio: float = 0.85
     """Particles are drawn afresh only while the short average is below this share of the long one (the
     share ``1 - short / (inject_ratio * long)``, at most ``inject_max``): what the camera sees changes the
@@ -222,7 +229,7 @@ class LocaliserConfig:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise ValueError(f"LocaliserConfig.{f.name} must be a finite number >= 0, got {v!r}")
         for name in ("line_outlier", "goal_outlier", "outside_weight", "resample_ess", "alpha_slow",
-                     "alpha_fast", "inject_max", "inject_ratio", "quality_floor", "goal_inject", "prior_inject", "track_inject", "refine_min_share", "min_hypothesis_weight", "known_weight"):
+                     "alpha_fast", "inject_max", "inject_ratio", "quality_floor", "rebase_hint_share", "goal_inject", "prior_inject", "track_inject", "refine_min_share", "min_hypothesis_weight", "known_weight"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"LocaliserConfig.{name} must be in [0, 1], got {getattr(self, name)!r}")
         for name in ("camera_height", "line_sigma_floor", "line_sigma_global", "goal_sigma_floor", "grid_cell", "cluster_radius", "cluster_heading",
@@ -872,7 +879,10 @@ class SelfLocaliser:
         was = self._concentrated
         self._concentrated = tight and self._tight_frames >= c.settle_frames
         if self._concentrated and not was and c.rebase_on_lock:
-            self._w_slow = max(self._w_slow, self._w_fast)
+            if not self._symmetric or self._prior.kind in ("around", "within"):
+                self._w_slow = max(self._w_slow, self._w_fast)
+            elif self._prior.kind == "goal_hint":
+                self._w_slow = max(self._w_slow, c.rebase_hint_share * self._w_fast)
         return self._belief_from(clusters)
 
     def _belief_from(self, clusters: list) -> PoseBelief:

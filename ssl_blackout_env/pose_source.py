@@ -32,9 +32,15 @@ def make_localiser(env):
     """The self-localiser of the state, camera and perception modes for ``env``: a
     ``perception.self_localiser.SelfLocaliser`` on the env's field. The attack frame puts the target goal on
     side +1: a two-goal field is point-symmetric, so it is the field itself turned by 180 degrees when the
-    target is on side -1, and a half field's one goal is on side +1."""
-    from perception.self_localiser import SelfLocaliser
+    target is on side -1, and a half field's one goal is on side +1. For MoveToPoint the long likelihood
+    average restarts in full at the lock after a goal hint too (``LocaliserConfig.rebase_hint_share`` 1): the
+    policy drives the whole way by the pose, so a lock onto a look-alike that stops fitting must be left at once
+    (docs/self_localisation.md, "Wrong locks after a goal hint")."""
+    from perception.self_localiser import LocaliserConfig, SelfLocaliser
 
+    task = getattr(env, "task", None)
+    if getattr(task, "name", None) == "move_to_point":
+        return SelfLocaliser(env.field, LocaliserConfig(rebase_hint_share=1.0))
     return SelfLocaliser(env.field)
 
 

@@ -407,14 +407,27 @@ def _recovery_after_a_goal_hint(config: LocaliserConfig, seed: int) -> tuple[boo
 
 
 def test_a_wrong_lock_after_a_goal_hint_is_left_quickly():
-    """``rebase_on_lock`` after a goal hint on a two-goal field too: the lock onto the look-alike is left within
-    about a second (0.2-1.0 s in these runs); with the long average left at the spread start's likelihood (the
-    old rule there) it took 2.3-6.2 s, the time the policy drives the wrong way."""
+    """``rebase_hint_share`` 1 (MoveToPoint's localiser, ``ssl_blackout_env.pose_source.make_localiser``): after a
+    goal hint on a two-goal field the long likelihood average restarts at the lock, so the lock onto the
+    look-alike is left within about a second (0.2-1.0 s in these runs); with the long average left at the spread
+    start's likelihood (the default, and before for every task) it took 2.3-6.2 s, the time the policy drives
+    the wrong way."""
     found = []
     for seed in range(8):
-        locked, t = _recovery_after_a_goal_hint(LocaliserConfig(), seed)
+        locked, t = _recovery_after_a_goal_hint(LocaliserConfig(rebase_hint_share=1.0), seed)
         assert locked and t is not None and t < 1.5, (seed, t)
         found.append(t)
     assert np.median(found) <= 1.0, found
-    old = [_recovery_after_a_goal_hint(LocaliserConfig(rebase_on_lock=False), s)[1] for s in range(4)]
+    old = [_recovery_after_a_goal_hint(LocaliserConfig(), s)[1] for s in range(4)]
     assert all(t is None or t > 2.0 for t in old), old
+
+
+def test_move_to_point_localiser_leaves_a_lock_after_a_goal_hint():
+    """The env's MoveToPoint localiser restarts the long average after a goal hint (the ball tasks' do not)."""
+    from policies.benchmark import make_env
+    from ssl_blackout_env.pose_source import make_localiser
+
+    for task, share in (("move_to_point", 1.0), ("grab_ball", 0.0)):
+        env = make_env(task, "state", "division_b", rules="2020")
+        assert make_localiser(env.unwrapped).config.rebase_hint_share == share
+        env.close()
