@@ -36,12 +36,16 @@ def make_localiser(env):
     average restarts in full at the lock after a goal hint too (``LocaliserConfig.rebase_hint_share`` 1): the
     policy drives the whole way by the pose, so a lock onto a look-alike that stops fitting must be left at once
     (docs/self_localisation.md, "Wrong locks after a goal hint")."""
-    from perception.self_localiser import LocaliserConfig, SelfLocaliser
+    from perception.self_localiser import SelfLocaliser
 
-    task = getattr(env, "task", None)
-    if getattr(task, "name", None) == "move_to_point":
-        return SelfLocaliser(env.field, LocaliserConfig(rebase_hint_share=1.0))
-    return SelfLocaliser(env.field)
+    return SelfLocaliser(env.field, localiser_config(getattr(getattr(env, "task", None), "name", None)))
+
+
+def localiser_config(task: str | None):
+    """The ``LocaliserConfig`` of ``make_localiser`` for the task named ``task`` (None: the default)."""
+    from perception.self_localiser import LocaliserConfig
+
+    return LocaliserConfig(rebase_hint_share=1.0) if task == "move_to_point" else None
 
 
 def start_prior(env, rng: np.random.Generator, hint=None, hint_sigma: float = HINT_SIGMA, draw_hint: bool = True):
@@ -130,5 +134,6 @@ class PoseSource:
         return self._values
 
 
-__all__ = ["HINT_SIGMA", "POSE_SOURCES", "PoseSource", "TRUTH_SIGMA", "localiser_seed", "make_localiser", "start_prior",
+__all__ = ["HINT_SIGMA", "POSE_SOURCES", "PoseSource", "TRUTH_SIGMA", "localiser_config", "localiser_seed", "make_localiser",
+           "start_prior",
            "truth_belief"]
