@@ -178,14 +178,15 @@ def build_policy(cfg):
 
 
 def build_localiser(cfg, goal_hint=None):
-    """(the ``SelfLocaliser`` on the config's field, its ``PosePrior``) as ``[localiser]`` says (see
+    """(the ``SelfLocaliser`` on the config's field with the trial's task's config, its ``PosePrior``) as
+    ``[localiser]`` says (see
     ``hardware.config.LocaliserSetup``; ``goal_hint``: the trial's, robot frame); (None, None) when disabled."""
     import math
 
     setup = cfg.localiser
     if not setup.enabled:
         return None, None
-    from perception.self_localiser import PosePrior, SelfLocaliser
+    from perception.self_localiser import PosePrior, SelfLocaliser, config_for_task
 
     if setup.start is not None:
         x, y, *theta = setup.start
@@ -195,7 +196,7 @@ def build_localiser(cfg, goal_hint=None):
         prior = PosePrior.from_goal_hint(tuple(float(v) for v in goal_hint), setup.hint_sigma)
     else:
         prior = PosePrior.unknown()
-    return SelfLocaliser(cfg.field), prior
+    return SelfLocaliser(cfg.field, config_for_task(cfg.trial.task)), prior
 
 
 def build_link(cfg, host: str | None = None, port: int | None = None):

@@ -160,7 +160,7 @@ class LocaliserConfig:
     with no prior there, not at all."""
     rebase_hint_share: float = 0.0
     """After a goal hint on a two-goal field the long average restarts at the lock at this share of the short one
-    (0: not at all). 1 (what ``ssl_blackout_env.pose_source.make_localiser`` sets for MoveToPoint) leaves a lock
+    (0: not at all). 1 (what ``config_for_task`` gives MoveToPoint) leaves a lock
     whose frames stop fitting within about a second: MoveToPoint 2020 in perception mode kept a lock onto a
     look-alike turned by 90 degrees about the target goal for the whole trial without it. It is not the default
     since it also lets the likelihood's normal swings draw fresh particles while the pose is right, and on a
@@ -1002,4 +1002,13 @@ class SelfLocaliser:
         return mu, P
 
 
-__all__ = ["LocaliserConfig", "PosePrior", "SelfLocaliser"]
+def config_for_task(task: str | None) -> LocaliserConfig:
+    """The ``LocaliserConfig`` the onboard step uses for the task named ``task`` (the simulator's observation
+    modes and the robot program alike; None or a ball task: the default). MoveToPoint restarts the long
+    likelihood average in full at the lock after a goal hint too (``rebase_hint_share`` 1): its policy drives the
+    whole way by the pose, so a lock onto a look-alike that stops fitting must be left at once
+    (docs/self_localisation.md, "Wrong locks after a goal hint")."""
+    return LocaliserConfig(rebase_hint_share=1.0) if task == "move_to_point" else LocaliserConfig()
+
+
+__all__ = ["LocaliserConfig", "PosePrior", "SelfLocaliser", "config_for_task"]

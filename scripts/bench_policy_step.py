@@ -77,13 +77,12 @@ def time_steps(task: str, field: str, trials: list, repeats: int) -> tuple[np.nd
     """Per-step times (s) of a fresh policy replaying ``trials``, and of the localiser's step plus the policy's
     (None without a localiser); each step's best of ``repeats`` replays."""
     from perception.field import get_field
-    from perception.self_localiser import SelfLocaliser
+    from perception.self_localiser import SelfLocaliser, config_for_task
     from policies.scripted import ScriptedParams, make_scripted_policy
-    from ssl_blackout_env.pose_source import localiser_config
 
     policy = make_scripted_policy(task, ScriptedParams(field=get_field(field)))
     with_localiser = all(inputs is not None for _, inputs in trials)
-    localiser = SelfLocaliser(field, localiser_config(task)) if with_localiser else None
+    localiser = SelfLocaliser(field, config_for_task(task)) if with_localiser else None
     n = sum(len(observations) for observations, _ in trials)
     best = np.full(n, np.inf)
     best_whole = np.full(n, np.inf)

@@ -30,22 +30,13 @@ HINT_SIGMA = 0.5
 
 def make_localiser(env):
     """The self-localiser of the state, camera and perception modes for ``env``: a
-    ``perception.self_localiser.SelfLocaliser`` on the env's field. The attack frame puts the target goal on
-    side +1: a two-goal field is point-symmetric, so it is the field itself turned by 180 degrees when the
-    target is on side -1, and a half field's one goal is on side +1. For MoveToPoint the long likelihood
-    average restarts in full at the lock after a goal hint too (``LocaliserConfig.rebase_hint_share`` 1): the
-    policy drives the whole way by the pose, so a lock onto a look-alike that stops fitting must be left at once
-    (docs/self_localisation.md, "Wrong locks after a goal hint")."""
-    from perception.self_localiser import SelfLocaliser
+    ``perception.self_localiser.SelfLocaliser`` on the env's field with the task's config
+    (``perception.self_localiser.config_for_task``, as the robot program builds it). The attack frame puts the
+    target goal on side +1: a two-goal field is point-symmetric, so it is the field itself turned by 180 degrees
+    when the target is on side -1, and a half field's one goal is on side +1."""
+    from perception.self_localiser import SelfLocaliser, config_for_task
 
-    return SelfLocaliser(env.field, localiser_config(getattr(getattr(env, "task", None), "name", None)))
-
-
-def localiser_config(task: str | None):
-    """The ``LocaliserConfig`` of ``make_localiser`` for the task named ``task`` (None: the default)."""
-    from perception.self_localiser import LocaliserConfig
-
-    return LocaliserConfig(rebase_hint_share=1.0) if task == "move_to_point" else None
+    return SelfLocaliser(env.field, config_for_task(getattr(getattr(env, "task", None), "name", None)))
 
 
 def start_prior(env, rng: np.random.Generator, hint=None, hint_sigma: float = HINT_SIGMA, draw_hint: bool = True):
@@ -134,6 +125,5 @@ class PoseSource:
         return self._values
 
 
-__all__ = ["HINT_SIGMA", "POSE_SOURCES", "PoseSource", "TRUTH_SIGMA", "localiser_config", "localiser_seed", "make_localiser",
-           "start_prior",
+__all__ = ["HINT_SIGMA", "POSE_SOURCES", "PoseSource", "TRUTH_SIGMA", "localiser_seed", "make_localiser", "start_prior",
            "truth_belief"]

@@ -567,6 +567,20 @@ def test_localiser_prior_from_the_config(tmp_path):
     assert build_localiser(cfg, goal_hint=(3.0, 0.0)) == (None, None)
 
 
+def test_the_robot_builds_the_localiser_the_env_builds_for_its_task(tmp_path):
+    from perception.self_localiser import config_for_task
+    from policies.benchmark import make_env
+    from ssl_blackout_env.pose_source import make_localiser
+
+    for task in ("move_to_point", "grab_ball"):
+        cfg = parse_config({"trial": {"task": task}, "field": {"name": "division_b"}}, tmp_path, check_files=False)
+        loc, _ = build_localiser(cfg, goal_hint=(3.0, 0.0))
+        env = make_env(task, "state", "division_b", rules="2020")
+        assert loc.config == make_localiser(env.unwrapped).config == config_for_task(task)
+        env.close()
+    assert config_for_task("move_to_point").rebase_hint_share == 1.0 and config_for_task("grab_ball").rebase_hint_share == 0
+
+
 def test_sim_run_replays_with_the_same_beliefs(tmp_path):
     """Record a short --sim run (the real pipeline with field lines, the real localiser; a detector that always
     sees a ball keeps it fast; the simulator says START after 12 stop commands of the waiting robot), replay the recording: the
