@@ -30,6 +30,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from policies.benchmark import BenchmarkConfig, expand_tasks, pose_cells, run_benchmark, write_report  # noqa: E402
+from policies.scripted import TASK_NAMES  # noqa: E402
 
 DEFAULT_SETUPS = ("challenge_2021:2021", "division_b:2020", "division_b:2022")
 POLICY_LABELS = {"scripted": "scripted", "MLP": "learned MLP", "residual": "learned residual",
@@ -72,6 +73,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-learned", action="store_true", help="only the scripted policies")
     parser.add_argument("--policies", nargs="+", default=list(POLICY_KINDS),
                         choices=POLICY_KINDS, help="which policies to run (default: all)")
+    parser.add_argument("--tasks", nargs="+", default=None, choices=TASK_NAMES,
+                        help="only these tasks (default: every task each setup's edition has a stage of), e.g. to "
+                             "rerun the rows a change touched")
     args = parser.parse_args(argv)
 
     out = Path(args.out)
@@ -81,7 +85,9 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     t_start = time.time()
     for field, edition in args.setups:
-        tasks = expand_tasks("all", edition)
+        tasks = tuple(t for t in expand_tasks("all", edition) if args.tasks is None or t in args.tasks)
+        if not tasks:
+            continue
         runs = [("scripted", "scripted", tasks)] if "scripted" in args.policies else []  # (kind, spec, tasks)
         if (field, edition) in learned_setups:
             for kind, folder in (("MLP", args.models), ("residual", args.residual_models),
