@@ -28,7 +28,7 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from perception.camera import field_to_robot  # noqa: E402
-from perception.self_localiser import LocaliserConfig, PosePrior, SelfLocaliser  # noqa: E402
+from perception.self_localiser import PosePrior, SelfLocaliser, config_for_task  # noqa: E402
 from policies.benchmark import expand_tasks, load_policy, make_env  # noqa: E402
 
 
@@ -81,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
     for task in expand_tasks(args.task, args.rules):
         env = make_env(task, "state", args.field, rules=args.rules)
         policy = load_policy(args.policy, task, args.field)
-        loc = SelfLocaliser(env.unwrapped.field, LocaliserConfig())
+        loc = SelfLocaliser(env.unwrapped.field, config_for_task(task))  # as the env builds it
         rs = [run_episode(env, policy, loc, args.seed + i, args.hint_sigma) for i in range(args.episodes)]
         env.close()
         steps = sum(r["steps"] for r in rs)

@@ -34,3 +34,15 @@ def test_set_refuses_an_unknown_field_and_a_bad_value(tmp_path):
                       ("particle_every=0", "must be an integer >= 1")):
         proc = _run("--runs", "1", "--steps", "5", "--set", bad, tmp_path=tmp_path)
         assert proc.returncode != 0 and said in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_localiser_in_env_runs_as_documented(tmp_path):
+    """scripts/localiser_in_env.py (docs/self_localisation.md): a row per task, the localiser built as the env
+    builds it."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "localiser_in_env.py"), "--field", "challenge_2021",
+                           "--task", "grab_ball", "--episodes", "1"], cwd=tmp_path, env=env, capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    row = proc.stdout.splitlines()[1].split()
+    assert row[0] == "grab_ball" and int(row[1]) > 0 and 0.0 <= float(row[5]) <= 1.0
