@@ -23,6 +23,7 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from policies.scripted import TASK_NAMES  # noqa: E402
 from ssl_blackout_env.rules import EDITIONS  # noqa: E402
 
 
@@ -115,8 +116,7 @@ def time_steps(task: str, field: str, trials: list, repeats: int) -> tuple[np.nd
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    tasks = ["grab_ball", "empty_goal", "defended_goal", "move_to_point"]
-    p.add_argument("--task", nargs="*", default=tasks, choices=tasks)
+    p.add_argument("--task", nargs="*", default=list(TASK_NAMES), choices=TASK_NAMES)
     p.add_argument("--field", default="division_b")
     p.add_argument("--rules", default=None, choices=EDITIONS, help="rules edition (default: the field's)")
     p.add_argument("--obs-mode", default="state", choices=("state",))

@@ -36,7 +36,7 @@ def make_localiser(env):
     when the target is on side -1, and a half field's one goal is on side +1."""
     from perception.self_localiser import SelfLocaliser, config_for_task
 
-    return SelfLocaliser(env.field, config_for_task(getattr(getattr(env, "task", None), "name", None)))
+    return SelfLocaliser(env.field, config_for_task(env.task.name))
 
 
 def start_prior(env, rng: np.random.Generator, hint=None, hint_sigma: float = HINT_SIGMA, draw_hint: bool = True):
