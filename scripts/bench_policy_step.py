@@ -104,10 +104,11 @@ def time_steps(task: str, field: str, trials: list, repeats: int) -> tuple[np.nd
                 t1 = clock()
                 if localiser is not None and not _same_belief(belief, steps[i][1]):
                     raise RuntimeError(f"{task}: the localiser's replay differs from the trial at step {i}")
-                policy(obs)
                 t2 = clock()
-                times[k] = t2 - t1
-                whole[k] = t2 - t0
+                policy(obs)
+                t3 = clock()
+                times[k] = t3 - t2
+                whole[k] = (t1 - t0) + (t3 - t2)  # the replay check between them is not part of the step
                 k += 1
         best = np.minimum(best, times)
         best_whole = np.minimum(best_whole, whole)

@@ -127,10 +127,11 @@ class Carry:
         dist = dx / max(math.cos(mid), 1e-3)
         return from_attack + dist * np.array([math.cos(mid), math.sin(mid)]), 0.5 * (hi - lo)
 
-    def _kick_spot(self, slots: dict[str, SlotView], ball_attack: np.ndarray) -> np.ndarray:
+    def _kick_spot(self, slots: dict[str, SlotView], ball_attack: np.ndarray) -> tuple[np.ndarray, tuple | None]:
         """Where to kick from (attack frame, ball position): the current ball position if it is within
         the kick distance and clear of the defense areas and the lines, else the nearest such point
-        (task 3: on an arc that keeps the wider gap open)."""
+        (task 3: on an arc that keeps the wider gap open); with ``_aim_point`` of the spot where it was
+        computed on the way (else None)."""
         p, f, c = self.params, self.params.field, self.params.carry
         kick_distance = c.kick_distance_defended if self.defended else c.kick_distance_empty
         goal = np.array([f.half_length, 0.0])
@@ -159,9 +160,9 @@ class Carry:
         rel = ball_attack - goal
         r = float(np.hypot(*rel))
         if r <= kick_distance and ok(ball_attack):
-            _, half = self._aim_point(slots, ball_attack)
-            if half >= c.min_gap:
-                return ball_attack
+            aimed = self._aim_point(slots, ball_attack)
+            if aimed[1] >= c.min_gap:
+                return ball_attack, aimed
         # The search below costs ~40 aim evaluations: its spot is kept until the ball or the defender moved.
         defender, pose = slots["robot"], self._est.pose
         dx, dy = pose.point_to_parent(defender.x, defender.y) if defender.known and pose is not None else (0.0, 0.0)
@@ -171,10 +172,10 @@ class Carry:
         moved = 0.0 if cached is None else math.hypot(key[0] - cached[0][0], key[1] - cached[0][1])
         if cached is not None and moved < max(0.3, 0.5 * math.hypot(key[0] - cached[1][0], key[1] - cached[1][1])) \
                 and math.hypot(key[2] - cached[0][2], key[3] - cached[0][3]) < 0.05 and key[4] == cached[0][4]:
-            return cached[1]
+            return cached[1], None
         spot = self._search_kick_spot(slots, ball_attack, ok, score, kick_distance, goal, rel)
         self._spot_cache = (key, spot)
-        return spot
+        return spot, None
 
     def _search_kick_spot(self, slots, ball_attack, ok, score, kick_distance, goal, rel) -> np.ndarray:
         angle0 = math.atan2(rel[1], rel[0])
@@ -239,8 +240,8 @@ class Carry:
                 return None
             return self.carry_towards(goal, proprio)
         ball_attack = pose.to_parent((p.ball_offset, 0.0))
-        spot = self._kick_spot(slots, ball_attack)
-        aim, half = self._aim_point(slots, spot)
+        spot, aimed = self._kick_spot(slots, ball_attack)
+        aim, half = aimed if aimed is not None else self._aim_point(slots, spot)
         aim_local = pose.to_local(aim)
         ball_local = np.array([p.ball_offset, 0.0])
         aim_err = math.atan2(aim_local[1], aim_local[0] - p.ball_offset)
