@@ -321,7 +321,8 @@ def move_particles(p, noise, dx, dy, dth, s_xy, s_th):
         cs, sn = math.cos(p[i, 2]), math.sin(p[i, 2])
         p[i, 0] += cs * ddx - sn * ddy
         p[i, 1] += sn * ddx + cs * ddy
-        p[i, 2] = (p[i, 2] + dth + s_th * noise[i, 2] + math.pi) % two_pi - math.pi
+        a = p[i, 2] + dth + s_th * noise[i, 2] + math.pi
+        p[i, 2] = (a if 0.0 <= a < two_pi else a % two_pi) - math.pi  # the same as a % two_pi - pi
 
 
 @_jit
@@ -414,19 +415,6 @@ def log_likelihood(p, pts, cov, floor2, line_scale, lo, cell, nx_grid, ny_grid, 
 
 
 @_jit
-def _weighted_mean(px, py, cth, sth, wm, sign, tot):
-    """Weighted mean pose of the particles (``sign`` -1: the particle's mirror image)."""
-    sx = sy = ss = sc = 0.0
-    for i in range(px.shape[0]):
-        ws = wm[i] * sign[i]
-        sx += ws * px[i]
-        sy += ws * py[i]
-        ss += ws * sth[i]
-        sc += ws * cth[i]
-    return np.array([sx / tot, sy / tot, math.atan2(ss, sc)])
-
-
-@_jit
 def clusters(p, w, lam, radius, heading, max_hypotheses, min_weight, symmetric):
     """The particle clusters of ``SelfLocaliser._clusters``: particles ``p`` (N, 3) with weights ``w`` (N,) and
     mirror log-odds ``lam`` (N,; NaN: undecided; filled in place) grouped around the heaviest cell of a
@@ -447,8 +435,12 @@ def clusters(p, w, lam, radius, heading, max_hypotheses, min_weight, symmetric):
         return 0, shares, means, covs, on_means, members, flips
     two_pi = 2.0 * math.pi
     nb_th = max(1, int(round(two_pi / heading)))
-    px, py, pth = p[:, 0].copy(), p[:, 1].copy(), p[:, 2].copy()
-    cth, sth = np.cos(pth), np.sin(pth)
+    px, py, pth = p[:, 0], p[:, 1], p[:, 2]
+    # cos and sin of a particle's heading are computed when first needed: a particle far from every
+    # cluster's mean never needs them
+    cth = np.empty(n)
+    sth = np.empty(n)
+    trig = np.zeros(n, dtype=np.bool_)
     bx = np.empty(n, dtype=np.int64)
     by = np.empty(n, dtype=np.int64)
     bt = np.empty(n, dtype=np.int64)
@@ -463,77 +455,106 @@ def clusters(p, w, lam, radius, heading, max_hypotheses, min_weight, symmetric):
     sums = np.zeros(key.max() + 1)
     r2 = radius * radius
     cos_h = math.cos(heading)
-    free = np.ones(n, dtype=np.bool_)
-    ones = np.ones(n)
+    # The free particles as an ascending index list that shrinks cluster by cluster; every sum below runs
+    # over the same particles in the same order as a pass over all of them that adds zeros would.
+    free_idx = np.arange(n)
+    nf = n
+    cell = np.empty(n, dtype=np.int64)
+    mem = np.empty(n, dtype=np.int64)
     sign = np.ones(n)
-    wm = np.zeros(n)
     k = 0
     while k < h_max:
-        any_free = False
-        for i in range(n):
-            if free[i]:
-                sums[key[i]] = 0.0
-        for i in range(n):
-            if free[i]:
-                any_free = True
-                sums[key[i]] += w[i]
-        if not any_free:
+        if nf == 0:
             break
+        for j in range(nf):
+            sums[key[free_idx[j]]] = 0.0
+        for j in range(nf):
+            i = free_idx[j]
+            sums[key[i]] += w[i]
         # the heaviest cell (the lowest key of equally heavy ones, as np.argmax over all cells)
         top = -1
         best = -np.inf
-        for i in range(n):
-            if free[i]:
-                v, kk = sums[key[i]], key[i]
-                if v > best or (v == best and kk < top):
-                    best, top = v, kk
-        for i in range(n):
-            wm[i] = w[i] if free[i] and key[i] == top else 0.0
-        mean = _weighted_mean(px, py, cth, sth, wm, ones, wm.sum())
+        for j in range(nf):
+            kk = key[free_idx[j]]
+            v = sums[kk]
+            if v > best or (v == best and kk < top):
+                best, top = v, kk
+        n_cell = 0
+        tot = 0.0
+        for j in range(nf):
+            i = free_idx[j]
+            if key[i] == top:
+                if not trig[i]:
+                    cth[i], sth[i], trig[i] = math.cos(pth[i]), math.sin(pth[i]), True
+                cell[n_cell] = i
+                n_cell += 1
+                tot += w[i]
+        sx = sy = ss = sc = 0.0
+        for j in range(n_cell):
+            i = cell[j]
+            sx += w[i] * px[i]
+            sy += w[i] * py[i]
+            ss += w[i] * sth[i]
+            sc += w[i] * cth[i]
+        mean = np.array([sx / tot, sy / tot, math.atan2(ss, sc)])
         cm, sm = math.cos(mean[2]), math.sin(mean[2])
         n_member = 0
-        for i in range(n):
-            member = False
-            flip = False
-            if free[i]:
-                dx, dy = px[i] - mean[0], py[i] - mean[1]
-                along = cth[i] * cm + sth[i] * sm
-                if dx * dx + dy * dy <= r2 and along >= cos_h:
-                    member = True
-                elif symmetric:
-                    mx, my = px[i] + mean[0], py[i] + mean[1]  # the mirror image's offset, negated
-                    if mx * mx + my * my <= r2 and -along >= cos_h:
-                        member = flip = True
-            members[k, i] = member
-            flips[k, i] = flip
-            n_member += member
+        for j in range(nf):
+            i = free_idx[j]
+            dx, dy = px[i] - mean[0], py[i] - mean[1]
+            near = dx * dx + dy * dy <= r2
+            mx, my = px[i] + mean[0], py[i] + mean[1]  # the mirror image's offset, negated
+            near_mirror = symmetric and mx * mx + my * my <= r2
+            if not (near or near_mirror):
+                continue
+            if not trig[i]:
+                cth[i], sth[i], trig[i] = math.cos(pth[i]), math.sin(pth[i]), True
+            along = cth[i] * cm + sth[i] * sm
+            if near and along >= cos_h:
+                members[k, i] = True
+                sign[i] = 1.0
+                mem[n_member] = i
+                n_member += 1
+            elif near_mirror and -along >= cos_h:
+                members[k, i] = flips[k, i] = True
+                sign[i] = -1.0
+                mem[n_member] = i
+                n_member += 1
         if n_member == 0:
-            for i in range(n):
-                members[k, i] = free[i] and key[i] == top
-                flips[k, i] = False
+            for j in range(n_cell):
+                i = cell[j]
+                members[k, i] = True
+                sign[i] = 1.0
+                mem[j] = i
+            n_member = n_cell
         share = 0.0
-        for i in range(n):
-            sign[i] = -1.0 if flips[k, i] else 1.0
-            wm[i] = w[i] if members[k, i] else 0.0
-            share += wm[i]
+        for j in range(n_member):
+            share += w[mem[j]]
         if share < min_weight:
             members[k, :] = False
             flips[k, :] = False
             break
-        mean = _weighted_mean(px, py, cth, sth, wm, sign, share)
+        sx = sy = ss = sc = 0.0
+        for j in range(n_member):
+            i = mem[j]
+            ws = w[i] * sign[i]
+            sx += ws * px[i]
+            sy += ws * py[i]
+            ss += ws * sth[i]
+            sc += ws * cth[i]
+        mean = np.array([sx / share, sy / share, math.atan2(ss, sc)])
         cov = np.zeros((3, 3))
         w_known = 0.0
         s_known = 0.0
         n_known = 0
         r = np.zeros(3)
-        for i in range(n):
-            if not members[k, i]:
-                continue
+        for j in range(n_member):
+            i = mem[j]
             sg = sign[i]
             r[0] = px[i] * sg - mean[0]
             r[1] = py[i] * sg - mean[1]
-            a = pth[i] + (math.pi if sg < 0 else 0.0) - mean[2]
-            r[2] = (a + math.pi) % two_pi - math.pi
+            a = pth[i] + (math.pi if sg < 0 else 0.0) - mean[2] + math.pi
+            r[2] = (a if 0.0 <= a < two_pi else a % two_pi) - math.pi  # the same as a % two_pi - pi
             wi = w[i] / share
             for a_ in range(3):
                 for b_ in range(3):
@@ -551,16 +572,21 @@ def clusters(p, w, lam, radius, heading, max_hypotheses, min_weight, symmetric):
             on_mean = s_known / w_known if n_known > 0 else 0.5
             q = min(max(on_mean, 1e-9), 1.0 - 1e-9)
             fill = math.log(q / (1.0 - q))
-            for i in range(n):
-                if members[k, i] and not math.isfinite(lam[i] * sign[i]):
+            for j in range(n_member):
+                i = mem[j]
+                if not math.isfinite(lam[i] * sign[i]):
                     lam[i] = fill * sign[i]
         shares[k] = share
         means[k] = mean
         covs[k] = cov
         on_means[k] = on_mean
-        for i in range(n):
-            if members[k, i]:
-                free[i] = False
+        m = 0
+        for j in range(nf):
+            i = free_idx[j]
+            if not members[k, i]:
+                free_idx[m] = i
+                m += 1
+        nf = m
         k += 1
     if symmetric:
         for i in range(n):
