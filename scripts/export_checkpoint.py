@@ -43,8 +43,12 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     Path(args.onnx).parent.mkdir(parents=True, exist_ok=True)
     onnx = export_trained(model, args.onnx, config, exported="checkpoint", model_timesteps=int(model.num_timesteps))
-    curve = plot_learning_curve(Path(config.out), f"{config.task} {config.algo} seed {config.seed} "
-                                                  f"({config.obs_mode}, {config.field_name})")
+    run = Path(config.out)
+    if run.is_dir():
+        curve = plot_learning_curve(run, f"{config.task} {config.algo} seed {config.seed} "
+                                         f"({config.obs_mode}, {config.field_name})")
+    else:
+        curve = f"not drawn (no run folder {run})"
     print(f"onnx: {onnx} (model at {model.num_timesteps} steps)  learning curve: {curve}")
     return 0
 

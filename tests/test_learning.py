@@ -291,6 +291,10 @@ def test_export_checkpoint_script_exports_a_saved_model_of_a_run(tmp_path):
     assert policy.metadata["task"] == "grab_ball" and policy.metadata["exported"] == "checkpoint"
     assert policy.metadata["model_timesteps"] == summary["timesteps_trained"]
     assert script.main([str(tmp_path / "missing.zip"), "--onnx", str(onnx), "--", *run_args]) == 2
+    # a model copied away from its run: exported, the learning curve left out
+    elsewhere = run_args[:-1] + [str(tmp_path / "no_such_run")]
+    assert script.main([summary["final_model"], "--onnx", str(tmp_path / "copy.onnx"), "--", *elsewhere]) == 0
+    assert (tmp_path / "copy.onnx").is_file() and not (tmp_path / "no_such_run").exists()
     assert script.main([summary["final_model"], "--onnx", str(onnx)]) == 2
 
 
