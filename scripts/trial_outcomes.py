@@ -1,0 +1,81 @@
+"""How a policy's trials end: per trial the outcome, how many kicks it made and where the ball lay at the end,
+counted over seeds (the benchmark gives success rates; this says what the failures are).
+
+    python scripts/trial_outcomes.py --policy models/policies/scratch/defended_goal.onnx --task defended_goal \
+        --episodes 40
+
+``--policy`` takes what ``ssl-blackout benchmark --policy`` takes (``scripted``, an ONNX file or a folder of
+them). State mode; the field's own rules unless ``--rules`` is given. The ball's end: ``past the goal line``
+(beyond the target goal's line: in the goal, beside it or behind it), ``in the field`` otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from policies.benchmark import load_policy, make_env  # noqa: E402
+from policies.scripted import TASK_NAMES  # noqa: E402
+
+
+def kicks_band(kicks: int) -> str:
+    return "0" if kicks == 0 else "1-3" if kicks <= 3 else "4+"
+
+
+def run(policy_spec: str, task: str, field: str, rules: str | None, seeds: range,
+        progress: bool = True) -> collections.Counter:
+    """(outcome, kicks band, where the ball ended) -> trials."""
+    from tqdm import tqdm
+
+    env = make_env(task, "state", field, rules=rules)
+    policy = load_policy(policy_spec, task, field)
+    base = env.unwrapped
+    counts: collections.Counter = collections.Counter()
+    for seed in tqdm(seeds, desc=task, unit="trial", disable=not progress):
+        obs, info = env.reset(seed=seed)
+        policy.reset()
+        kicks = 0
+        while True:
+            obs, _, terminated, truncated, info = env.step(policy(obs))
+            kicks += base.world.kicked_step
+            if terminated or truncated:
+                break
+        outcome = "success" if info.get("success") else (info.get("failure") or "timeout")
+        past = base.world.ball_x * base.task.target_side > base.field.half_length
+        counts[(outcome, kicks_band(kicks), "past the goal line" if past else "in the field")] += 1
+    env.close()
+    return counts
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--policy", required=True, help="scripted, an ONNX policy file or a folder of <task>.onnx")
+    p.add_argument("--task", required=True, choices=[t for t in TASK_NAMES if t != "move_to_point"])
+    p.add_argument("--field", default="challenge_2021")
+    p.add_argument("--rules", default=None, help="rules edition (default: the field's)")
+    p.add_argument("--episodes", type=int, default=40)
+    p.add_argument("--seed", type=int, default=0, help="first seed (default 0, the benchmark's)")
+    p.add_argument("--no-progress", action="store_true")
+    args = p.parse_args(argv)
+    if args.episodes < 1:
+        p.error("--episodes must be at least 1")
+    try:
+        counts = run(args.policy, args.task, args.field, args.rules, range(args.seed, args.seed + args.episodes),
+                     progress=not args.no_progress)
+    except (FileNotFoundError, ValueError) as exc:
+        print(f"trial_outcomes.py: {exc}", file=sys.stderr)
+        return 2
+    print(f"{args.task} on {args.field}, {args.episodes} trials from seed {args.seed}: {args.policy}")
+    print(f"{'outcome':<18} {'kicks':>5}  {'ball at the end':<20} {'trials':>6}")
+    for (outcome, kicks, where), n in sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])):
+        print(f"{outcome:<18} {kicks:>5}  {where:<20} {n:>6}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

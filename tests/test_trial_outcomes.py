@@ -1,0 +1,30 @@
+"""scripts/trial_outcomes.py (docs/learning.md) runs as documented on a tiny budget."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _script():
+    spec = importlib.util.spec_from_file_location("trial_outcomes", ROOT / "scripts" / "trial_outcomes.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_counts_every_trial_by_outcome_kicks_and_where_the_ball_ended(capsys):
+    script = _script()
+    assert script.main(["--policy", "scripted", "--task", "empty_goal", "--episodes", "2", "--no-progress"]) == 0
+    rows = capsys.readouterr().out.splitlines()[2:]
+    assert sum(int(r.split()[-1]) for r in rows) == 2
+    # the scripted policy scores by kicking, so its successes are kicked goals past the goal line
+    assert all(r.split()[:2] != ["success", "0"] for r in rows)
+    assert script.kicks_band(0) == "0" and script.kicks_band(3) == "1-3" and script.kicks_band(4) == "4+"
+
+
+def test_a_missing_policy_file_is_a_one_line_error(tmp_path, capsys):
+    assert _script().main(["--policy", str(tmp_path / "none.onnx"), "--task", "grab_ball", "--no-progress"]) == 2
+    assert "not found" in capsys.readouterr().err
