@@ -118,6 +118,9 @@ class TrainConfig:
     """Weight of the env's potential-based reward terms (``policies.scratch.shaped_reward``; 0: none)."""
     curriculum_steps: int = 0
     """Env steps over which the training starts go from easy to the task's own (0: no curriculum)."""
+    curriculum_aim: str = "ball"
+    """Where the curriculum's easy starts face (``policies.scratch.CURRICULUM_AIMS``): the ball, or the target
+    goal from behind the ball (scoring tasks: a kick made at random goes goalwards)."""
     max_hours: float | None = None
     """Wall-clock budget of ``learn`` (hours): the run then stops at the next step and saves, exports and plots
     as after its whole budget (as on SIGINT / SIGTERM); None: no limit."""
@@ -181,6 +184,10 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.train_horizon must be seconds in (0, {TRIAL_TIME:g}], got {self.train_horizon!r}")
         if not (isinstance(self.curriculum_steps, int) and self.curriculum_steps >= 0):
             raise ValueError(f"TrainConfig.curriculum_steps must be a non-negative integer, got {self.curriculum_steps!r}")
+        from policies.scratch import CURRICULUM_AIMS
+
+        if self.curriculum_aim not in CURRICULUM_AIMS:
+            raise ValueError(f"TrainConfig.curriculum_aim must be one of {CURRICULUM_AIMS}, got {self.curriculum_aim!r}")
         if self.n_steps is not None and not (isinstance(self.n_steps, int) and self.n_steps >= 2):
             raise ValueError(f"TrainConfig.n_steps must be None or an integer >= 2, got {self.n_steps!r}")
         if not (isinstance(self.lstm_hidden, int) and self.lstm_hidden >= 1):
@@ -227,7 +234,7 @@ def config_env_factory(config: TrainConfig, training: bool = False):
             env = ResidualEnv(env, config.task, get_field(config.field_name), config.residual_scale,
                               config.residual_gate)
         if training and config.curriculum_steps:
-            env = StartCurriculum(env)
+            env = StartCurriculum(env, aim=config.curriculum_aim)
         if training and config.train_horizon is not None:
             env = gym.wrappers.TimeLimit(env, max_episode_steps=max(1, round(config.train_horizon * env.unwrapped.control_hz)))
         return SuccessInfo(env)
@@ -629,6 +636,7 @@ def config_from_args(args) -> TrainConfig:
         normalize_obs=args.normalize_obs,
         shaping=args.shaping,
         curriculum_steps=args.curriculum,
+        curriculum_aim=args.curriculum_aim,
         train_horizon=args.train_horizon,
         max_hours=args.max_hours,
         lstm_hidden=args.lstm_hidden,
@@ -705,6 +713,10 @@ def add_arguments(parser) -> None:
     scratch.add_argument("--curriculum", type=int, default=0, metavar="STEPS",
                          help="start trials near the ball (or the target) and widen to the task's own starts over "
                          "the first STEPS env steps (default 0: off; evaluation always uses the task's starts)")
+    scratch.add_argument("--curriculum-aim", choices=("ball", "goal"), default="ball",
+                         help="where the curriculum's easy starts face: the ball from where the robot was "
+                         "(default), or the target goal from behind the ball, so that an early random kick "
+                         "goes goalwards (scoring tasks)")
     parser.add_argument("--max-hours", type=float, default=None, metavar="H",
                         help="stop learning after H hours of wall time and finish the run as after its whole "
                         "budget (save, export, plot; Ctrl-C or SIGTERM does the same); --resume continues it")

@@ -169,6 +169,36 @@ def test_curriculum_starts_near_the_ball_and_widens_to_the_tasks_own():
     assert easy.robot == start.robot and math.dist(easy.target, start.robot[:2]) < math.dist(start.target, start.robot[:2])
 
 
+def test_curriculum_aimed_at_the_goal_starts_behind_the_ball_facing_the_goal():
+    from policies.benchmark import make_env
+    from policies.scratch import StartCurriculum, easier_start
+
+    env = make_env("defended_goal", "state", "challenge_2021")
+    task = env.unwrapped.task
+    checked = 0
+    for seed in range(12):
+        start = task.sample_start(np.random.default_rng(seed))
+        easy = easier_start(task, start, 0.0, aim="goal")
+        if easy is start:  # the spot behind the ball is taken by the defender or a defense area
+            continue
+        checked += 1
+        goal = (start.target_side * task.field.half_length, 0.0)
+        rx, ry, th = easy.robot
+        # on the line from the goal's centre through the ball, beyond the ball, facing the goal's centre
+        assert math.dist(goal, (rx, ry)) == pytest.approx(math.dist(goal, easy.ball) + math.dist(easy.ball, (rx, ry)))
+        assert math.atan2(goal[1] - ry, goal[0] - rx) == pytest.approx(th, abs=1e-9)
+        assert math.dist((rx, ry), easy.ball) == pytest.approx(
+            math.dist(easier_start(task, start, 0.0).robot[:2], easy.ball))
+    assert checked >= 6
+    with pytest.raises(ValueError, match="curriculum aim"):
+        StartCurriculum(env, aim="net")
+    from policies.train import TrainConfig
+
+    with pytest.raises(ValueError, match="curriculum_aim"):
+        TrainConfig(task="defended_goal", curriculum_aim="net")
+    env.close()
+
+
 def test_shaping_weight_scales_only_the_potential_terms():
     from policies.scratch import shaped_reward
     from ssl_blackout_env.tasks import RewardConfig
