@@ -169,6 +169,23 @@ def test_curriculum_starts_near_the_ball_and_widens_to_the_tasks_own():
     assert easy.robot == start.robot and math.dist(easy.target, start.robot[:2]) < math.dist(start.target, start.robot[:2])
 
 
+def test_curriculum_aim_from_the_command_line_to_the_run_record(tmp_path):
+    import argparse
+    import json
+
+    from policies.train import add_arguments, config_from_args
+
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    args = parser.parse_args(["--task", "empty_goal", "--curriculum", "64", "--curriculum-aim", "goal", "--out", "x"])
+    assert config_from_args(args).curriculum_aim == "goal"
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--task", "empty_goal", "--curriculum-aim", "net"])
+    config, summary = _tiny_run(tmp_path, "aim", task="empty_goal", curriculum_steps=64, curriculum_aim="goal")
+    assert summary["timesteps_trained"] == 32
+    assert json.loads((tmp_path / "aim" / "train.json").read_text())["config"]["curriculum_aim"] == "goal"
+
+
 def test_curriculum_aimed_at_the_goal_starts_behind_the_ball_facing_the_goal():
     from policies.benchmark import make_env
     from policies.scratch import StartCurriculum, easier_start
