@@ -67,7 +67,8 @@ def easier_start(task, start: StartState, level: float, aim: str = "ball") -> St
     """``start`` made easier for ``level`` < 1 (see the module docstring), never closer than the task's
     ``min_ball_distance`` (+ 5 cm); ``start`` itself when the moved robot would overlap a defender or enter a
     defense area. ``aim`` (``CURRICULUM_AIMS``): ``"goal"`` puts the robot behind the ball as seen from the
-    target goal's centre and turns it towards the goal (MoveToPoint has no goal: as ``"ball"``)."""
+    target goal's centre and turns it towards the goal (MoveToPoint has no goal: as ``"ball"``; a spot there
+    outside the field lines less the task's ``start_margin``: the one facing the ball)."""
     if aim not in CURRICULUM_AIMS:
         raise ValueError(f"curriculum aim must be one of {CURRICULUM_AIMS}, got {aim!r}")
     if level >= 1.0:
@@ -94,7 +95,9 @@ def easier_start(task, start: StartState, level: float, aim: str = "ball") -> St
         back = math.hypot(bx - gx, by)
         if back > 1e-9:
             ux, uy = (bx - gx) / back, by / back  # from the goal's centre through the ball
-            nx, ny = bx + ux * d * k, by + uy * d * k
+            ax, ay = bx + ux * d * k, by + uy * d * k
+            if task.field.in_field((ax, ay), -task.start_margin):  # else the spot facing the ball
+                nx, ny = ax, ay
     r = task.robot_spec.radius
     if any(math.hypot(nx - dx, ny - dy) < 2 * r + 0.1 for dx, dy, _ in start.defenders):
         return start

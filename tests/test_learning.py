@@ -188,25 +188,29 @@ def test_curriculum_aim_from_the_command_line_to_the_run_record(tmp_path):
 
 def test_curriculum_aimed_at_the_goal_starts_behind_the_ball_facing_the_goal():
     from policies.benchmark import make_env
-    from policies.scratch import StartCurriculum, easier_start
+    from policies.scratch import CURRICULUM_MIN_FRACTION, StartCurriculum, easier_start
 
     env = make_env("defended_goal", "state", "challenge_2021")
     task = env.unwrapped.task
     checked = 0
-    for seed in range(12):
+    for seed in range(200):
         start = task.sample_start(np.random.default_rng(seed))
         easy = easier_start(task, start, 0.0, aim="goal")
-        if easy is start:  # the spot behind the ball is taken by the defender or a defense area
-            continue
+        # every start stays inside the field lines (a robot behind a ball near a touch line would not)
+        assert task.field.in_field(easy.robot[:2], -task.start_margin + 1e-9)
+        behind = easier_start(task, start, 0.0)
+        if easy is start or easy.robot[:2] == behind.robot[:2]:
+            continue  # taken by the defender or a defense area, or outside the field: no aimed spot
         checked += 1
         goal = (start.target_side * task.field.half_length, 0.0)
         rx, ry, th = easy.robot
         # on the line from the goal's centre through the ball, beyond the ball, facing the goal's centre
         assert math.dist(goal, (rx, ry)) == pytest.approx(math.dist(goal, easy.ball) + math.dist(easy.ball, (rx, ry)))
         assert math.atan2(goal[1] - ry, goal[0] - rx) == pytest.approx(th, abs=1e-9)
+        d0 = math.dist(start.robot[:2], start.ball)  # as far from the ball as the curriculum keeps
         assert math.dist((rx, ry), easy.ball) == pytest.approx(
-            math.dist(easier_start(task, start, 0.0).robot[:2], easy.ball))
-    assert checked >= 6
+            min(d0, max(CURRICULUM_MIN_FRACTION * d0, task.min_ball_distance + 0.05)))
+    assert checked >= 80
     with pytest.raises(ValueError, match="curriculum aim"):
         StartCurriculum(env, aim="net")
     from policies.train import TrainConfig
