@@ -542,7 +542,15 @@ class SelfLocaliser:
         self._rng = np.random.default_rng(seed)
         n = (self.config.n_particles if prior.kind in ("around", "within") and prior.theta is not None
              else self.config.n_particles_global)
-        self._p = self._sample_prior(prior, n)
+        try:
+            self._p = self._sample_prior(prior, n)
+        except ValueError:
+            if prior.kind != "goal_hint":
+                raise
+            # A hint no pose inside the walls fits (a noisy hint drawn a metre or more too far, which a long
+            # training run meets): it says nothing, and the search starts from no prior.
+            prior = PosePrior.unknown()
+            self._p = self._sample_prior(prior, n)
         self._w = np.full(n, 1.0 / n)
         self._lam = np.clip(self._prior_log_density(prior, self._p)
                             - self._prior_log_density(prior, _mirror(self._p)), -30.0, 30.0)

@@ -324,6 +324,10 @@ def test_bad_priors_are_refused():
     loc = SelfLocaliser(get_field("challenge_2021"))
     with pytest.raises(ValueError, match="no pose inside the walls"):
         loc.reset(PosePrior.around(50.0, 50.0, 0.01), seed=0)
+    # a goal hint farther than any pose inside the walls is from the goal: the search starts without a prior
+    loc.reset(PosePrior.from_goal_hint((3.24, 6.0), 0.5), seed=0)
+    assert loc._prior.kind == "unknown" and not loc.belief.known
+    loc.step(FrameLandmarks.empty(), OdometryDelta(0.0, 0.0, 0.0), 1 / 30)
 
 
 def test_within_prior_is_uniform_in_its_disk_with_any_heading():
