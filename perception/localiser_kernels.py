@@ -415,6 +415,21 @@ def log_likelihood(p, pts, cov, floor2, line_scale, lo, cell, nx_grid, ny_grid, 
 
 
 @_jit
+def _mean_of(idx, m, px, py, cth, sth, w, sign, tot):
+    """Weighted mean pose of the particles ``idx[:m]`` (in that order; ``sign`` -1: the particle's mirror
+    image), their weights summing to ``tot``."""
+    sx = sy = ss = sc = 0.0
+    for j in range(m):
+        i = idx[j]
+        ws = w[i] * sign[i]
+        sx += ws * px[i]
+        sy += ws * py[i]
+        ss += ws * sth[i]
+        sc += ws * cth[i]
+    return np.array([sx / tot, sy / tot, math.atan2(ss, sc)])
+
+
+@_jit
 def clusters(p, w, lam, radius, heading, max_hypotheses, min_weight, symmetric):
     """The particle clusters of ``SelfLocaliser._clusters``: particles ``p`` (N, 3) with weights ``w`` (N,) and
     mirror log-odds ``lam`` (N,; NaN: undecided; filled in place) grouped around the heaviest cell of a
@@ -489,14 +504,7 @@ def clusters(p, w, lam, radius, heading, max_hypotheses, min_weight, symmetric):
                 cell[n_cell] = i
                 n_cell += 1
                 tot += w[i]
-        sx = sy = ss = sc = 0.0
-        for j in range(n_cell):
-            i = cell[j]
-            sx += w[i] * px[i]
-            sy += w[i] * py[i]
-            ss += w[i] * sth[i]
-            sc += w[i] * cth[i]
-        mean = np.array([sx / tot, sy / tot, math.atan2(ss, sc)])
+        mean = _mean_of(cell, n_cell, px, py, cth, sth, w, sign, tot)  # a free particle's sign is 1
         cm, sm = math.cos(mean[2]), math.sin(mean[2])
         n_member = 0
         for j in range(nf):
@@ -534,15 +542,7 @@ def clusters(p, w, lam, radius, heading, max_hypotheses, min_weight, symmetric):
             members[k, :] = False
             flips[k, :] = False
             break
-        sx = sy = ss = sc = 0.0
-        for j in range(n_member):
-            i = mem[j]
-            ws = w[i] * sign[i]
-            sx += ws * px[i]
-            sy += ws * py[i]
-            ss += ws * sth[i]
-            sc += ws * cth[i]
-        mean = np.array([sx / share, sy / share, math.atan2(ss, sc)])
+        mean = _mean_of(mem, n_member, px, py, cth, sth, w, sign, share)
         cov = np.zeros((3, 3))
         w_known = 0.0
         s_known = 0.0
