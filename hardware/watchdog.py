@@ -131,7 +131,9 @@ class Watchdog:
 
     @property
     def tripped(self) -> Trip | None:
-        return self._trip
+        """The latched trip, or None; once it is seen, its first stop command has gone out."""
+        with self._lock:
+            return self._trip
 
     # --- monitor -----------------------------------------------------------------------------------
     def check(self) -> Trip | None:

@@ -119,6 +119,36 @@ def test_not_armed_means_no_deadline_and_first_reason_kept():
     assert link.sent[-1].halt
 
 
+def test_a_seen_trip_means_its_stop_went_out():
+    """Another thread reading ``tripped`` while the stop is still on its way waits for it: a caller never
+    sees the latch before the stop command left."""
+    in_stop, release = threading.Event(), threading.Event()
+
+    class SlowLink(DryRunLink):
+        def stop(self):
+            in_stop.set()
+            release.wait(2.0)
+            return super().stop()
+
+    link = SlowLink(LIMITS)
+    wd = Watchdog(link, timeout=10.0, reply_timeout=None, period=1.0)
+    seen: list[tuple[bool, int]] = []
+    try:
+        tripper = threading.Thread(target=wd.trip, args=("policy raised",))
+        tripper.start()
+        assert in_stop.wait(2.0)
+        reader = threading.Thread(target=lambda: seen.append((wd.tripped is not None, len(link.sent))))
+        reader.start()
+        reader.join(0.1)
+        release.set()
+        tripper.join(2.0)
+        reader.join(2.0)
+        assert seen == [(True, 1)] and link.sent[0].halt
+    finally:
+        release.set()
+        wd.close()
+
+
 def test_silent_robot_trips():
     robot = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     robot.bind(("127.0.0.1", 0))  # a robot that never answers
