@@ -72,6 +72,10 @@ from perception.tracker import GoalMeasurement
 _TWO_PI = 2.0 * math.pi
 
 
+class InfeasiblePrior(ValueError):
+    """A pose prior that no pose inside the field's walls fits."""
+
+
 def _wrap(a: np.ndarray) -> np.ndarray:
     return (a + math.pi) % _TWO_PI - math.pi
 
@@ -544,7 +548,7 @@ class SelfLocaliser:
              else self.config.n_particles_global)
         try:
             self._p = self._sample_prior(prior, n)
-        except ValueError:
+        except InfeasiblePrior:
             if prior.kind != "goal_hint":
                 raise
             # A hint no pose inside the walls fits (a noisy hint drawn a metre or more too far, which a long
@@ -746,8 +750,8 @@ class SelfLocaliser:
             if len(out) >= n:
                 return out[:n]
         if not len(out):
-            raise ValueError(f"SelfLocaliser.reset: the prior {prior} leaves no pose inside the walls of "
-                             f"field {self.field.name!r}")
+            raise InfeasiblePrior(f"SelfLocaliser.reset: the prior {prior} leaves no pose inside the walls of "
+                                  f"field {self.field.name!r}")
         return out[rng.integers(0, len(out), n)]
 
     def _prior_log_density(self, prior: PosePrior, p: np.ndarray) -> np.ndarray:
