@@ -12,7 +12,7 @@
 * From scratch (docs/learning.md): ``--algo recurrent-ppo`` (an LSTM actor and critic, ``--lstm-hidden``;
   exported with its state as explicit ONNX inputs/outputs, ``policies.recurrent_export``), ``--shaping W``
   (the weight of the env's potential-based reward terms) and ``--curriculum STEPS`` (easier starts at first,
-  ``policies.scratch``); every run logs ``logs/progress.csv`` and plots ``learning_curve.png``.
+  ``policies.curriculum``); every run logs ``logs/progress.csv`` and plots ``learning_curve.png``.
 * The env's dense shaped reward is used as is (its terms are documented in the env). The long-horizon
   search-and-score tasks are hard to discover from scratch in a CPU budget, so an optional warm start
   (``--bc-episodes K``, a curriculum by demonstration) first fits the actor (and the value function, to the
@@ -42,6 +42,7 @@ from typing import Any
 import numpy as np
 
 from perception.field import CHALLENGE_FIELD
+from policies.curriculum import CURRICULUM_AIMS
 from policies.residual import DEFAULT_SCALE
 from policies.scripted import TASK_NAMES, canonical_task
 from ssl_blackout_env import TRIAL_TIME
@@ -119,7 +120,7 @@ class TrainConfig:
     curriculum_steps: int = 0
     """Env steps over which the training starts go from easy to the task's own (0: no curriculum)."""
     curriculum_aim: str = "ball"
-    """Where the curriculum's easy starts face (``policies.scratch.CURRICULUM_AIMS``): the ball, or the target
+    """Where the curriculum's easy starts face (``policies.curriculum.CURRICULUM_AIMS``): the ball, or the target
     goal from behind the ball (scoring tasks: a kick made at random goes goalwards)."""
     max_hours: float | None = None
     """Wall-clock budget of ``learn`` (hours): the run then stops at the next step and saves, exports and plots
@@ -184,8 +185,6 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.train_horizon must be seconds in (0, {TRIAL_TIME:g}], got {self.train_horizon!r}")
         if not (isinstance(self.curriculum_steps, int) and self.curriculum_steps >= 0):
             raise ValueError(f"TrainConfig.curriculum_steps must be a non-negative integer, got {self.curriculum_steps!r}")
-        from policies.scratch import CURRICULUM_AIMS
-
         if self.curriculum_aim not in CURRICULUM_AIMS:
             raise ValueError(f"TrainConfig.curriculum_aim must be one of {CURRICULUM_AIMS}, got {self.curriculum_aim!r}")
         if self.n_steps is not None and not (isinstance(self.n_steps, int) and self.n_steps >= 2):
@@ -208,14 +207,15 @@ def _finite_number(v: Any) -> bool:
 def config_env_factory(config: TrainConfig, training: bool = False):
     """The env constructor (for SB3) a run of ``config`` trains and evaluates in: the task env with
     ``config.failure_reward`` and ``config.shaping``, a ``ResidualEnv`` around it for a residual run; with
-    ``training`` and ``config.curriculum_steps`` the curriculum's starts (``policies.scratch``), with
+    ``training`` and ``config.curriculum_steps`` the curriculum's starts (``policies.curriculum``), with
     ``training`` and ``config.train_horizon`` trials cut (truncated) after that many seconds."""
     import gymnasium as gym
 
     from perception.field import get_field
     from policies.benchmark import make_env
     from policies.residual_env import ResidualEnv
-    from policies.scratch import StartCurriculum, shaped_reward
+    from policies.curriculum import StartCurriculum
+    from policies.scratch import shaped_reward
 
     class SuccessInfo(gym.Wrapper):
         """Copies the env's ``success`` to ``is_success`` (what SB3's Monitor logs)."""
@@ -713,7 +713,7 @@ def add_arguments(parser) -> None:
     scratch.add_argument("--curriculum", type=int, default=0, metavar="STEPS",
                          help="start trials near the ball (or the target) and widen to the task's own starts over "
                          "the first STEPS env steps (default 0: off; evaluation always uses the task's starts)")
-    scratch.add_argument("--curriculum-aim", choices=("ball", "goal"), default="ball",
+    scratch.add_argument("--curriculum-aim", choices=CURRICULUM_AIMS, default="ball",
                          help="where the curriculum's easy starts face: the ball from where the robot was "
                          "(default), or the target goal from behind the ball, so that an early random kick "
                          "goes goalwards (scoring tasks)")

@@ -138,7 +138,7 @@ def test_running_normalization_matches_numpy_and_is_exported(tmp_path):
 
 def test_curriculum_starts_near_the_ball_and_widens_to_the_tasks_own():
     from policies.benchmark import make_env
-    from policies.scratch import CURRICULUM_MIN_FRACTION, StartCurriculum, easier_start
+    from policies.curriculum import CURRICULUM_MIN_FRACTION, StartCurriculum, easier_start
 
     env = make_env("empty_goal", "state", "challenge_2021")
     task = env.unwrapped.task
@@ -188,7 +188,7 @@ def test_curriculum_aim_from_the_command_line_to_the_run_record(tmp_path):
 
 def test_curriculum_aimed_at_the_goal_starts_behind_the_ball_facing_the_goal():
     from policies.benchmark import make_env
-    from policies.scratch import CURRICULUM_MIN_FRACTION, StartCurriculum, easier_start
+    from policies.curriculum import CURRICULUM_MIN_FRACTION, StartCurriculum, easier_start
 
     env = make_env("defended_goal", "state", "challenge_2021")
     task = env.unwrapped.task
