@@ -148,8 +148,13 @@ def test_udp_referee_signal():
 
 def test_keyboard_signal():
     sig = KeyboardSignal(io.StringIO("\nx\ns\ng\n"))
-    time.sleep(0.05)
-    assert sig.poll() == ["START", "STOP", "SUCCESS"]
+    words: list[str] = []
+    deadline = time.monotonic() + 2.0  # the reader thread's pace is the scheduler's
+    while len(words) < 3 and time.monotonic() < deadline:
+        words += sig.poll()
+        time.sleep(0.005)
+    time.sleep(0.02)
+    assert words + sig.poll() == ["START", "STOP", "SUCCESS"]
 
 
 # --- the loop -------------------------------------------------------------------------------------------
