@@ -1,10 +1,11 @@
 """The from-scratch training options of ``ssl-blackout train policy`` (docs/learning.md): reward shaping
 weight, the start-state curriculum's callback, the CSV log and the learning-curve plot of a run.
 
-* ``shaped_reward(shaping, failure)``: the env's reward with its potential-based terms (``approach``,
+* ``shaped_reward(shaping, failure, hold)``: the env's reward with its potential-based terms (``approach``,
   ``face``, ``ball_progress`` of ``ssl_blackout_env.tasks.RewardConfig``) times ``shaping``: 1 is the env's
-  default, 0 leaves only the points, time, success and failure terms. Training only; the benchmark scores
-  trials by the rules, never by the reward.
+  default, 0 leaves only the points, time, success and failure terms; ``hold`` weighs MoveToPoint's motion
+  near the target (off by default). Training only; the benchmark scores trials by the rules, never by the
+  reward.
 * ``CurriculumCallback``: raises the level of ``policies.curriculum.StartCurriculum`` (the start-state
   curriculum) linearly from 0 to 1 over the first ``steps`` env steps.
 * ``StopTraining``: ends a run cleanly on SIGINT / SIGTERM or after ``--max-hours`` (it then saves, exports
@@ -30,13 +31,14 @@ from stable_baselines3.common.logger import KVWriter
 from ssl_blackout_env.tasks import RewardConfig
 
 
-def shaped_reward(shaping: float, failure: float = RewardConfig.failure) -> RewardConfig:
-    """The env's reward weights with the potential-based terms scaled by ``shaping`` (>= 0)."""
+def shaped_reward(shaping: float, failure: float = RewardConfig.failure, hold: float = 0.0) -> RewardConfig:
+    """The env's reward weights with the potential-based terms scaled by ``shaping`` (>= 0), the failure
+    reward ``failure`` and MoveToPoint's ``hold`` weight (``RewardConfig.hold``, >= 0)."""
     if not (math.isfinite(shaping) and shaping >= 0):
         raise ValueError(f"reward shaping weight must be a finite number >= 0, got {shaping!r}")
     base = RewardConfig()
     return RewardConfig(approach=base.approach * shaping, face=base.face * shaping,
-                        ball_progress=base.ball_progress * shaping, failure=failure)
+                        ball_progress=base.ball_progress * shaping, failure=failure, hold=hold)
 
 
 class CurriculumCallback(BaseCallback):

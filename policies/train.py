@@ -117,6 +117,8 @@ class TrainConfig:
     """Scale the observation by running statistics (``policies.obs_norm``) instead of the fixed scale."""
     shaping: float = 1.0
     """Weight of the env's potential-based reward terms (``policies.scratch.shaped_reward``; 0: none)."""
+    hold_reward: float = 0.0
+    """MoveToPoint: weight of the penalty on motion near the target (``RewardConfig.hold``; 0: none)."""
     curriculum_steps: int = 0
     """Env steps over which the training starts go from easy to the task's own (0: no curriculum)."""
     curriculum_aim: str = "ball"
@@ -178,6 +180,10 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.normalize_obs must be True or False, got {self.normalize_obs!r}")
         if not (math.isfinite(self.shaping) and self.shaping >= 0):
             raise ValueError(f"TrainConfig.shaping must be a number >= 0, got {self.shaping!r}")
+        if not (_finite_number(self.hold_reward) and self.hold_reward >= 0):
+            raise ValueError(f"TrainConfig.hold_reward must be a number >= 0, got {self.hold_reward!r}")
+        if self.hold_reward and self.task != "move_to_point":
+            raise ValueError(f"TrainConfig.hold_reward is for move_to_point only, not {self.task!r}")
         if self.max_hours is not None and not (_finite_number(self.max_hours) and self.max_hours > 0):
             raise ValueError(f"TrainConfig.max_hours must be a number of hours > 0, got {self.max_hours!r}")
         if self.train_horizon is not None and not (
@@ -228,7 +234,7 @@ def config_env_factory(config: TrainConfig, training: bool = False):
 
     def make():
         env = make_env(config.task, config.obs_mode, config.field_name,
-                       reward=shaped_reward(config.shaping, config.failure_reward), rules=config.rules,
+                       reward=shaped_reward(config.shaping, config.failure_reward, config.hold_reward), rules=config.rules,
                        early_end=config.early_end)
         if config.residual:
             env = ResidualEnv(env, config.task, get_field(config.field_name), config.residual_scale,
@@ -635,6 +641,7 @@ def config_from_args(args) -> TrainConfig:
         eval_seed=args.eval_seed,
         normalize_obs=args.normalize_obs,
         shaping=args.shaping,
+        hold_reward=args.hold_reward,
         curriculum_steps=args.curriculum,
         curriculum_aim=args.curriculum_aim,
         train_horizon=args.train_horizon,
@@ -710,6 +717,10 @@ def add_arguments(parser) -> None:
     scratch.add_argument("--shaping", type=float, default=1.0,
                          help="weight of the env's potential-based reward terms (approach, face, ball progress); "
                          "0: only points, time, success and failure (default %(default)s; training only)")
+    scratch.add_argument("--hold-reward", type=float, default=0.0, metavar="W",
+                         help="move_to_point: per second within twice the tolerance of the target, minus W times the "
+                         "speed over the rules' still speed plus the turn rate over the still turn rate (at most 20), "
+                         "so that the policy learns to stop there (default 0: off; training only)")
     scratch.add_argument("--curriculum", type=int, default=0, metavar="STEPS",
                          help="start trials near the ball (or the target) and widen to the task's own starts over "
                          "the first STEPS env steps (default 0: off; evaluation always uses the task's starts)")

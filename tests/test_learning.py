@@ -181,6 +181,8 @@ def test_curriculum_aim_from_the_command_line_to_the_run_record(tmp_path):
     assert config_from_args(args).curriculum_aim == "goal"
     with pytest.raises(SystemExit):
         parser.parse_args(["--task", "empty_goal", "--curriculum-aim", "net"])
+    hold = parser.parse_args(["--task", "move_to_point", "--hold-reward", "0.5", "--out", "x"])
+    assert config_from_args(hold).hold_reward == 0.5
     config, summary = _tiny_run(tmp_path, "aim", task="empty_goal", curriculum_steps=64, curriculum_aim="goal")
     assert summary["timesteps_trained"] == 32
     assert json.loads((tmp_path / "aim" / "train.json").read_text())["config"]["curriculum_aim"] == "goal"
@@ -230,6 +232,11 @@ def test_shaping_weight_scales_only_the_potential_terms():
     assert shaped_reward(1.0) == RewardConfig()
     with pytest.raises(ValueError, match="shaping"):
         TrainConfig(task="grab_ball", shaping=-1.0)
+    assert shaped_reward(1.0, hold=0.5).hold == 0.5 and shaped_reward(1.0).hold == 0.0
+    with pytest.raises(ValueError, match="hold_reward is for move_to_point only"):
+        TrainConfig(task="grab_ball", hold_reward=0.5)
+    with pytest.raises(ValueError, match="hold_reward must be"):
+        TrainConfig(task="move_to_point", hold_reward=float("nan"))
     with pytest.raises(ValueError, match="recurrent-ppo"):
         TrainConfig(task="grab_ball", algo="recurrent-ppo", bc_episodes=3)
 

@@ -96,6 +96,30 @@ def test_stopping_at_the_target_when_time_runs_out_succeeds():
     assert len(steps) == 90 and info["end"] == "time" and info["success"] and info["distance"] == pytest.approx(0.05)
 
 
+def test_hold_reward_costs_motion_near_the_target_only():
+    """The training option ``RewardConfig.hold``: minus its weight per second times the speed over the still
+    speed plus the turn rate over the still turn rate (capped), within twice the tolerance of the target;
+    nothing farther away, while still, or at the default weight 0."""
+    from ssl_blackout_env.rules import STILL_OMEGA, STILL_SPEED
+    from ssl_blackout_env.tasks import RewardConfig
+    from ssl_blackout_env.tasks.base import HOLD_CAP
+
+    env = gym.make("SSLBlackout/MoveToPoint-v0", noise=False, task=MoveToPoint(reward=RewardConfig(hold=2.0)))
+    creep = command_to_action(RobotCommand(0.03, 0.0, 0.1, False), env.unwrapped.limits)
+    near = run(env, lambda e: creep, start(robot=(1.08, -0.5, 0.0)), max_steps=20)
+    w = env.unwrapped.world
+    motion = min(w.robot_speed / STILL_SPEED + abs(w.robot_omega) / STILL_OMEGA, HOLD_CAP)
+    assert 0 < motion < HOLD_CAP and near[-1][4]["distance"] <= 0.2
+    assert near[-1][4]["reward_hold"] == pytest.approx(-2.0 * motion / 30.0)
+    assert run(env, still, start(robot=(1.08, -0.5, 0.0)), max_steps=5)[-1][4]["reward_hold"] == 0.0
+    far = run(env, lambda e: creep, start(), max_steps=20)
+    assert far[-1][4]["distance"] > 0.2 and all(s[4]["reward_hold"] == 0.0 for s in far)
+    default = gym.make("SSLBlackout/MoveToPoint-v0", noise=False)
+    assert run(default, lambda e: creep, start(robot=(1.08, -0.5, 0.0)), max_steps=20)[-1][4]["reward_hold"] == 0.0
+    with pytest.raises(ValueError, match="hold"):
+        RewardConfig(hold=-1.0)
+
+
 def test_no_ball_is_seen_or_drawn():
     env = gym.make("SSLBlackout/MoveToPoint-v0", render_mode="rgb_array")
     obs, _ = env.reset(seed=3)

@@ -56,6 +56,10 @@ class StartState:
         object.__setattr__(self, "defenders", defenders)
 
 
+HOLD_CAP = 20.0
+"""The most that ``RewardConfig.hold``'s motion measure counts per second (in units of the still thresholds)."""
+
+
 @dataclass(frozen=True)
 class RewardConfig:
     """Weights of the shaped reward terms (see each task's docstring for which terms it uses).
@@ -77,12 +81,18 @@ class RewardConfig:
     """Per second of the trial."""
     success: float = 10.0
     failure: float = -5.0
+    hold: float = 0.0
+    """MoveToPoint, training only (0: off): per second within twice the tolerance of the target, times minus
+    the robot's speed over the rules' still speed plus its turn rate over the still turn rate (the sum at most
+    ``HOLD_CAP``), so that a policy learns to stop there; the rules' still end is then within reach."""
 
     def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
             if not (isinstance(v, (int, float)) and math.isfinite(v)):
                 raise ValueError(f"RewardConfig.{f.name} must be a finite number, got {v!r}")
+        if self.hold < 0:
+            raise ValueError(f"RewardConfig.hold must be >= 0 (it weighs a penalty), got {self.hold!r}")
 
 
 class TaskStep:

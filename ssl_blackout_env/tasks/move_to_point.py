@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from ssl_blackout_env.rules import STILL_OMEGA, STILL_SPEED
-from ssl_blackout_env.tasks.base import FAIL_ROBOT_LEFT_FIELD, StartState, Task, TaskStep
+from ssl_blackout_env.tasks.base import FAIL_ROBOT_LEFT_FIELD, HOLD_CAP, StartState, Task, TaskStep
 
 PARKED_BALL: tuple[float, float] = (0.0, -1000.0)
 """Where the ball lies in this task: far outside the walls, so no sensor sees it and nothing touches it."""
@@ -34,7 +34,8 @@ class MoveToPoint(Task):
     10 s of standing still subtracted (2020). Success: the final distance at most ``tolerance`` (0.1 m);
     otherwise the trial ends with the failure ``off_target``. There are no rule points.
 
-    Reward terms: ``approach`` (per metre the robot centre gets closer to the target), ``time``,
+    Reward terms: ``approach`` (per metre the robot centre gets closer to the target), ``time``, ``hold``
+    (training only, off by default: motion within twice the tolerance of the target, ``RewardConfig.hold``),
     ``success``, ``failure``.
 
     ``info`` (via ``extra_info``): ``target`` (field frame), ``distance`` (m, now), ``score`` (minus the
@@ -44,7 +45,7 @@ class MoveToPoint(Task):
 
     name = "move_to_point"
     stage = 3
-    reward_terms = ("approach", "time", "success", "failure")
+    reward_terms = ("approach", "time", "hold", "success", "failure")
     has_ball = False
 
     def __init__(self, *args, tolerance: float = 0.1, still_speed: float = STILL_SPEED, still_omega: float = STILL_OMEGA,
@@ -122,9 +123,14 @@ class MoveToPoint(Task):
         elif self.early_end and not self.field.in_field((world.robot_x, world.robot_y), self.robot_spec.radius):
             failure = FAIL_ROBOT_LEFT_FIELD
         w = self.reward
+        hold = 0.0
+        if w.hold and self.distance <= 2.0 * self.tolerance:
+            motion = world.robot_speed / self.still_speed + abs(world.robot_omega) / self.still_omega
+            hold = -w.hold * dt * min(motion, HOLD_CAP)
         terms = {
             "approach": w.approach * (d_prev - self.distance),
             "time": w.time * dt,
+            "hold": hold,
             "success": w.success if success else 0.0,
             "failure": w.failure if failure is not None else 0.0,
         }
