@@ -3,10 +3,15 @@ counted over seeds (the benchmark gives success rates; this says what the failur
 
     python scripts/trial_outcomes.py --policy models/policies/scratch/defended_goal.onnx --task defended_goal \
         --episodes 40
+    python scripts/trial_outcomes.py --policy models/policies/scratch/move_to_point.onnx --task move_to_point \
+        --field division_b --rules 2022 --episodes 20
 
 ``--policy`` takes what ``ssl-blackout benchmark --policy`` takes (``scripted``, an ONNX file or a folder of
 them). State mode; the field's own rules unless ``--rules`` is given. The ball's end: ``past the goal line``
 (beyond the target goal's line: in the goal, beside it or behind it), ``in the field`` otherwise.
+MoveToPoint: per trial the outcome, how it ended (``still``: the rules' 10 s without moving; ``time``) and
+the final distance to the target; then, over every step within ``NEAR`` (twice the tolerance) of the target,
+the robot's median speed and turn rate and the share of those steps below the rules' still thresholds.
 """
 
 from __future__ import annotations
@@ -21,6 +26,10 @@ sys.path.insert(0, str(ROOT))
 
 from policies.benchmark import load_policy, make_env  # noqa: E402
 from policies.scripted import TASK_NAMES  # noqa: E402
+
+
+NEAR = 0.2
+"""MoveToPoint: the motion near the target is measured within this distance (m): twice the tolerance."""
 
 
 def kicks_band(kicks: int) -> str:
@@ -52,10 +61,48 @@ def run(policy_spec: str, task: str, field: str, rules: str | None, seeds: range
     return counts
 
 
+def distance_band(d: float) -> str:
+    return "<= 0.1 m" if d <= 0.1 else "0.1-0.2 m" if d <= 0.2 else "0.2-0.5 m" if d <= 0.5 else "> 0.5 m"
+
+
+def run_move_to_point(policy_spec: str, field: str, rules: str | None, seeds: range,
+                      progress: bool = True) -> tuple[collections.Counter, dict]:
+    """(outcome, end, final distance band) -> trials, and the motion within ``NEAR`` of the target: ``steps``,
+    ``speed`` and ``turn_rate`` (medians, m/s and rad/s), ``still_share``."""
+    import numpy as np
+    from tqdm import tqdm
+
+    from ssl_blackout_env.rules import STILL_OMEGA, STILL_SPEED
+
+    env = make_env("move_to_point", "state", field, rules=rules)
+    policy = load_policy(policy_spec, "move_to_point", field)
+    world = env.unwrapped.world
+    counts: collections.Counter = collections.Counter()
+    speeds, turns = [], []
+    for seed in tqdm(seeds, desc="move_to_point", unit="trial", disable=not progress):
+        obs, info = env.reset(seed=seed)
+        policy.reset()
+        while True:
+            obs, _, terminated, truncated, info = env.step(policy(obs))
+            if info["distance"] <= NEAR:
+                speeds.append(world.robot_speed)
+                turns.append(abs(world.robot_omega))
+            if terminated or truncated:
+                break
+        outcome = "success" if info.get("success") else (info.get("failure") or "timeout")
+        counts[(outcome, info.get("end") or "-", distance_band(info["distance"]))] += 1
+    env.close()
+    s, t = np.array(speeds), np.array(turns)
+    near = {"steps": len(s), "speed": float(np.median(s)) if len(s) else float("nan"),
+            "turn_rate": float(np.median(t)) if len(t) else float("nan"),
+            "still_share": float(np.mean((s < STILL_SPEED) & (t < STILL_OMEGA))) if len(s) else float("nan")}
+    return counts, near
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--policy", required=True, help="scripted, an ONNX policy file or a folder of <task>.onnx")
-    p.add_argument("--task", required=True, choices=[t for t in TASK_NAMES if t != "move_to_point"])
+    p.add_argument("--task", required=True, choices=list(TASK_NAMES))
     p.add_argument("--field", default="challenge_2021")
     p.add_argument("--rules", default=None, help="rules edition (default: the field's)")
     p.add_argument("--episodes", type=int, default=40)
@@ -64,16 +111,23 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.episodes < 1:
         p.error("--episodes must be at least 1")
+    seeds = range(args.seed, args.seed + args.episodes)
     try:
-        counts = run(args.policy, args.task, args.field, args.rules, range(args.seed, args.seed + args.episodes),
-                     progress=not args.no_progress)
+        if args.task == "move_to_point":
+            counts, near = run_move_to_point(args.policy, args.field, args.rules, seeds, progress=not args.no_progress)
+        else:
+            counts = run(args.policy, args.task, args.field, args.rules, seeds, progress=not args.no_progress)
     except (FileNotFoundError, ValueError) as exc:
         print(f"trial_outcomes.py: {exc}", file=sys.stderr)
         return 2
     print(f"{args.task} on {args.field}, {args.episodes} trials from seed {args.seed}: {args.policy}")
-    print(f"{'outcome':<18} {'kicks':>5}  {'ball at the end':<20} {'trials':>6}")
+    second, third = ("end", "final distance") if args.task == "move_to_point" else ("kicks", "ball at the end")
+    print(f"{'outcome':<18} {second:>5}  {third:<20} {'trials':>6}")
     for (outcome, kicks, where), n in sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])):
         print(f"{outcome:<18} {kicks:>5}  {where:<20} {n:>6}")
+    if args.task == "move_to_point":
+        print(f"within {NEAR} m of the target: {near['steps']} steps, median speed {near['speed']:.3f} m/s, median turn "
+              f"rate {near['turn_rate']:.3f} rad/s, below the still thresholds in {100 * near['still_share']:.0f} %")
     return 0
 
 

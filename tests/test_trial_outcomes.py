@@ -28,3 +28,17 @@ def test_counts_every_trial_by_outcome_kicks_and_where_the_ball_ended(capsys):
 def test_a_missing_policy_file_is_a_one_line_error(tmp_path, capsys):
     assert _script().main(["--policy", str(tmp_path / "none.onnx"), "--task", "grab_ball", "--no-progress"]) == 2
     assert "not found" in capsys.readouterr().err
+
+
+def test_move_to_point_counts_ends_and_final_distances_and_measures_the_motion_near_the_target(capsys):
+    script = _script()
+    assert script.main(["--policy", "scripted", "--task", "move_to_point", "--field", "division_b", "--rules", "2022",
+                        "--episodes", "1", "--no-progress"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    # the scripted policy drives there and stands still: the rules' still end, within the tolerance
+    assert lines[2].split()[:3] == ["success", "still", "<="] and lines[2].split()[-1] == "1"
+    near = lines[-1]
+    assert near.startswith("within 0.2 m of the target:") and int(near.split()[6]) > 300
+    share = int(near.split()[-2])
+    assert share >= 300 * 100 // int(near.split()[6])  # its 10 still seconds (300 steps) lie near the target
+    assert script.distance_band(0.1) == "<= 0.1 m" and script.distance_band(0.3) == "0.2-0.5 m"
