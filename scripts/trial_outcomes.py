@@ -10,8 +10,9 @@ counted over seeds (the benchmark gives success rates; this says what the failur
 them). State mode; the field's own rules unless ``--rules`` is given. The ball's end: ``past the goal line``
 (beyond the target goal's line: in the goal, beside it or behind it), ``in the field`` otherwise.
 MoveToPoint: per trial the outcome, how it ended (``still``: the rules' 10 s without moving; ``time``) and
-the final distance to the target; then, over every step within ``NEAR`` (twice the tolerance) of the target,
-the robot's median speed and turn rate and the share of those steps below the rules' still thresholds.
+the final distance to the target; then, over every step within the task's ``hold_radius`` (twice the
+tolerance) of the target, the robot's median speed and turn rate and the share of those steps below the
+rules' still thresholds.
 """
 
 from __future__ import annotations
@@ -28,36 +29,44 @@ from policies.benchmark import load_policy, make_env  # noqa: E402
 from policies.scripted import TASK_NAMES  # noqa: E402
 
 
-NEAR = 0.2
-"""MoveToPoint: the motion near the target is measured within this distance (m): twice the tolerance."""
-
-
 def kicks_band(kicks: int) -> str:
     return "0" if kicks == 0 else "1-3" if kicks <= 3 else "4+"
+
+
+def _trials(policy_spec: str, task: str, field: str, rules: str | None, seeds: range, progress: bool, on_step):
+    """Plays one state-mode trial per seed, calling ``on_step(base_env, info)`` after every step; yields each
+    trial's outcome (``success``, its failure, or ``timeout``), its last ``info`` and the base env."""
+    from tqdm import tqdm
+
+    env = make_env(task, "state", field, rules=rules)
+    policy = load_policy(policy_spec, task, field)
+    try:
+        for seed in tqdm(seeds, desc=task, unit="trial", disable=not progress):
+            obs, info = env.reset(seed=seed)
+            policy.reset()
+            while True:
+                obs, _, terminated, truncated, info = env.step(policy(obs))
+                on_step(env.unwrapped, info)
+                if terminated or truncated:
+                    break
+            yield ("success" if info.get("success") else (info.get("failure") or "timeout")), info, env.unwrapped
+    finally:
+        env.close()
 
 
 def run(policy_spec: str, task: str, field: str, rules: str | None, seeds: range,
         progress: bool = True) -> collections.Counter:
     """(outcome, kicks band, where the ball ended) -> trials."""
-    from tqdm import tqdm
+    kicks = [0]
 
-    env = make_env(task, "state", field, rules=rules)
-    policy = load_policy(policy_spec, task, field)
-    base = env.unwrapped
+    def count_kicks(base, info) -> None:
+        kicks[0] += base.world.kicked_step
+
     counts: collections.Counter = collections.Counter()
-    for seed in tqdm(seeds, desc=task, unit="trial", disable=not progress):
-        obs, info = env.reset(seed=seed)
-        policy.reset()
-        kicks = 0
-        while True:
-            obs, _, terminated, truncated, info = env.step(policy(obs))
-            kicks += base.world.kicked_step
-            if terminated or truncated:
-                break
-        outcome = "success" if info.get("success") else (info.get("failure") or "timeout")
+    for outcome, _, base in _trials(policy_spec, task, field, rules, seeds, progress, count_kicks):
         past = base.world.ball_x * base.task.target_side > base.field.half_length
-        counts[(outcome, kicks_band(kicks), "past the goal line" if past else "in the field")] += 1
-    env.close()
+        counts[(outcome, kicks_band(kicks[0]), "past the goal line" if past else "in the field")] += 1
+        kicks[0] = 0
     return counts
 
 
@@ -67,35 +76,25 @@ def distance_band(d: float) -> str:
 
 def run_move_to_point(policy_spec: str, field: str, rules: str | None, seeds: range,
                       progress: bool = True) -> tuple[collections.Counter, dict]:
-    """(outcome, end, final distance band) -> trials, and the motion within ``NEAR`` of the target: ``steps``,
-    ``speed`` and ``turn_rate`` (medians, m/s and rad/s), ``still_share``."""
+    """(outcome, end, final distance band) -> trials, and the motion within the task's ``hold_radius`` of the
+    target: ``radius``, ``steps``, ``speed`` and ``turn_rate`` (medians, m/s and rad/s), ``still_share``."""
     import numpy as np
-    from tqdm import tqdm
 
-    from ssl_blackout_env.rules import STILL_OMEGA, STILL_SPEED
-
-    env = make_env("move_to_point", "state", field, rules=rules)
-    policy = load_policy(policy_spec, "move_to_point", field)
-    world = env.unwrapped.world
-    counts: collections.Counter = collections.Counter()
     speeds, turns = [], []
-    for seed in tqdm(seeds, desc="move_to_point", unit="trial", disable=not progress):
-        obs, info = env.reset(seed=seed)
-        policy.reset()
-        while True:
-            obs, _, terminated, truncated, info = env.step(policy(obs))
-            if info["distance"] <= NEAR:
-                speeds.append(world.robot_speed)
-                turns.append(abs(world.robot_omega))
-            if terminated or truncated:
-                break
-        outcome = "success" if info.get("success") else (info.get("failure") or "timeout")
+
+    def near_motion(base, info) -> None:
+        if info["distance"] <= base.task.hold_radius:
+            speeds.append(base.world.robot_speed)
+            turns.append(abs(base.world.robot_omega))
+
+    counts: collections.Counter = collections.Counter()
+    for outcome, info, base in _trials(policy_spec, "move_to_point", field, rules, seeds, progress, near_motion):
         counts[(outcome, info.get("end") or "-", distance_band(info["distance"]))] += 1
-    env.close()
+        mtp = base.task
     s, t = np.array(speeds), np.array(turns)
-    near = {"steps": len(s), "speed": float(np.median(s)) if len(s) else float("nan"),
+    near = {"radius": mtp.hold_radius, "steps": len(s), "speed": float(np.median(s)) if len(s) else float("nan"),
             "turn_rate": float(np.median(t)) if len(t) else float("nan"),
-            "still_share": float(np.mean((s < STILL_SPEED) & (t < STILL_OMEGA))) if len(s) else float("nan")}
+            "still_share": float(np.mean((s < mtp.still_speed) & (t < mtp.still_omega))) if len(s) else float("nan")}
     return counts, near
 
 
@@ -126,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
     for (outcome, kicks, where), n in sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])):
         print(f"{outcome:<18} {kicks:>5}  {where:<20} {n:>6}")
     if args.task == "move_to_point":
-        print(f"within {NEAR} m of the target: {near['steps']} steps, median speed {near['speed']:.3f} m/s, median turn "
+        print(f"within {near['radius']:g} m of the target: {near['steps']} steps, median speed {near['speed']:.3f} m/s, median turn "
               f"rate {near['turn_rate']:.3f} rad/s, below the still thresholds in {100 * near['still_share']:.0f} %")
     return 0
 

@@ -64,6 +64,11 @@ class MoveToPoint(Task):
         self.still_time = float(still_time)
         self.seed_radius = float(seed_radius)
 
+    @property
+    def hold_radius(self) -> float:
+        """The distance (m) from the target within which ``RewardConfig.hold`` costs motion: twice the tolerance."""
+        return 2.0 * self.tolerance
+
     def _clear(self) -> None:
         super()._clear()
         self.target: tuple[float, float] | None = None
@@ -124,7 +129,7 @@ class MoveToPoint(Task):
             failure = FAIL_ROBOT_LEFT_FIELD
         w = self.reward
         hold = 0.0
-        if w.hold and self.distance <= 2.0 * self.tolerance:
+        if w.hold and self.distance <= self.hold_radius:
             motion = world.robot_speed / self.still_speed + abs(world.robot_omega) / self.still_omega
             hold = -w.hold * dt * min(motion, HOLD_CAP)
         terms = {
