@@ -311,10 +311,12 @@ def anchor_odds(p, anchors, weights, s2):
 
 
 @_jit
-def move_particles(p, noise, dx, dy, dth, s_xy, s_th):
+def move_particles(p, rng, dx, dy, dth, s_xy, s_th):
     """The particles ``p`` (N, 3) moved in place by the odometry (dx, dy in each particle's frame, dth) with
-    the standard normal ``noise`` (N, 3) scaled by ``s_xy`` (m, per axis) and ``s_th`` (rad)."""
+    standard normal noise scaled by ``s_xy`` (m, per axis) and ``s_th`` (rad), drawn from the numpy Generator
+    ``rng``: the same draws, in the same order, as ``rng.standard_normal((N, 3))``."""
     two_pi = 2.0 * math.pi
+    noise = rng.standard_normal((p.shape[0], 3))
     for i in range(p.shape[0]):
         ddx = dx + s_xy * noise[i, 0]
         ddy = dy + s_xy * noise[i, 1]
@@ -622,7 +624,7 @@ def warm_up() -> None:
     reweight(np.full(2, 0.5), total, log_sum, 3)
     systematic_pick(np.full(2, 0.5), 0.5, 2)
     clusters(p, np.full(2, 0.5), np.zeros(2), 0.5, 0.6, 4, 0.02, True)
-    move_particles(p, np.zeros((2, 3)), 0.0, 0.0, 0.0, 0.01, 0.01)
+    move_particles(p, np.random.default_rng(0), 0.0, 0.0, 0.0, 0.01, 0.01)
     anchor_odds(p, np.zeros((1, 2)), np.ones(1), 8.0)
     predict_pose(np.zeros(3), np.eye(3), 0.0, 0.0, 0.0, 0.01, 0.01)
     cholesky3(np.eye(3), 1e-8)

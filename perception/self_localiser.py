@@ -660,8 +660,7 @@ class SelfLocaliser:
 
     def _move(self, odo: tuple[float, float, float], dt: float) -> None:
         s_xy, s_th = self._motion_sigmas(odo, dt)
-        noise = self._rng.standard_normal((len(self._p), 3))
-        kernels.move_particles(self._p, noise, odo[0], odo[1], odo[2], s_xy, s_th)
+        kernels.move_particles(self._p, self._rng, odo[0], odo[1], odo[2], s_xy, s_th)
 
     def _predict_track(self, odo: tuple[float, float, float], dt: float) -> None:
         if self._track is None:

@@ -319,14 +319,19 @@ def test_anchor_odds_favour_the_anchored_half():
 def test_move_particles_is_the_odometry_model():
     rng = np.random.default_rng(4)
     p = rng.uniform([-4, -3, -math.pi], [4, 3, math.pi], (50, 3))
-    noise = rng.standard_normal((50, 3))
+    noise = np.random.default_rng(7).standard_normal((50, 3))  # the kernel's draws from the same stream
     want = p.copy()
     dx, dy = 0.03 + 0.01 * noise[:, 0], -0.02 + 0.01 * noise[:, 1]
     want[:, 0] += np.cos(p[:, 2]) * dx - np.sin(p[:, 2]) * dy
     want[:, 1] += np.sin(p[:, 2]) * dx + np.cos(p[:, 2]) * dy
     want[:, 2] = _wrap(p[:, 2] + 0.1 + 0.02 * noise[:, 2])
-    kernels.move_particles(p, noise, 0.03, -0.02, 0.1, 0.01, 0.02)
+    drawn = np.random.default_rng(7)
+    kernels.move_particles(p, drawn, 0.03, -0.02, 0.1, 0.01, 0.02)
     np.testing.assert_allclose(p, want, atol=1e-12)
+    # and the generator has moved on by exactly those draws
+    after = np.random.default_rng(7)
+    after.standard_normal((50, 3))
+    assert drawn.random() == after.random()
 
 
 def test_predict_and_cholesky_are_numpys():
