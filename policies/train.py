@@ -119,6 +119,9 @@ class TrainConfig:
     """Weight of the env's potential-based reward terms (``policies.scratch.shaped_reward``; 0: none)."""
     hold_reward: float = 0.0
     """MoveToPoint: weight of the penalty on motion near the target (``RewardConfig.hold``; 0: none)."""
+    still_bonus: float = 0.0
+    """MoveToPoint: weight of the bonus for being within the tolerance, the more the slower
+    (``RewardConfig.still``; 0: none)."""
     curriculum_steps: int = 0
     """Env steps over which the training starts go from easy to the task's own (0: no curriculum)."""
     curriculum_aim: str = "ball"
@@ -184,6 +187,10 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.hold_reward must be a number >= 0, got {self.hold_reward!r}")
         if self.hold_reward and self.task != "move_to_point":
             raise ValueError(f"TrainConfig.hold_reward is for move_to_point only, not {self.task!r}")
+        if not (_finite_number(self.still_bonus) and self.still_bonus >= 0):
+            raise ValueError(f"TrainConfig.still_bonus must be a number >= 0, got {self.still_bonus!r}")
+        if self.still_bonus and self.task != "move_to_point":
+            raise ValueError(f"TrainConfig.still_bonus is for move_to_point only, not {self.task!r}")
         if self.max_hours is not None and not (_finite_number(self.max_hours) and self.max_hours > 0):
             raise ValueError(f"TrainConfig.max_hours must be a number of hours > 0, got {self.max_hours!r}")
         if self.train_horizon is not None and not (
@@ -234,7 +241,8 @@ def config_env_factory(config: TrainConfig, training: bool = False):
 
     def make():
         env = make_env(config.task, config.obs_mode, config.field_name,
-                       reward=shaped_reward(config.shaping, config.failure_reward, config.hold_reward), rules=config.rules,
+                       reward=shaped_reward(config.shaping, config.failure_reward, config.hold_reward,
+                                           config.still_bonus), rules=config.rules,
                        early_end=config.early_end)
         if config.residual:
             env = ResidualEnv(env, config.task, get_field(config.field_name), config.residual_scale,
@@ -642,6 +650,7 @@ def config_from_args(args) -> TrainConfig:
         normalize_obs=args.normalize_obs,
         shaping=args.shaping,
         hold_reward=args.hold_reward,
+        still_bonus=args.still_bonus,
         curriculum_steps=args.curriculum,
         curriculum_aim=args.curriculum_aim,
         train_horizon=args.train_horizon,
@@ -721,6 +730,10 @@ def add_arguments(parser) -> None:
                          help="move_to_point: per second within twice the tolerance of the target, minus W times the "
                          "speed over the rules' still speed plus the turn rate over the still turn rate (at most 20), "
                          "so that the policy learns to stop there (default 0: off; training only)")
+    scratch.add_argument("--still-bonus", type=float, default=0.0, metavar="W",
+                         help="move_to_point: per second within the tolerance of the target, plus W over one plus "
+                         "the speed over the rules' still speed plus the turn rate over the still turn rate, so that "
+                         "being there and slow pays (default 0: off; training only)")
     scratch.add_argument("--curriculum", type=int, default=0, metavar="STEPS",
                          help="start trials near the ball (or the target) and widen to the task's own starts over "
                          "the first STEPS env steps (default 0: off; evaluation always uses the task's starts)")

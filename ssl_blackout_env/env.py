@@ -472,7 +472,8 @@ _DOC = """
     closer to the target goal centre; ``points`` +1 per rule point gained (-1 per point lost);
     ``time`` -0.1 per second; ``success`` +10 on success; ``failure`` -5 on a failure. MoveToPoint:
     ``approach`` pays per metre the robot centre gets closer to the target; no ``face`` nor ``points``;
-    ``hold`` (training only, 0 by default) costs motion within twice the tolerance of the target.
+    ``hold`` (training only, 0 by default) costs motion within twice the tolerance of the target; ``still``
+    (training only, 0 by default) pays for being within the tolerance, the more the slower.
 
     ## Starting State
     Sampled by the task from ``np_random``: a robot pose and a stationary ball anywhere on the field (at

@@ -183,6 +183,8 @@ def test_curriculum_aim_from_the_command_line_to_the_run_record(tmp_path):
         parser.parse_args(["--task", "empty_goal", "--curriculum-aim", "net"])
     hold = parser.parse_args(["--task", "move_to_point", "--hold-reward", "0.5", "--out", "x"])
     assert config_from_args(hold).hold_reward == 0.5
+    bonus = parser.parse_args(["--task", "move_to_point", "--still-bonus", "0.3", "--out", "x"])
+    assert config_from_args(bonus).still_bonus == 0.3
     config, summary = _tiny_run(tmp_path, "aim", task="empty_goal", curriculum_steps=64, curriculum_aim="goal")
     assert summary["timesteps_trained"] == 32
     assert json.loads((tmp_path / "aim" / "train.json").read_text())["config"]["curriculum_aim"] == "goal"
@@ -237,6 +239,11 @@ def test_shaping_weight_scales_only_the_potential_terms():
         TrainConfig(task="grab_ball", hold_reward=0.5)
     with pytest.raises(ValueError, match="hold_reward must be"):
         TrainConfig(task="move_to_point", hold_reward=float("nan"))
+    assert shaped_reward(1.0, still=0.3).still == 0.3 and shaped_reward(1.0).still == 0.0
+    with pytest.raises(ValueError, match="still_bonus is for move_to_point only"):
+        TrainConfig(task="empty_goal", still_bonus=0.3)
+    with pytest.raises(ValueError, match="still_bonus must be"):
+        TrainConfig(task="move_to_point", still_bonus=-0.1)
     with pytest.raises(ValueError, match="recurrent-ppo"):
         TrainConfig(task="grab_ball", algo="recurrent-ppo", bc_episodes=3)
 

@@ -120,6 +120,31 @@ def test_hold_reward_costs_motion_near_the_target_only():
         RewardConfig(hold=-1.0)
 
 
+def test_still_bonus_pays_within_the_tolerance_the_more_the_slower():
+    """The training option ``RewardConfig.still``: its weight per second over one plus the motion measure,
+    within the tolerance only; the full weight standing still; nothing at the default weight 0."""
+    from ssl_blackout_env.rules import STILL_OMEGA, STILL_SPEED
+    from ssl_blackout_env.tasks import RewardConfig
+
+    env = gym.make("SSLBlackout/MoveToPoint-v0", noise=False, task=MoveToPoint(reward=RewardConfig(still=3.0)))
+    creep = command_to_action(RobotCommand(0.03, 0.0, 0.1, False), env.unwrapped.limits)
+    near = run(env, lambda e: creep, start(robot=(1.03, -0.5, 0.0)), max_steps=20)
+    w = env.unwrapped.world
+    motion = w.robot_speed / STILL_SPEED + abs(w.robot_omega) / STILL_OMEGA
+    assert motion > 0.5 and near[-1][4]["distance"] <= 0.1
+    assert near[-1][4]["reward_still"] == pytest.approx(3.0 / 30.0 / (1.0 + motion))
+    resting = run(env, still, start(robot=(1.03, -0.5, 0.0)), max_steps=5)[-1][4]
+    assert resting["reward_still"] == pytest.approx(3.0 / 30.0)
+    assert resting["reward_still"] > near[-1][4]["reward_still"]
+    # 0.15 m off: inside the hold zone, outside the tolerance: no bonus
+    outside = run(env, still, start(robot=(1.15, -0.5, 0.0)), max_steps=5)[-1][4]
+    assert 0.1 < outside["distance"] <= 0.2 and outside["reward_still"] == 0.0
+    default = gym.make("SSLBlackout/MoveToPoint-v0", noise=False)
+    assert run(default, still, start(robot=(1.03, -0.5, 0.0)), max_steps=5)[-1][4]["reward_still"] == 0.0
+    with pytest.raises(ValueError, match="still"):
+        RewardConfig(still=-1.0)
+
+
 def test_no_ball_is_seen_or_drawn():
     env = gym.make("SSLBlackout/MoveToPoint-v0", render_mode="rgb_array")
     obs, _ = env.reset(seed=3)

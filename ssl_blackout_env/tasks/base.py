@@ -85,6 +85,11 @@ class RewardConfig:
     """MoveToPoint, training only (0: off): per second within twice the tolerance of the target, times minus
     the robot's speed over the rules' still speed plus its turn rate over the still turn rate (the sum at most
     ``HOLD_CAP``), so that a policy learns to stop there; the rules' still end is then within reach."""
+    still: float = 0.0
+    """MoveToPoint, training only (0: off): per second within the tolerance of the target, its weight over one
+    plus the motion measure of ``hold`` (the speed over the still speed plus the turn rate over the still turn
+    rate): the full weight standing still, less the more the robot moves, never negative, so that being in the
+    tolerance and slow pays, where ``hold`` made leaving the zone cheaper than standing in it."""
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -93,6 +98,8 @@ class RewardConfig:
                 raise ValueError(f"RewardConfig.{f.name} must be a finite number, got {v!r}")
         if self.hold < 0:
             raise ValueError(f"RewardConfig.hold must be >= 0 (it weighs a penalty), got {self.hold!r}")
+        if self.still < 0:
+            raise ValueError(f"RewardConfig.still must be >= 0 (it weighs a bonus), got {self.still!r}")
 
 
 class TaskStep:

@@ -36,7 +36,8 @@ class MoveToPoint(Task):
 
     Reward terms: ``approach`` (per metre the robot centre gets closer to the target), ``time``, ``hold``
     (training only, off by default: motion within twice the tolerance of the target, ``RewardConfig.hold``),
-    ``success``, ``failure``.
+    ``still`` (training only, off by default: a bonus within the tolerance, the more the slower,
+    ``RewardConfig.still``), ``success``, ``failure``.
 
     ``info`` (via ``extra_info``): ``target`` (field frame), ``distance`` (m, now), ``score`` (minus the
     distance), ``moved``, ``still_time`` (s without moving since the last motion), ``end`` (None, ``still``
@@ -45,7 +46,7 @@ class MoveToPoint(Task):
 
     name = "move_to_point"
     stage = 3
-    reward_terms = ("approach", "time", "hold", "success", "failure")
+    reward_terms = ("approach", "time", "hold", "still", "success", "failure")
     has_ball = False
 
     def __init__(self, *args, tolerance: float = 0.1, still_speed: float = STILL_SPEED, still_omega: float = STILL_OMEGA,
@@ -128,14 +129,18 @@ class MoveToPoint(Task):
         elif self.early_end and not self.field.in_field((world.robot_x, world.robot_y), self.robot_spec.radius):
             failure = FAIL_ROBOT_LEFT_FIELD
         w = self.reward
-        hold = 0.0
-        if w.hold and self.distance <= self.hold_radius:
+        hold = still = 0.0
+        if (w.hold and self.distance <= self.hold_radius) or (w.still and self.distance <= self.tolerance):
             motion = world.robot_speed / self.still_speed + abs(world.robot_omega) / self.still_omega
-            hold = -w.hold * dt * min(motion, HOLD_CAP)
+            if w.hold and self.distance <= self.hold_radius:
+                hold = -w.hold * dt * min(motion, HOLD_CAP)
+            if w.still and self.distance <= self.tolerance:
+                still = w.still * dt / (1.0 + motion)
         terms = {
             "approach": w.approach * (d_prev - self.distance),
             "time": w.time * dt,
             "hold": hold,
+            "still": still,
             "success": w.success if success else 0.0,
             "failure": w.failure if failure is not None else 0.0,
         }
