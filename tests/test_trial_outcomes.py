@@ -42,3 +42,20 @@ def test_move_to_point_counts_ends_and_final_distances_and_measures_the_motion_n
     share = int(near.split()[-2])
     assert share >= 300 * 100 // int(near.split()[6])  # its 10 still seconds (300 steps) lie near the target
     assert script.distance_band(0.1) == "<= 0.1 m" and script.distance_band(0.3) == "0.2-0.5 m"
+
+
+def test_the_stop_gate_zeroes_small_move_and_turn_commands_only():
+    script = _script()
+    import pytest
+
+    out = script.gated([0.05, -0.2, -0.09, 0.5, 0.04], 0.1)
+    assert out.tolist() == pytest.approx([0.0, -0.2, 0.0, 0.5, 0.04])  # dribbler and kick untouched
+    assert script.gated([0.05, 0.0, 0.0, 0.0, 0.0], 0.01).tolist() == pytest.approx([0.05, 0.0, 0.0, 0.0, 0.0])
+
+
+def test_a_stop_gate_outside_zero_to_one_is_refused(capsys):
+    import pytest
+
+    with pytest.raises(SystemExit):
+        _script().main(["--policy", "scripted", "--task", "move_to_point", "--stop-gate", "1.5", "--no-progress"])
+    assert "--stop-gate must be in [0, 1)" in capsys.readouterr().err
