@@ -183,14 +183,12 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.normalize_obs must be True or False, got {self.normalize_obs!r}")
         if not (math.isfinite(self.shaping) and self.shaping >= 0):
             raise ValueError(f"TrainConfig.shaping must be a number >= 0, got {self.shaping!r}")
-        if not (_finite_number(self.hold_reward) and self.hold_reward >= 0):
-            raise ValueError(f"TrainConfig.hold_reward must be a number >= 0, got {self.hold_reward!r}")
-        if self.hold_reward and self.task != "move_to_point":
-            raise ValueError(f"TrainConfig.hold_reward is for move_to_point only, not {self.task!r}")
-        if not (_finite_number(self.still_bonus) and self.still_bonus >= 0):
-            raise ValueError(f"TrainConfig.still_bonus must be a number >= 0, got {self.still_bonus!r}")
-        if self.still_bonus and self.task != "move_to_point":
-            raise ValueError(f"TrainConfig.still_bonus is for move_to_point only, not {self.task!r}")
+        for name in ("hold_reward", "still_bonus"):  # MoveToPoint's reward weights
+            v = getattr(self, name)
+            if not (_finite_number(v) and v >= 0):
+                raise ValueError(f"TrainConfig.{name} must be a number >= 0, got {v!r}")
+            if v and self.task != "move_to_point":
+                raise ValueError(f"TrainConfig.{name} is for move_to_point only, not {self.task!r}")
         if self.max_hours is not None and not (_finite_number(self.max_hours) and self.max_hours > 0):
             raise ValueError(f"TrainConfig.max_hours must be a number of hours > 0, got {self.max_hours!r}")
         if self.train_horizon is not None and not (

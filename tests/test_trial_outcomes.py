@@ -5,6 +5,8 @@ from __future__ import annotations
 import importlib.util
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -46,16 +48,12 @@ def test_move_to_point_counts_ends_and_final_distances_and_measures_the_motion_n
 
 def test_the_stop_gate_zeroes_small_move_and_turn_commands_only():
     script = _script()
-    import pytest
-
     out = script.gated([0.05, -0.2, -0.09, 0.5, 0.04], 0.1)
     assert out.tolist() == pytest.approx([0.0, -0.2, 0.0, 0.5, 0.04])  # dribbler and kick untouched
     assert script.gated([0.05, 0.0, 0.0, 0.0, 0.0], 0.01).tolist() == pytest.approx([0.05, 0.0, 0.0, 0.0, 0.0])
 
 
 def test_a_stop_gate_outside_zero_to_one_is_refused(capsys):
-    import pytest
-
     with pytest.raises(SystemExit):
         _script().main(["--policy", "scripted", "--task", "move_to_point", "--stop-gate", "1.5", "--no-progress"])
     assert "--stop-gate must be in [0, 1)" in capsys.readouterr().err

@@ -130,11 +130,13 @@ class MoveToPoint(Task):
             failure = FAIL_ROBOT_LEFT_FIELD
         w = self.reward
         hold = still = 0.0
-        if (w.hold and self.distance <= self.hold_radius) or (w.still and self.distance <= self.tolerance):
+        in_hold = w.hold and self.distance <= self.hold_radius
+        in_still = w.still and self.distance <= self.tolerance
+        if in_hold or in_still:
             motion = world.robot_speed / self.still_speed + abs(world.robot_omega) / self.still_omega
-            if w.hold and self.distance <= self.hold_radius:
+            if in_hold:
                 hold = -w.hold * dt * min(motion, HOLD_CAP)
-            if w.still and self.distance <= self.tolerance:
+            if in_still:
                 still = w.still * dt / (1.0 + motion)
         terms = {
             "approach": w.approach * (d_prev - self.distance),
