@@ -32,15 +32,16 @@ from ssl_blackout_env.tasks import RewardConfig
 
 
 def shaped_reward(shaping: float, failure: float = RewardConfig.failure, hold: float = 0.0,
-                  still: float = 0.0) -> RewardConfig:
+                  still: float = 0.0, close: float = 0.0) -> RewardConfig:
     """The env's reward weights with the potential-based terms scaled by ``shaping`` (>= 0), the failure
-    reward ``failure`` and MoveToPoint's ``hold`` and ``still`` weights (``RewardConfig.hold``,
-    ``RewardConfig.still``, >= 0)."""
+    reward ``failure`` and MoveToPoint's ``hold``, ``still`` and ``close`` weights (``RewardConfig.hold``,
+    ``RewardConfig.still``, ``RewardConfig.close``, >= 0)."""
     if not (math.isfinite(shaping) and shaping >= 0):
         raise ValueError(f"reward shaping weight must be a finite number >= 0, got {shaping!r}")
     base = RewardConfig()
     return RewardConfig(approach=base.approach * shaping, face=base.face * shaping,
-                        ball_progress=base.ball_progress * shaping, failure=failure, hold=hold, still=still)
+                        ball_progress=base.ball_progress * shaping, failure=failure, hold=hold, still=still,
+                        close=close)
 
 
 class CurriculumCallback(BaseCallback):

@@ -122,6 +122,8 @@ class TrainConfig:
     still_bonus: float = 0.0
     """MoveToPoint: weight of the bonus for being within the tolerance, the more the slower
     (``RewardConfig.still``; 0: none)."""
+    close_reward: float = 0.0
+    """MoveToPoint: weight of the per-second reward for being near the target (``RewardConfig.close``; 0: none)."""
     curriculum_steps: int = 0
     """Env steps over which the training starts go from easy to the task's own (0: no curriculum)."""
     curriculum_aim: str = "ball"
@@ -183,7 +185,7 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.normalize_obs must be True or False, got {self.normalize_obs!r}")
         if not (math.isfinite(self.shaping) and self.shaping >= 0):
             raise ValueError(f"TrainConfig.shaping must be a number >= 0, got {self.shaping!r}")
-        for name in ("hold_reward", "still_bonus"):  # MoveToPoint's reward weights
+        for name in ("hold_reward", "still_bonus", "close_reward"):  # MoveToPoint's reward weights
             v = getattr(self, name)
             if not (_finite_number(v) and v >= 0):
                 raise ValueError(f"TrainConfig.{name} must be a number >= 0, got {v!r}")
@@ -240,7 +242,7 @@ def config_env_factory(config: TrainConfig, training: bool = False):
     def make():
         env = make_env(config.task, config.obs_mode, config.field_name,
                        reward=shaped_reward(config.shaping, config.failure_reward, config.hold_reward,
-                                           config.still_bonus), rules=config.rules,
+                                           config.still_bonus, config.close_reward), rules=config.rules,
                        early_end=config.early_end)
         if config.residual:
             env = ResidualEnv(env, config.task, get_field(config.field_name), config.residual_scale,
@@ -649,6 +651,7 @@ def config_from_args(args) -> TrainConfig:
         shaping=args.shaping,
         hold_reward=args.hold_reward,
         still_bonus=args.still_bonus,
+        close_reward=args.close_reward,
         curriculum_steps=args.curriculum,
         curriculum_aim=args.curriculum_aim,
         train_horizon=args.train_horizon,
@@ -732,6 +735,10 @@ def add_arguments(parser) -> None:
                          help="move_to_point: per second within the tolerance of the target, plus W over one plus "
                          "the speed over the rules' still speed plus the turn rate over the still turn rate, so that "
                          "being there and slow pays (default 0: off; training only)")
+    scratch.add_argument("--close-reward", type=float, default=0.0, metavar="W",
+                         help="move_to_point: per second, W over one plus the distance to the target in tolerances "
+                         "(W on the target, W/2 at the tolerance), so that staying near pays every second "
+                         "(default 0: off; training only)")
     scratch.add_argument("--curriculum", type=int, default=0, metavar="STEPS",
                          help="start trials near the ball (or the target) and widen to the task's own starts over "
                          "the first STEPS env steps (default 0: off; evaluation always uses the task's starts)")

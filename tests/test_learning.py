@@ -185,6 +185,8 @@ def test_curriculum_aim_from_the_command_line_to_the_run_record(tmp_path):
     assert config_from_args(hold).hold_reward == 0.5
     bonus = parser.parse_args(["--task", "move_to_point", "--still-bonus", "0.3", "--out", "x"])
     assert config_from_args(bonus).still_bonus == 0.3
+    close = parser.parse_args(["--task", "move_to_point", "--close-reward", "2", "--out", "x"])
+    assert config_from_args(close).close_reward == 2.0
     config, summary = _tiny_run(tmp_path, "aim", task="empty_goal", curriculum_steps=64, curriculum_aim="goal")
     assert summary["timesteps_trained"] == 32
     assert json.loads((tmp_path / "aim" / "train.json").read_text())["config"]["curriculum_aim"] == "goal"
@@ -244,6 +246,11 @@ def test_shaping_weight_scales_only_the_potential_terms():
         TrainConfig(task="empty_goal", still_bonus=0.3)
     with pytest.raises(ValueError, match="still_bonus must be"):
         TrainConfig(task="move_to_point", still_bonus=-0.1)
+    assert shaped_reward(1.0, close=2.0).close == 2.0 and shaped_reward(1.0).close == 0.0
+    with pytest.raises(ValueError, match="close_reward is for move_to_point only"):
+        TrainConfig(task="defended_goal", close_reward=2.0)
+    with pytest.raises(ValueError, match="close_reward must be"):
+        TrainConfig(task="move_to_point", close_reward=float("inf"))
     with pytest.raises(ValueError, match="recurrent-ppo"):
         TrainConfig(task="grab_ball", algo="recurrent-ppo", bc_episodes=3)
 

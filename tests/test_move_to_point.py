@@ -145,6 +145,26 @@ def test_still_bonus_pays_within_the_tolerance_the_more_the_slower():
         RewardConfig(still=-1.0)
 
 
+def test_close_reward_pays_every_second_the_more_the_nearer():
+    """The training option ``RewardConfig.close``: its weight per second over one plus the distance in
+    tolerances, every step, standing still or not; nothing at the default weight 0."""
+    from ssl_blackout_env.tasks import RewardConfig
+
+    env = gym.make("SSLBlackout/MoveToPoint-v0", noise=False, task=MoveToPoint(reward=RewardConfig(close=2.0)))
+    on = run(env, still, start(robot=(1.0, -0.5, 0.0)), max_steps=5)
+    assert all(s[4]["reward_close"] == pytest.approx(2.0 / 30.0 / (1.0 + s[4]["distance"] / 0.1)) for s in on)
+    assert on[-1][4]["distance"] < 0.01 and on[-1][4]["reward_close"] > 0.99 * 2.0 / 30.0
+    tolerance = run(env, still, start(robot=(1.1, -0.5, 0.0)), max_steps=5)[-1][4]
+    assert tolerance["reward_close"] == pytest.approx(1.0 / 30.0, rel=0.02)
+    far = run(env, still, start(), max_steps=5)[-1][4]
+    assert far["reward_close"] == pytest.approx(2.0 / 30.0 / (1.0 + far["distance"] / 0.1))
+    assert far["reward_close"] < tolerance["reward_close"] / 5
+    default = gym.make("SSLBlackout/MoveToPoint-v0", noise=False)
+    assert all(s[4]["reward_close"] == 0.0 for s in run(default, still, start(robot=(1.0, -0.5, 0.0)), max_steps=5))
+    with pytest.raises(ValueError, match="close"):
+        RewardConfig(close=-1.0)
+
+
 def test_no_ball_is_seen_or_drawn():
     env = gym.make("SSLBlackout/MoveToPoint-v0", render_mode="rgb_array")
     obs, _ = env.reset(seed=3)

@@ -90,6 +90,11 @@ class RewardConfig:
     plus the motion measure of ``hold`` (the speed over the still speed plus the turn rate over the still turn
     rate): the full weight standing still, less the more the robot moves, never negative, so that being in the
     tolerance and slow pays, where ``hold`` made leaving the zone cheaper than standing in it."""
+    close: float = 0.0
+    """MoveToPoint, training only (0: off): per second, its weight over one plus the distance to the target in
+    tolerances (the full weight on the target, half at the tolerance, a tenth at nine tolerances): unlike the
+    potential-based ``approach``, being near pays every second, so that staying on the target outweighs the
+    discounted success reward's distance."""
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -98,8 +103,9 @@ class RewardConfig:
                 raise ValueError(f"RewardConfig.{f.name} must be a finite number, got {v!r}")
         if self.hold < 0:
             raise ValueError(f"RewardConfig.hold must be >= 0 (it weighs a penalty), got {self.hold!r}")
-        if self.still < 0:
-            raise ValueError(f"RewardConfig.still must be >= 0 (it weighs a bonus), got {self.still!r}")
+        for name in ("still", "close"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"RewardConfig.{name} must be >= 0 (it weighs a bonus), got {getattr(self, name)!r}")
 
 
 class TaskStep:

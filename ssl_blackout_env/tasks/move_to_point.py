@@ -37,7 +37,8 @@ class MoveToPoint(Task):
     Reward terms: ``approach`` (per metre the robot centre gets closer to the target), ``time``, ``hold``
     (training only, off by default: motion within twice the tolerance of the target, ``RewardConfig.hold``),
     ``still`` (training only, off by default: a bonus within the tolerance, the more the slower,
-    ``RewardConfig.still``), ``success``, ``failure``.
+    ``RewardConfig.still``), ``close`` (training only, off by default: per second, the nearer the more,
+    ``RewardConfig.close``), ``success``, ``failure``.
 
     ``info`` (via ``extra_info``): ``target`` (field frame), ``distance`` (m, now), ``score`` (minus the
     distance), ``moved``, ``still_time`` (s without moving since the last motion), ``end`` (None, ``still``
@@ -46,7 +47,7 @@ class MoveToPoint(Task):
 
     name = "move_to_point"
     stage = 3
-    reward_terms = ("approach", "time", "hold", "still", "success", "failure")
+    reward_terms = ("approach", "time", "hold", "still", "close", "success", "failure")
     has_ball = False
 
     def __init__(self, *args, tolerance: float = 0.1, still_speed: float = STILL_SPEED, still_omega: float = STILL_OMEGA,
@@ -143,6 +144,7 @@ class MoveToPoint(Task):
             "time": w.time * dt,
             "hold": hold,
             "still": still,
+            "close": w.close * dt / (1.0 + self.distance / self.tolerance) if w.close else 0.0,
             "success": w.success if success else 0.0,
             "failure": w.failure if failure is not None else 0.0,
         }
