@@ -19,6 +19,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUME
     os.environ[_var] = "1"
 
 import argparse  # noqa: E402
+import math  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -115,6 +116,18 @@ def time_steps(task: str, field: str, trials: list, repeats: int) -> tuple[np.nd
     return best, (best_whole if localiser is not None else None)
 
 
+def cpu_reference(repeats: int = 20) -> float:
+    """Microseconds of a fixed pure-Python loop (``sum(range(10000))``, the best of ``repeats``): the step
+    times scale with it from one machine (or VM) to another, so compare them only together with it."""
+    clock = time.perf_counter
+    best = math.inf
+    for _ in range(repeats):
+        t = clock()
+        sum(range(10000))
+        best = min(best, clock() - t)
+    return best * 1e6
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--task", nargs="*", default=list(TASK_NAMES), choices=TASK_NAMES)
@@ -135,6 +148,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"scripted policy step, {args.obs_mode} mode (pose: {args.pose}), field {args.field}, "
           f"rules {args.rules or 'default'}, "
           f"{args.episodes} trials from seed {args.seed}, best of {args.repeats} replays per step, 1 thread")
+    print(f"CPU reference: sum(range(10000)) takes {cpu_reference():.0f} us on this core "
+          "(step times compare between machines only with it)")
     print(f"{'':<22} {'policy':^28}  {'localiser + policy':^28}")
     print(f"{'task':<15} {'steps':>6} {'median us':>10} {'p90 us':>8} {'mean us':>8}  "
           f"{'median us':>10} {'p90 us':>8} {'mean us':>8}")
