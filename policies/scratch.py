@@ -44,6 +44,38 @@ def shaped_reward(shaping: float, failure: float = RewardConfig.failure, hold: f
                         close=close)
 
 
+class CriticWarmup(BaseCallback):
+    """Freezes ``params`` (the actor's: ``policies.onnx_warm_start.actor_parameters``) until the run has made
+    ``steps`` env steps, so that a critic that starts fresh under a warm-started actor learns the returns
+    before its advantages move the actor. Frozen parameters get no gradient, so the optimiser leaves them."""
+
+    def __init__(self, steps: int, params: list) -> None:
+        super().__init__()
+        if not (isinstance(steps, int) and steps >= 1):
+            raise ValueError(f"critic warm-up steps must be a positive integer, got {steps!r}")
+        self.steps = steps
+        self.params = list(params)
+        self.frozen = False
+
+    def _set(self, frozen: bool) -> None:
+        for p in self.params:
+            p.requires_grad_(not frozen)
+        self.frozen = frozen
+
+    def _on_training_start(self) -> None:
+        self._set(self.num_timesteps < self.steps)
+
+    def _on_rollout_start(self) -> None:
+        if self.frozen and self.num_timesteps >= self.steps:
+            self._set(False)
+
+    def _on_training_end(self) -> None:
+        self._set(False)
+
+    def _on_step(self) -> bool:
+        return True
+
+
 class CurriculumCallback(BaseCallback):
     """Sets the training envs' curriculum level to ``num_timesteps / steps`` (at most 1) every rollout."""
 

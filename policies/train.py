@@ -100,6 +100,9 @@ class TrainConfig:
     """PPO's entropy coefficient."""
     subproc: bool = False
     init_from: str | None = None
+    critic_warmup: int = 0
+    """With ``init_from``: env steps at the start of the run during which the actor is frozen and only the critic
+    learns (``policies.scratch.CriticWarmup``; an ONNX actor brings no critic). 0: none."""
     """An SB3 zip of the same algorithm to start from (skips the warm start)."""
     progress_bar: bool = True
     residual: bool = False
@@ -162,6 +165,13 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.eval_seed must be a non-negative integer, got {self.eval_seed!r}")
         if self.init_log_std is not None and not math.isfinite(self.init_log_std):
             raise ValueError("TrainConfig.init_log_std must be finite")
+        if not (isinstance(self.critic_warmup, int) and not isinstance(self.critic_warmup, bool)
+                and self.critic_warmup >= 0):
+            raise ValueError(f"TrainConfig.critic_warmup must be an integer >= 0, got {self.critic_warmup!r}")
+        if self.critic_warmup and not self.init_from:
+            raise ValueError("TrainConfig.critic_warmup needs init_from: a new actor has nothing to keep")
+        if self.init_from and str(self.init_from).endswith(".onnx") and self.algo not in ("ppo", "recurrent-ppo"):
+            raise ValueError(f"TrainConfig.init_from: an ONNX actor seeds ppo or recurrent-ppo, not {self.algo}")
         if self.init_log_std is not None and self.init_from and self.algo == "sac":
             raise ValueError("TrainConfig.init_log_std with init_from: SAC's std is a network output, not a "
                              "parameter to set (PPO and RecurrentPPO only)")
@@ -512,7 +522,7 @@ def train(config: TrainConfig, *, on_evaluation=None, resume: bool = False, over
 
     from policies.sb3_policy import detect_algo, load_model
     from policies.obs_norm import ObsNormalizationCallback
-    from policies.scratch import CurriculumCallback, StopTraining, plot_learning_curve, run_logger
+    from policies.scratch import CriticWarmup, CurriculumCallback, StopTraining, plot_learning_curve, run_logger
 
     trained_before, eval_rows = 0, []
     if resume:
@@ -524,7 +534,12 @@ def train(config: TrainConfig, *, on_evaluation=None, resume: bool = False, over
     env = make_vec_env(config_env_factory(config, training=True), n_envs=config.n_envs, seed=config.seed,
                        vec_env_cls=vec_cls)
     model = build_model(config, env)
-    if config.init_from:
+    if config.init_from and str(config.init_from).endswith(".onnx"):
+        # A shipped actor (policies.onnx_warm_start): its weights and normalisation; critic and std fresh.
+        from policies.onnx_warm_start import load_actor
+
+        load_actor(model, config.init_from, config.algo)
+    elif config.init_from:
         # Continue from an earlier run: its weights (and its feature scaling or normalisation statistics).
         previous = load_model(config.init_from)
         if detect_algo(config.init_from) != config.algo:
@@ -565,6 +580,10 @@ def train(config: TrainConfig, *, on_evaluation=None, resume: bool = False, over
         extra_callbacks.append(ObsNormalizationCallback())
     if config.curriculum_steps:
         extra_callbacks.append(CurriculumCallback(config.curriculum_steps))
+    if config.critic_warmup:
+        from policies.onnx_warm_start import actor_parameters
+
+        extra_callbacks.append(CriticWarmup(config.critic_warmup, actor_parameters(model)))
     stop = StopTraining(config.max_hours)
     callbacks = CallbackList(
         [
@@ -639,6 +658,7 @@ def config_from_args(args) -> TrainConfig:
         learning_rate=args.learning_rate,
         subproc=args.subproc,
         init_from=args.init_from,
+        critic_warmup=args.critic_warmup,
         progress_bar=not args.no_progress,
         residual=args.residual,
         residual_scale=args.residual_scale,
@@ -705,12 +725,18 @@ def add_arguments(parser) -> None:
     parser.add_argument("--dagger-rounds", type=int, default=0,
                         help="after the warm start, DAgger rounds (the learner acts, the scripted policy labels)")
     parser.add_argument("--init-log-std", type=float, default=None,
-                        help="initial log std of PPO's Gaussian (default %s; with --init-from: the earlier model's, "
-                             "unless given)" % DEFAULT_LOG_STD)
+                        help="initial log std of PPO's Gaussian (default %s; with --init-from a zip: the earlier "
+                             "model's, unless given)" % DEFAULT_LOG_STD)
     parser.add_argument("--learning-rate", type=float, default=3e-4)
     parser.add_argument("--ent-coef", type=float, default=0.0, help="PPO's entropy coefficient (default %(default)s)")
     parser.add_argument("--subproc", action="store_true", help="one process per env (SubprocVecEnv)")
-    parser.add_argument("--init-from", default=None, help="SB3 zip to continue from (skips the warm start)")
+    parser.add_argument("--init-from", default=None, metavar="MODEL",
+                        help="SB3 zip to continue from, or an exported .onnx actor of this project (ppo and "
+                        "recurrent-ppo with --normalize-obs: its actor and normalisation; critic and std start "
+                        "fresh); skips the warm start")
+    parser.add_argument("--critic-warmup", type=int, default=0, metavar="STEPS",
+                        help="with --init-from: freeze the actor for the run's first STEPS env steps while the "
+                        "critic learns (default 0: off)")
     parser.add_argument("--residual", action="store_true",
                         help="learn a correction of the scripted policy's motion (starts at the scripted policy)")
     parser.add_argument("--residual-scale", type=float, default=DEFAULT_SCALE,
