@@ -94,6 +94,20 @@ def test_train_recurrent_from_scratch_resume_it_benchmark_it_and_profile(tmp_pat
     assert out.count("| 1 | 16 | 32 |") == 2
 
 
+def test_train_on_from_a_shipped_onnx_model_with_a_critic_warmup(tmp_path):
+    # docs/learning.md's "train on from a shipped model" command on a tiny budget
+    pytest.importorskip("stable_baselines3")
+    shipped = str(ROOT / "models" / "policies" / "scratch" / "defended_goal.onnx")
+    proc = ssl_blackout("train", "policy", "--task", "defended_goal", "--algo", "ppo", "--normalize-obs",
+                        "--init-from", shipped, "--critic-warmup", "200000", "--init-log-std", "-1.5",
+                        "--timesteps", "16", "--n-envs", "1", "--n-steps", "16", "--ent-coef", "0.005",
+                        "--eval-freq", "10000", "--eval-episodes", "1", "--eval-seed", "0", "--out", "runs/D",
+                        "--no-progress", cwd=tmp_path)
+    assert "for 16 steps" in proc.stdout
+    summary = json.loads((tmp_path / "runs" / "D" / "train.json").read_text())
+    assert summary["config"]["init_from"] == shipped and summary["config"]["critic_warmup"] == 200000
+
+
 # --- perception: detector, calibration, localisation ---------------------------------------------------
 def _yolo_folder(root: Path, frames: dict[int, int]) -> None:
     """A YOLO folder of rendered frames: ``frames`` maps frame numbers (the train/val split goes by them) to seeds."""
