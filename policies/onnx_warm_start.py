@@ -73,8 +73,9 @@ def read_actor(path: str | Path) -> tuple[dict, dict[str, np.ndarray]]:
     if "features.mean" not in init:
         raise WarmStartError(f"--init-from {path}: its features are not the running normalisation (it was not "
                              "trained with --normalize-obs)")
-    sub_out = next(n.output[0] for n in proto.graph.node if n.op_type == "Sub" and n.input[1] == "features.mean")
-    divisor = _node_input(proto, "Div", sub_out, 1)
+    sub_out = next((n.output[0] for n in proto.graph.node if n.op_type == "Sub" and list(n.input[1:2]) == ["features.mean"]),
+                   None)
+    divisor = _node_input(proto, "Div", sub_out, 1) if sub_out is not None else None
     if divisor not in init:
         raise WarmStartError(f"--init-from {path}: the normaliser's divisor is not a constant of the graph")
     tensors["norm_mean"], tensors["norm_divisor"] = init["features.mean"], init[divisor]

@@ -104,6 +104,14 @@ def test_mismatched_actors_are_refused_in_one_line(ppo_run, recurrent_run, tmp_p
         load_actor(_fresh(rconfig, lstm_hidden=8), rsummary["onnx"], "recurrent-ppo")
     with pytest.raises(WarmStartError, match="trained with --normalize-obs: add it"):
         load_actor(_fresh(config, normalize_obs=False), summary["onnx"], "ppo")
+    import onnx
+
+    proto = onnx.load(summary["onnx"])
+    next(n for n in proto.graph.node if n.op_type == "Sub").input[1] = "obs"  # the mean no longer subtracted
+    odd = tmp_path / "odd.onnx"
+    onnx.save(proto, str(odd))
+    with pytest.raises(WarmStartError, match="the normaliser's divisor is not a constant of the graph"):
+        read_actor(odd)
     bad = tmp_path / "bad.onnx"
     bad.write_bytes(b"not a model")
     with pytest.raises(WarmStartError, match="not a readable ONNX model"):
