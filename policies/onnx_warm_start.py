@@ -126,15 +126,16 @@ def load_actor(model, path: str | Path, algo: str) -> dict:
         if tuple(state[name].shape) != value.shape:
             raise WarmStartError(f"--init-from {path}: {name} has shape {value.shape}, this run's "
                                  f"{tuple(state[name].shape)} (another --lstm-hidden or net size)")
+    for norm in norms:  # every check before the first copy: a refused model is left as it was
+        if norm.mean.shape != tensors["norm_mean"].shape:
+            raise WarmStartError(f"--init-from {path}: {tensors['norm_mean'].shape[0]} inputs, this run's "
+                                 f"{norm.mean.shape[0]}")
     with torch.no_grad():
         params = dict(model.policy.named_parameters())
         for name, value in tensors.items():
             if not name.startswith("norm_"):
                 params[name].copy_(torch.as_tensor(value))
         for norm in norms:
-            if norm.mean.shape != tensors["norm_mean"].shape:
-                raise WarmStartError(f"--init-from {path}: {tensors['norm_mean'].shape[0]} inputs, this run's "
-                                     f"{norm.mean.shape[0]}")
             norm.mean.copy_(torch.as_tensor(tensors["norm_mean"]))
             var = tensors["norm_divisor"].astype(np.float64) ** 2 - norm.floor.double().numpy()
             norm.var.copy_(torch.as_tensor(np.maximum(var, 0.0), dtype=torch.float32))

@@ -100,10 +100,11 @@ class TrainConfig:
     """PPO's entropy coefficient."""
     subproc: bool = False
     init_from: str | None = None
+    """An SB3 zip of the same algorithm to start from, or an exported ``.onnx`` actor of this project
+    (``policies.onnx_warm_start``: PPO or RecurrentPPO; critic and std fresh); skips the warm start."""
     critic_warmup: int = 0
     """With ``init_from``: env steps at the start of the run during which the actor is frozen and only the critic
     learns (``policies.scratch.CriticWarmup``; an ONNX actor brings no critic). 0: none."""
-    """An SB3 zip of the same algorithm to start from (skips the warm start)."""
     progress_bar: bool = True
     residual: bool = False
     """Learn a correction of the scripted policy's motion (``policies.residual``) instead of a whole policy;

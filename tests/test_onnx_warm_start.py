@@ -90,7 +90,7 @@ def test_a_recurrent_actor_from_onnx_acts_as_the_onnx_step_by_step(recurrent_run
         start = np.zeros(1, dtype=bool)
         got.append(a[0])
     np.testing.assert_allclose(np.array(got), expected, atol=1e-5)
-    # the gates' order matters: the same weights in ONNX's order would act otherwise
+    # the LSTM's weights come out in torch's layout: four gate blocks of 16 rows over the observation
     _, tensors = read_actor(summary["onnx"])
     assert tensors["lstm_actor.weight_ih_l0"].shape == (64, OBS_SIZE)
 
