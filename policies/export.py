@@ -4,7 +4,8 @@ The graph: ``obs`` float32 (batch, OBS_SIZE) raw observation -> the model's feat
 scaling of ``policies.features``) -> actor MLP -> mean action (PPO) or tanh of the mean (SAC) -> clipped to
 [-1, 1] -> ``action`` float32 (batch, 5): exactly what ``model.predict(obs, deterministic=True)`` returns.
 Metadata (``custom_metadata_map``, JSON values): kind, obs_layout (the ``perception.observation`` layout
-version, ``LAYOUT_VERSION``), obs_size, action_size, action_names, algo, task, source.
+version, ``LAYOUT_VERSION``), obs_size, action_size, action_names, algo, task, source; ``extra_features`` when the
+network computes features of its own from the observation (``--target-frame``).
 
 A residual model (``kind="residual"``, ``policies.residual``) is exported the same way: ``features``
 (batch, residual_feature_size(gated)) -> ``delta`` (batch, 3, or 4 gated); ``metadata["gate"]`` says which.
@@ -112,6 +113,7 @@ def write_metadata(path: Path, model, kind: str, names: list[str], metadata: dic
     check the model and save it; returns the path."""
     import onnx
 
+    from policies.obs_norm import extra_features
     from policies.sb3_policy import ALGOS
 
     proto = onnx.load(str(path))
@@ -123,6 +125,7 @@ def write_metadata(path: Path, model, kind: str, names: list[str], metadata: dic
         "action_size": ACTION_SIZE,
         "action_names": names,
         "algo": algo if algo in ALGOS else type(model).__name__,
+        **({"extra_features": extra_features(model)} if extra_features(model) else {}),
         **(metadata or {}),
     }
     del proto.metadata_props[:]

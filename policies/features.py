@@ -16,6 +16,12 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
 from perception.observation import OBS_SIZE, POSE_FIELDS, PROPRIO_FIELDS, SLOT_FIELDS, SLOTS, TASK_FIELDS, index
 
+TARGET_FRAME_FIELDS: tuple[str, ...] = ("target_forward", "target_left", "target_distance")
+"""The features ``target_in_robot_frame`` appends (m): the MoveToPoint target in the robot's own frame (x
+forward, y to the left, as the ``ball`` and ``goal_*`` slots) and its distance."""
+TARGET_FRAME_SCALE = 3.0
+"""Their typical magnitude (m), as the positions'."""
+
 _SLOT_SCALE = {"visible": 1.0, "known": 1.0, "x": 3.0, "y": 3.0, "age": 5.0, "sigma": 0.5}
 _PROPRIO_SCALE = {"odom_vx": 2.5, "odom_vy": 2.5, "odom_omega": 6.0, "ball_sensor": 1.0, "time_left": 60.0}
 _TASK_SCALE = {"target_given": 1.0, "target_x": 3.0, "target_y": 3.0}
@@ -49,6 +55,19 @@ def observation_scale() -> np.ndarray:
     for name in POSE_FIELDS:
         scale[index("pose", name)] = _POSE_SCALE[name]
     return scale
+
+
+def target_in_robot_frame(obs: torch.Tensor) -> torch.Tensor:
+    """(batch, 3) ``TARGET_FRAME_FIELDS`` of raw observations (batch, OBS_SIZE): the task's target minus the
+    believed pose, turned by minus the believed heading; zeros where the trial has no target or the belief is
+    not known. The observation gives both in the attack frame, so a network would otherwise have to learn
+    the rotation, a product of inputs, to the precision of the rules' tolerance."""
+    col = lambda slot, name: obs[..., index(slot, name)]  # noqa: E731
+    given = (col("task", "target_given") > 0.5) & (col("pose", "known") > 0.5)
+    dx, dy = col("task", "target_x") - col("pose", "x"), col("task", "target_y") - col("pose", "y")
+    c, s = col("pose", "cos_heading"), col("pose", "sin_heading")
+    rel = torch.stack([c * dx + s * dy, c * dy - s * dx, torch.sqrt(dx * dx + dy * dy)], dim=-1)
+    return torch.where(given.unsqueeze(-1), rel, torch.zeros_like(rel))
 
 
 class ScaledObservation(BaseFeaturesExtractor):

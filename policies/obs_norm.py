@@ -25,6 +25,9 @@ from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
+from perception.observation import OBS_SIZE
+from policies.features import TARGET_FRAME_FIELDS, TARGET_FRAME_SCALE, input_scale, target_in_robot_frame
+
 CLIP = 5.0
 """Normalised features are clipped to [-CLIP, CLIP] (as ``policies.features.ScaledObservation``)."""
 PRIOR_FLOOR = 0.01
@@ -38,26 +41,38 @@ class RunningNormalization(BaseFeaturesExtractor):
     the model, exported with it). Before any update: mean 0, std = the fixed scale of ``policies.features``
     (weight ``PRIOR_COUNT``)."""
 
-    def __init__(self, observation_space: spaces.Box) -> None:
-        from policies.features import input_scale
+    extra_features: tuple[str, ...] = ()
+    """Names of the features ``expand`` appends to the observation (recorded in the ONNX metadata)."""
 
+    def __init__(self, observation_space: spaces.Box) -> None:
         shape = observation_space.shape
         if len(shape) != 1:
-            raise ValueError(f"RunningNormalization needs a flat observation space, got shape {shape}")
-        super().__init__(observation_space, features_dim=shape[0])
-        prior = torch.as_tensor(input_scale(shape[0]), dtype=torch.float32)
-        self.register_buffer("mean", torch.zeros(shape[0]))
+            raise ValueError(f"{type(self).__name__} needs a flat observation space, got shape {shape}")
+        prior = torch.as_tensor(self.prior_scale(shape[0]), dtype=torch.float32)
+        super().__init__(observation_space, features_dim=prior.shape[0])
+        self.register_buffer("mean", torch.zeros(prior.shape[0]))
         self.register_buffer("var", prior**2)
         self.register_buffer("floor", (PRIOR_FLOOR * prior) ** 2)
         self.register_buffer("count", torch.tensor(PRIOR_COUNT))
 
+    @staticmethod
+    def prior_scale(size: int) -> np.ndarray:
+        """The fixed scale of the features of an input of ``size`` elements."""
+        return input_scale(size)
+
+    def expand(self, observations: torch.Tensor) -> torch.Tensor:
+        """The features that are normalised: here the observation itself."""
+        return observations
+
     def forward(self, observations: torch.Tensor) -> torch.Tensor:
-        return torch.clamp((observations - self.mean) / torch.sqrt(self.var + self.floor), -CLIP, CLIP)
+        features = self.expand(observations)
+        return torch.clamp((features - self.mean) / torch.sqrt(self.var + self.floor), -CLIP, CLIP)
 
     @torch.no_grad()
     def update(self, batch: np.ndarray) -> None:
-        """Fold a batch of raw observations (n, size) into the statistics."""
-        batch = np.asarray(batch, dtype=np.float64).reshape(-1, self.mean.shape[0])
+        """Fold a batch of raw observations (n, input size) into the statistics."""
+        batch = torch.as_tensor(np.asarray(batch, dtype=np.float32).reshape(-1, self._observation_space.shape[0]))
+        batch = self.expand(batch).double().numpy()
         n = batch.shape[0]
         if n == 0:
             return
@@ -71,6 +86,29 @@ class RunningNormalization(BaseFeaturesExtractor):
         self.mean.copy_(torch.as_tensor(mean, dtype=torch.float32))
         self.var.copy_(torch.as_tensor(var, dtype=torch.float32))
         self.count.fill_(count + n)
+
+
+class TargetFrameNormalization(RunningNormalization):
+    """``RunningNormalization`` of the observation followed by the MoveToPoint target in the robot's own frame
+    (``policies.features.target_in_robot_frame``; ``--target-frame``). It is computed from the observation
+    inside the network, so the exported model still takes the raw observation vector."""
+
+    extra_features = TARGET_FRAME_FIELDS
+
+    @staticmethod
+    def prior_scale(size: int) -> np.ndarray:
+        if size != OBS_SIZE:
+            raise ValueError(f"TargetFrameNormalization needs observations of shape ({OBS_SIZE},), got ({size},)")
+        return np.concatenate([input_scale(size), np.full(len(TARGET_FRAME_FIELDS), TARGET_FRAME_SCALE, np.float32)])
+
+    def expand(self, observations: torch.Tensor) -> torch.Tensor:
+        return torch.cat([observations, target_in_robot_frame(observations)], dim=-1)
+
+
+def extra_features(model) -> list[str]:
+    """The names of the features ``model``'s normaliser appends to the observation ([] for none)."""
+    norms = normalizers(model)
+    return list(norms[0].extra_features) if norms else []
 
 
 def normalizers(model) -> list[RunningNormalization]:

@@ -119,6 +119,9 @@ class TrainConfig:
     stay the defaults)."""
     normalize_obs: bool = False
     """Scale the observation by running statistics (``policies.obs_norm``) instead of the fixed scale."""
+    target_frame: bool = False
+    """MoveToPoint, with ``normalize_obs``: the network also gets the target in the robot's own frame, computed
+    from the observation inside it (``policies.obs_norm.TargetFrameNormalization``)."""
     shaping: float = 1.0
     """Weight of the env's potential-based reward terms (``policies.scratch.shaped_reward``; 0: none)."""
     hold_reward: float = 0.0
@@ -192,8 +195,14 @@ class TrainConfig:
             check_edition(self.rules)
         if not isinstance(self.early_end, bool):
             raise ValueError(f"TrainConfig.early_end must be True or False, got {self.early_end!r}")
-        if not isinstance(self.normalize_obs, bool):
-            raise ValueError(f"TrainConfig.normalize_obs must be True or False, got {self.normalize_obs!r}")
+        for name in ("normalize_obs", "target_frame"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"TrainConfig.{name} must be True or False, got {getattr(self, name)!r}")
+        if self.target_frame and not self.normalize_obs:
+            raise ValueError("TrainConfig.target_frame extends the running normalisation: it needs normalize_obs "
+                             "(--target-frame with --normalize-obs)")
+        if self.target_frame and self.task != "move_to_point":
+            raise ValueError(f"TrainConfig.target_frame is for move_to_point only, not {self.task!r}")
         if not (math.isfinite(self.shaping) and self.shaping >= 0):
             raise ValueError(f"TrainConfig.shaping must be a number >= 0, got {self.shaping!r}")
         for name in ("hold_reward", "still_bonus", "close_reward"):  # MoveToPoint's reward weights
@@ -422,9 +431,10 @@ def build_model(config: TrainConfig, env):
     from stable_baselines3 import PPO, SAC
 
     from policies.features import ScaledObservation
-    from policies.obs_norm import RunningNormalization
+    from policies.obs_norm import RunningNormalization, TargetFrameNormalization
 
-    extractor = RunningNormalization if config.normalize_obs else ScaledObservation
+    extractor = (TargetFrameNormalization if config.target_frame else RunningNormalization) if config.normalize_obs \
+        else ScaledObservation
     policy_kwargs: dict[str, Any] = {"features_extractor_class": extractor, "net_arch": [256, 256]}
     common = {
         "seed": config.seed,
@@ -521,8 +531,8 @@ def train(config: TrainConfig, *, on_evaluation=None, resume: bool = False, over
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
+    from policies.obs_norm import ObsNormalizationCallback, extra_features
     from policies.sb3_policy import detect_algo, load_model
-    from policies.obs_norm import ObsNormalizationCallback
     from policies.scratch import CriticWarmup, CurriculumCallback, StopTraining, plot_learning_curve, run_logger
 
     trained_before, eval_rows = 0, []
@@ -548,6 +558,9 @@ def train(config: TrainConfig, *, on_evaluation=None, resume: bool = False, over
         if previous.observation_space.shape != model.observation_space.shape:
             raise ValueError(f"--init-from {config.init_from} takes inputs of shape {previous.observation_space.shape}, "
                              f"this run's are {model.observation_space.shape} (an older observation layout: retrain)")
+        if extra_features(previous) != extra_features(model):
+            raise ValueError(f"--init-from {config.init_from} adds the features {extra_features(previous)} to the "
+                             f"observation, this run {extra_features(model)} (--target-frame must match)")
         model.policy.load_state_dict(previous.policy.state_dict())
         if config.init_log_std is not None and not resume:
             with torch.no_grad():
@@ -669,6 +682,7 @@ def config_from_args(args) -> TrainConfig:
         ent_coef=args.ent_coef,
         eval_seed=args.eval_seed,
         normalize_obs=args.normalize_obs,
+        target_frame=args.target_frame,
         shaping=args.shaping,
         hold_reward=args.hold_reward,
         still_bonus=args.still_bonus,
@@ -751,6 +765,9 @@ def add_arguments(parser) -> None:
     scratch.add_argument("--normalize-obs", action="store_true",
                          help="scale observations by running statistics inside the network (exported with it) "
                          "instead of the fixed scale")
+    scratch.add_argument("--target-frame", action="store_true",
+                         help="move_to_point, with --normalize-obs: also feed the network the target in the robot's own "
+                         "frame (forward, left, distance), computed from the observation inside the exported network")
     scratch.add_argument("--shaping", type=float, default=1.0,
                          help="weight of the env's potential-based reward terms (approach, face, ball progress); "
                          "0: only points, time, success and failure (default %(default)s; training only)")

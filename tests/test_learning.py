@@ -187,6 +187,8 @@ def test_curriculum_aim_from_the_command_line_to_the_run_record(tmp_path):
     assert config_from_args(bonus).still_bonus == 0.3
     close = parser.parse_args(["--task", "move_to_point", "--close-reward", "2", "--out", "x"])
     assert config_from_args(close).close_reward == 2.0
+    frame = parser.parse_args(["--task", "move_to_point", "--normalize-obs", "--target-frame", "--out", "x"])
+    assert config_from_args(frame).target_frame and not config_from_args(close).target_frame
     config, summary = _tiny_run(tmp_path, "aim", task="empty_goal", curriculum_steps=64, curriculum_aim="goal")
     assert summary["timesteps_trained"] == 32
     assert json.loads((tmp_path / "aim" / "train.json").read_text())["config"]["curriculum_aim"] == "goal"
