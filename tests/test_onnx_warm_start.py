@@ -166,6 +166,7 @@ def test_each_shipped_from_scratch_model_seeds_a_run_that_acts_as_it(task):
     meta, _ = read_actor(path)
     recurrent = meta.get("recurrent")
     config = TrainConfig(task=task, algo=meta["algo"], out="unused", normalize_obs=True, n_envs=1,
+                         target_frame=bool(meta.get("extra_features")),
                          **({"lstm_hidden": recurrent["hidden"]} if recurrent else {}))
     model = _fresh(config)
     load_actor(model, path, meta["algo"])
