@@ -108,6 +108,20 @@ def test_train_on_from_a_shipped_onnx_model_with_a_critic_warmup(tmp_path):
     assert summary["config"]["init_from"] == shipped and summary["config"]["critic_warmup"] == 200000
 
 
+def test_train_on_from_the_shipped_move_to_point_zip(tmp_path):
+    # docs/learning.md's "train on from the shipped move_to_point model with its critic" on a tiny budget
+    pytest.importorskip("stable_baselines3")
+    shipped = str(ROOT / "models" / "policies" / "scratch" / "move_to_point.zip")
+    proc = ssl_blackout("train", "policy", "--task", "move_to_point", "--field", "division_b", "--rules", "2022",
+                        "--algo", "ppo", "--normalize-obs", "--target-frame", "--init-from", shipped,
+                        "--timesteps", "16", "--n-envs", "1", "--n-steps", "16", "--ent-coef", "0.005",
+                        "--eval-freq", "10000", "--eval-episodes", "1", "--eval-seed", "0", "--out", "runs/M",
+                        "--no-progress", cwd=tmp_path)
+    assert "for 16 steps" in proc.stdout
+    meta = json.loads((tmp_path / "runs" / "M" / "train.json").read_text())["config"]
+    assert meta["init_from"] == shipped and meta["target_frame"] is True
+
+
 # --- perception: detector, calibration, localisation ---------------------------------------------------
 def _yolo_folder(root: Path, frames: dict[int, int]) -> None:
     """A YOLO folder of rendered frames: ``frames`` maps frame numbers (the train/val split goes by them) to seeds."""

@@ -182,3 +182,19 @@ def test_each_shipped_from_scratch_model_seeds_a_run_that_acts_as_it(task):
     else:
         got = model.predict(obs, deterministic=True)[0]
     np.testing.assert_allclose(got, expected, atol=1e-5)
+
+
+def test_the_shipped_sb3_zips_act_as_their_onnx():
+    """A shipped SB3 zip (critic included, for ``--init-from``) must be the model its ONNX was exported from."""
+    from pathlib import Path
+
+    from policies.sb3_policy import load_model
+
+    folder = Path(__file__).resolve().parents[1] / "models" / "policies" / "scratch"
+    zips = sorted(folder.glob("*.zip"))
+    assert zips, "models/policies/scratch ships move_to_point.zip"
+    for path in zips:
+        model = load_model(path)
+        obs = _observations(32, seed=4)
+        np.testing.assert_allclose(model.predict(obs, deterministic=True)[0],
+                                   _onnx_actions(path.with_suffix(".onnx"), obs), atol=1e-5, err_msg=path.name)
