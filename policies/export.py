@@ -117,6 +117,7 @@ def write_metadata(path: Path, model, kind: str, names: list[str], metadata: dic
     from policies.sb3_policy import ALGOS
 
     proto = onnx.load(str(path))
+    extra = extra_features(model)
     algo = "ppo" if type(model).__name__.lower() == "ppo" else type(model).__name__.lower()
     meta = {
         "kind": kind,
@@ -125,7 +126,7 @@ def write_metadata(path: Path, model, kind: str, names: list[str], metadata: dic
         "action_size": ACTION_SIZE,
         "action_names": names,
         "algo": algo if algo in ALGOS else type(model).__name__,
-        **({"extra_features": extra_features(model)} if extra_features(model) else {}),
+        **({"extra_features": extra} if extra else {}),
         **(metadata or {}),
     }
     del proto.metadata_props[:]

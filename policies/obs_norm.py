@@ -111,6 +111,15 @@ def extra_features(model) -> list[str]:
     return list(norms[0].extra_features) if norms else []
 
 
+def extra_features_mismatch(source: str, theirs, model) -> str | None:
+    """Why a model from ``source`` whose normaliser appends the features ``theirs`` cannot seed ``model`` (None if
+    the features match)."""
+    theirs, ours = list(theirs or []), extra_features(model)
+    if theirs == ours:
+        return None
+    return f"{source} adds the features {theirs} to the observation, this run {ours} (--target-frame must match)"
+
+
 def normalizers(model) -> list[RunningNormalization]:
     """The ``RunningNormalization`` extractors of an SB3 model's policy (shared ones once)."""
     seen: dict[int, RunningNormalization] = {}

@@ -103,7 +103,7 @@ def load_actor(model, path: str | Path, algo: str) -> dict:
     import torch
 
     from perception.observation import LAYOUT_VERSION
-    from policies.obs_norm import extra_features, normalizers
+    from policies.obs_norm import extra_features_mismatch, normalizers
 
     path = Path(path)
     meta, tensors = read_actor(path)
@@ -117,9 +117,9 @@ def load_actor(model, path: str | Path, algo: str) -> dict:
     norms = normalizers(model)
     if not norms:
         raise WarmStartError(f"--init-from {path} was trained with --normalize-obs: add it")
-    if list(meta.get("extra_features") or []) != extra_features(model):
-        raise WarmStartError(f"--init-from {path} adds the features {list(meta.get('extra_features') or [])} to the "
-                             f"observation, this run {extra_features(model)} (--target-frame must match)")
+    why = extra_features_mismatch(f"--init-from {path}", meta.get("extra_features"), model)
+    if why:
+        raise WarmStartError(why)
     state = model.policy.state_dict()
     for name, value in tensors.items():
         if name.startswith("norm_"):

@@ -433,8 +433,9 @@ def build_model(config: TrainConfig, env):
     from policies.features import ScaledObservation
     from policies.obs_norm import RunningNormalization, TargetFrameNormalization
 
-    extractor = (TargetFrameNormalization if config.target_frame else RunningNormalization) if config.normalize_obs \
-        else ScaledObservation
+    extractor = ScaledObservation
+    if config.normalize_obs:
+        extractor = TargetFrameNormalization if config.target_frame else RunningNormalization
     policy_kwargs: dict[str, Any] = {"features_extractor_class": extractor, "net_arch": [256, 256]}
     common = {
         "seed": config.seed,
@@ -531,7 +532,7 @@ def train(config: TrainConfig, *, on_evaluation=None, resume: bool = False, over
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    from policies.obs_norm import ObsNormalizationCallback, extra_features
+    from policies.obs_norm import ObsNormalizationCallback, extra_features, extra_features_mismatch
     from policies.sb3_policy import detect_algo, load_model
     from policies.scratch import CriticWarmup, CurriculumCallback, StopTraining, plot_learning_curve, run_logger
 
@@ -558,9 +559,9 @@ def train(config: TrainConfig, *, on_evaluation=None, resume: bool = False, over
         if previous.observation_space.shape != model.observation_space.shape:
             raise ValueError(f"--init-from {config.init_from} takes inputs of shape {previous.observation_space.shape}, "
                              f"this run's are {model.observation_space.shape} (an older observation layout: retrain)")
-        if extra_features(previous) != extra_features(model):
-            raise ValueError(f"--init-from {config.init_from} adds the features {extra_features(previous)} to the "
-                             f"observation, this run {extra_features(model)} (--target-frame must match)")
+        why = extra_features_mismatch(f"--init-from {config.init_from}", extra_features(previous), model)
+        if why:
+            raise ValueError(why)
         model.policy.load_state_dict(previous.policy.state_dict())
         if config.init_log_std is not None and not resume:
             with torch.no_grad():
